@@ -1,0 +1,143 @@
+"""`collect`, `import-csv` and `bag-info`: getting data into rosbag2 bags and looking at it."""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import sys
+from pathlib import Path
+
+from tqdm import tqdm
+
+from face_retarget.cli.common import (
+    CliError,
+    add_face_arguments,
+    face_from_args,
+    robot_from_args,
+)
+from face_retarget.core.bagio import (
+    BagError,
+    bag_custom_data,
+    bag_topics,
+    encode_multiarray,
+    read_metadata,
+    write_bag,
+)
+from face_retarget.core.collection import RAW_TOPIC, collect
+from face_retarget.core.dataset import load_collection_bag
+from face_retarget.core.livelink import read_livelink_csv
+
+
+def cmd_collect(args: argparse.Namespace) -> int:
+    robot = robot_from_args(args)
+    out = Path(args.out)
+    if out.exists() and not args.resume:
+        raise CliError(f'{out}: already exists; pass --resume to continue it or choose another path')
+    backend = face_from_args(args, robot)
+    with tqdm(total=args.samples, desc='collect', unit='sample', file=sys.stderr,
+              disable=args.quiet) as bar:
+        if args.resume and out.exists():
+            try:
+                bar.update(int(bag_custom_data(out).get('samples_committed', 0)))
+            except BagError:
+                pass  # interrupted before its first checkpoint: starts from zero
+        result = collect(
+            backend, robot, out, args.samples, args.seed,
+            resume=args.resume, checkpoint_every=args.checkpoint_every,
+            face_spec=args.face, progress=bar.update,
+        )
+    close = getattr(backend, 'close', None)
+    if callable(close):
+        close()
+    print(f'{result.path}: {result.samples} samples ({result.new_samples} new) for robot '
+          f'{robot.name!r}, seed {args.seed}')
+    summarise_collection(result.path)
+    return 0
+
+
+def summarise_collection(path: Path) -> None:
+    data = load_collection_bag(path)
+    targets = data.targets
+    moving = targets.std(axis=0) > 0.02
+    print(f'  actuators {data.robot.num_actuators}, pairs {len(data.robot.antagonistic_pairs)}, '
+          f'blendshapes that move: {int(moving.sum())}/52')
+    print(f'  robot default read-out: mean {data.robot_default.mean():.3f}, '
+          f'max {data.robot_default.max():.3f}')
+    violations = int(data.robot.violations(data.commands).sum())
+    print(f'  samples breaking the skin rule or a range: {violations}')
+
+
+def cmd_import_csv(args: argparse.Namespace) -> int:
+    recording = read_livelink_csv(args.csv)
+    out = Path(args.out)
+    if out.exists():
+        if not args.force:
+            raise CliError(f'{out}: already exists (use --force to replace it)')
+        shutil.rmtree(out)
+    frames = recording.blendshapes
+    times = recording.times
+    if args.start or args.duration:
+        keep = times >= args.start
+        if args.duration:
+            keep &= times < args.start + args.duration
+        frames, times = frames[keep], times[keep] - args.start
+    if frames.shape[0] == 0:
+        raise CliError(f'{args.csv}: no frames in the selected time range')
+    base_ns = int(args.base_time * 1e9)
+    write_bag(
+        out,
+        ((RAW_TOPIC, base_ns + int(round(t * 1e9)), encode_multiarray(f, 'blendshapes'))
+         for t, f in zip(times, frames)),
+        custom_data={'source': Path(args.csv).name, 'format': 'live link face csv'},
+    )
+    print(f'{out}: {frames.shape[0]} frames on {RAW_TOPIC}, {times[-1]:.2f} s')
+    return 0
+
+
+def cmd_bag_info(args: argparse.Namespace) -> int:
+    path = Path(args.bag)
+    meta = read_metadata(path)
+    duration = meta['duration']['nanoseconds'] / 1e9
+    files = meta["relative_file_paths"]
+    print(f"Files:             {len(files)} ({files[0]} .. {files[-1]})")
+    print(f'Storage id:        {meta["storage_identifier"]}   version {meta["version"]}')
+    print(f'Duration:          {duration:.3f} s')
+    print(f'Messages:          {meta["message_count"]}')
+    for name, count in bag_topics(path).items():
+        print(f'Topic:             {name} | Count: {count}')
+    for key, value in (meta.get('custom_data') or {}).items():
+        first = str(value).splitlines()[0] if value else ''
+        more = ' ...' if '\n' in str(value) else ''
+        print(f'Custom data:       {key} = {first}{more}')
+    return 0
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        'collect', help='sample random commands, read the face, record a collection bag')
+    add_face_arguments(p)
+    p.add_argument('--samples', type=int, default=20000, help='samples to collect (default 20000)')
+    p.add_argument('--seed', type=int, default=0, help='sampling seed')
+    p.add_argument('--out', required=True, metavar='BAG', help='output bag folder')
+    p.add_argument('--resume', action='store_true',
+                   help='continue an interrupted collection in --out (same robot and seed)')
+    p.add_argument('--checkpoint-every', type=int, default=100, metavar='N',
+                   help='make samples durable every N samples (default 100)')
+    p.add_argument('--quiet', action='store_true', help='no progress bar')
+    p.set_defaults(func=cmd_collect)
+
+    p = subparsers.add_parser(
+        'import-csv', help='turn a Live Link Face CSV export into a bag on blendshapes/raw')
+    p.add_argument('csv', help='Live Link Face CSV file')
+    p.add_argument('--out', required=True, metavar='BAG')
+    p.add_argument('--start', type=float, default=0.0, help='first second to keep')
+    p.add_argument('--duration', type=float, default=0.0, help='seconds to keep (0: all)')
+    p.add_argument('--base-time', type=float, default=1.7e9,
+                   help='bag time of the first frame, seconds since the epoch')
+    p.add_argument('--force', action='store_true', help='replace --out if it exists')
+    p.set_defaults(func=cmd_import_csv)
+
+    p = subparsers.add_parser('bag-info', help='what a bag holds (like `ros2 bag info`)')
+    p.add_argument('bag')
+    p.set_defaults(func=cmd_bag_info)
+

@@ -1,0 +1,1 @@
+"""The ROS-free core: pure functions and small classes on numpy arrays and tensors."""

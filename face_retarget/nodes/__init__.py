@@ -1,0 +1,1 @@
+"""Thin rclpy nodes: each adapts ROS messages to one piece of the core."""
