@@ -10,13 +10,9 @@ import numpy as np
 
 from face_retarget.core import arkit
 from face_retarget.core.bagio import BagError, bag_custom_data, read_multiarray_topic
+from face_retarget.core.calibration import calibrate
 from face_retarget.core.collection import COMMANDS_TOPIC, OBSERVED_TOPIC, ROBOT_DEFAULT_TOPIC
 from face_retarget.core.robot import RobotDescription, RobotDescriptionError, robot_from_yaml
-
-
-def calibrate(raw: np.ndarray, neutral: np.ndarray) -> np.ndarray:
-    """Calibrated blendshapes: raw minus a neutral (robot default or user), clipped to [0, 1]."""
-    return np.clip(np.asarray(raw, dtype=np.float64) - np.asarray(neutral, dtype=np.float64), 0, 1)
 
 
 @dataclass
