@@ -5,3 +5,13 @@ the `face-retarget` tool in `face_retarget.cli`.
 """
 
 __version__ = '0.1.0'
+
+
+def load_retargeter(path, robot=None, device='cpu'):
+    """Load a model file: `r.solve(targets)` maps (N, 52) calibrated targets to commands.
+
+    Imported lazily so that `import face_retarget` does not pull in torch.
+    """
+    from face_retarget.core.solver import load_retargeter as _load
+
+    return _load(path, robot=robot, device=device)
