@@ -1,0 +1,60 @@
+"""ARKit names: canonical order and mapping by name from other tools' spellings."""
+
+import csv
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from face_retarget.core import arkit
+
+SHARED = Path(__file__).resolve().parents[2] / 'shared'
+
+
+def test_canonical_order():
+    assert len(arkit.ARKIT_NAMES) == 52 == len(set(arkit.ARKIT_NAMES))
+    assert arkit.ARKIT_NAMES[0] == 'eyeBlinkLeft'
+    assert arkit.ARKIT_NAMES[17] == 'jawOpen'
+    assert arkit.ARKIT_NAMES[-1] == 'tongueOut'
+
+
+@pytest.mark.parametrize('spelling', ['jawOpen', 'JawOpen', 'JAWOPEN', 'jaw_open', ' jawopen '])
+def test_case_insensitive_lookup(spelling):
+    assert arkit.blendshape_index(spelling) == 17
+
+
+def test_unknown_name_is_named():
+    with pytest.raises(KeyError, match="'mouthSmile'"):
+        arkit.blendshape_index('mouthSmile')
+
+
+def test_livelink_csv_header_maps_by_name_not_position():
+    with open(SHARED / 'data/human-arkit/alex_rom_3.csv', newline='') as fh:
+        header = next(csv.reader(fh))
+    # The export puts JawRight before JawLeft and MouthRight before MouthLeft.
+    assert header.index('JawRight') < header.index('JawLeft')
+    mapping = arkit.column_indices(header)
+    assert mapping[header.index('JawLeft')] == arkit.ARKIT_NAMES.index('jawLeft')
+    assert mapping[header.index('JawRight')] == arkit.ARKIT_NAMES.index('jawRight')
+    assert mapping[header.index('MouthLeft')] == arkit.ARKIT_NAMES.index('mouthLeft')
+    assert sorted(mapping.values()) == list(range(52))
+    with pytest.raises(KeyError, match='tongueOut'):
+        arkit.column_indices([h for h in header if h != 'TongueOut'])
+
+
+def test_mediapipe_categories():
+    # MediaPipe: alphabetical, a `_neutral` first, no tongueOut.
+    names = ['_neutral'] + sorted(n for n in arkit.ARKIT_NAMES if n != 'tongueOut')
+    values = {n: (i + 1) / 100 for i, n in enumerate(names)}
+    vec = arkit.from_mapping(values, require_all=False)
+    assert vec[arkit.blendshape_index('tongueOut')] == 0.0
+    assert vec[arkit.blendshape_index('browDownLeft')] == values['browDownLeft']
+    with pytest.raises(KeyError, match='missing blendshapes: tongueOut'):
+        arkit.from_mapping(values)
+
+
+def test_mapping_round_trip_and_rotations_ignored():
+    vec = np.linspace(0, 1, 52)
+    mapping = arkit.to_mapping(vec)
+    mapping['HeadYaw'] = 0.3
+    np.testing.assert_array_equal(arkit.from_mapping(mapping), vec)

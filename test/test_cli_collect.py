@@ -1,0 +1,129 @@
+"""`face-retarget collect / import-csv / bag-info` as a user runs them: real processes."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from face_retarget.core.bagio import bag_custom_data, bag_topics
+from face_retarget.core.collection import RAW_TOPIC, sample_commands_at
+from face_retarget.core.dataset import load_collection_bag
+from face_retarget.core.robot import load_robot
+
+HERE = Path(__file__).resolve().parent
+SHARED = HERE.parents[1] / 'shared'
+TOOL = [sys.executable, '-m', 'face_retarget.cli']
+
+
+def run(*args, env=None, check=True):
+    full_env = dict(os.environ, PYTHONPATH=str(HERE), **(env or {}))
+    proc = subprocess.run([*TOOL, *map(str, args)], capture_output=True, text=True,
+                          env=full_env, timeout=120)
+    if check:
+        assert proc.returncode == 0, proc.stderr
+    return proc
+
+
+def test_collect_with_the_virtual_face(tmp_path):
+    out = tmp_path / 'c'
+    proc = run('collect', '--samples', 300, '--seed', 5, '--out', out, '--quiet')
+    assert '300 samples' in proc.stdout
+    assert 'breaking the skin rule or a range: 0' in proc.stdout
+    assert bag_topics(out)['commands/applied'] == 300
+    proc = run('bag-info', out)
+    assert 'Topic:             blendshapes/observed | Count: 300' in proc.stdout
+    assert 'version 9' in proc.stdout
+
+
+def test_collect_with_a_users_face_and_robot(tmp_path):
+    robot_file = tmp_path / 'r.yaml'
+    robot_file.write_text(
+        'name: three\nactuators:\n'
+        '  - {name: a, min: 0, max: 10, rest: 0}\n'
+        '  - {name: b, min: 0, max: 10, rest: 0}\n'
+        '  - {name: c, min: 0, max: 10, rest: 5}\n'
+        'antagonistic_pairs: [[a, b]]\n')
+    out = tmp_path / 'c'
+    run('collect', '--face', 'external_face:make_face', '--robot', robot_file,
+        '--samples', 50, '--out', out, '--quiet')
+    data = load_collection_bag(out)
+    assert data.commands.shape == (50, 3) and data.robot.name == 'three'
+    assert bag_custom_data(out)['face'] == 'external_face:make_face'
+
+
+@pytest.mark.parametrize('face,needle', [
+    ('nosuchmodule:make', "cannot import 'nosuchmodule'"),
+    ('external_face:missing', "has no 'missing'"),
+    ('external_face:NOT_CALLABLE', 'is not callable'),
+    ('external_face:no_observe', 'without observe()'),
+    ('banana', "expected 'sim', 'ros' or MODULE:ATTR"),
+])
+def test_bad_face_is_one_line_error(tmp_path, face, needle):
+    out = tmp_path / 'c'
+    proc = run('collect', '--face', face, '--samples', 5, '--out', out, check=False)
+    assert proc.returncode == 2
+    assert needle in proc.stderr and 'Traceback' not in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1
+    assert not out.exists()
+
+
+def test_bad_robot_file_and_existing_output(tmp_path):
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('name: x\nactuators:\n  - {name: a, min: 5, max: 5}\n')
+    proc = run('collect', '--robot', bad, '--samples', 5, '--out', tmp_path / 'c', check=False)
+    assert proc.returncode == 2 and 'min (5) >= max (5)' in proc.stderr
+    out = tmp_path / 'c2'
+    run('collect', '--samples', 5, '--out', out, '--quiet')
+    proc = run('collect', '--samples', 5, '--out', out, check=False)
+    assert proc.returncode == 2 and 'already exists; pass --resume' in proc.stderr
+
+
+def test_sigkill_mid_collection_then_resume(tmp_path):
+    out = tmp_path / 'c'
+    args = [*TOOL, 'collect', '--face', 'external_face:make_face', '--samples', '400',
+            '--seed', '3', '--checkpoint-every', '20', '--out', str(out), '--quiet']
+    env = dict(os.environ, PYTHONPATH=str(HERE), EXTERNAL_FACE_DELAY='0.004')
+    proc = subprocess.Popen(args, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 60
+    while time.time() < deadline:
+        if (out / 'metadata.yaml').exists() and int(
+                bag_custom_data(out).get('samples_committed', 0)) >= 100:
+            break
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    committed = int(bag_custom_data(out)['samples_committed'])
+    assert 100 <= committed < 400
+    assert load_collection_bag(out).commands.shape[0] == committed
+    run('collect', '--samples', 400, '--seed', 3, '--out', out, '--resume', '--quiet',
+        '--face', 'external_face:make_face')
+    data = load_collection_bag(out)
+    np.testing.assert_array_equal(data.commands, sample_commands_at(load_robot(), 3, 0, 400))
+    assert bag_custom_data(out)['complete'] == 'true'
+
+
+def test_import_csv(tmp_path):
+    out = tmp_path / 'human'
+    proc = run('import-csv', SHARED / 'data/human-arkit/alex_rom_4.csv', '--out', out,
+               '--duration', 5)
+    assert RAW_TOPIC in proc.stdout
+    count = bag_topics(out)[RAW_TOPIC]
+    assert 140 <= count <= 160     # 5 s of rows every 1/30 s
+    again = run('import-csv', SHARED / 'data/human-arkit/alex_rom_4.csv', '--out', out,
+                check=False)
+    assert again.returncode == 2 and 'already exists' in again.stderr
+
+
+def test_import_bad_csv_leaves_nothing(tmp_path):
+    bad = tmp_path / 'bad.csv'
+    bad.write_text('Timecode,BlendShapeCount,EyeBlinkLeft\n00:00:00:00.000,1,0.5\n')
+    out = tmp_path / 'human'
+    proc = run('import-csv', bad, '--out', out, check=False)
+    assert proc.returncode == 2
+    assert f'{bad}: missing blendshape columns' in proc.stderr
+    assert not out.exists()
