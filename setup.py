@@ -9,6 +9,15 @@ PACKAGE = 'face_retarget'
 # Node executables: name -> module. `ros2 run face_retarget NAME` finds them under
 # lib/face_retarget (colcon), and a venv gets them in .venv/bin.
 NODES = {
+    'blendshape_ingest': 'face_retarget.nodes.blendshape_ingest',
+    'calibration': 'face_retarget.nodes.calibration',
+    'optimiser': 'face_retarget.nodes.optimiser',
+    'safety_filter': 'face_retarget.nodes.safety_filter',
+    'nikola_driver': 'face_retarget.nodes.nikola_driver',
+    'virtual_face': 'face_retarget.nodes.virtual_face',
+    'collector': 'face_retarget.nodes.collector',
+    'bag_record': 'face_retarget.nodes.bag_record',
+    'bag_replay': 'face_retarget.nodes.bag_replay',
 }
 
 setup(

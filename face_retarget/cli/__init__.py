@@ -14,6 +14,7 @@ from face_retarget.cli.common import run_guarded
 
 SUBCOMMAND_MODULES = (
     'face_retarget.cli.collect',
+    'face_retarget.cli.stream',
 )
 
 

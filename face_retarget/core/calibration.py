@@ -58,3 +58,57 @@ def calibration_frame_indices(
             f'recording too short for {count} calibration frames at {interval} s intervals'
         )
     return np.abs(times[None, :] - wanted[:, None]).argmin(axis=1)
+
+
+class NeutralTracker:
+    """Automatic neutral tracking, for when nobody can press a calibration button.
+
+    The paper leaves this open (section VI). This tracker uses what a conversation gives:
+    people return to a resting face between expressions, and expressions are excursions *up*
+    from it. Frames are grouped into windows of `window` frames at least `interval` apart; a
+    window whose variance passes the calibration threshold is a *still* pose. The neutral moves
+    toward a still pose quickly when the pose is lower (less expressive) than the current
+    neutral and slowly when it is higher, so a held smile only creeps in while every relaxed
+    moment pulls the neutral back down. A change of user is followed within a few still moments.
+    """
+
+    def __init__(
+        self,
+        window: int = CALIBRATION_FRAMES,
+        interval: float = CALIBRATION_INTERVAL,
+        max_variance: float = MAX_NEUTRAL_VARIANCE,
+        down_rate: float = 0.5,
+        up_rate: float = 0.05,
+    ) -> None:
+        if window < 2:
+            raise ValueError(f'window must be at least 2 frames, got {window}')
+        for name, rate in (('down_rate', down_rate), ('up_rate', up_rate)):
+            if not 0.0 < rate <= 1.0:
+                raise ValueError(f'{name} must lie in (0, 1], got {rate}')
+        self.window, self.interval, self.max_variance = window, interval, max_variance
+        self.down_rate, self.up_rate = down_rate, up_rate
+        self.neutral: np.ndarray | None = None
+        self._frames: list[np.ndarray] = []
+        self._last_time: float | None = None
+
+    def update(self, t: float, raw: np.ndarray) -> bool:
+        """Feed one raw frame at time t (s); True when the neutral changed."""
+        if self._last_time is not None and t - self._last_time < self.interval:
+            return False
+        if self._last_time is not None and t - self._last_time > 3 * self.interval:
+            self._frames.clear()  # a gap: frames around it are not one still moment
+        self._last_time = t
+        self._frames.append(np.asarray(raw, dtype=np.float64))
+        if len(self._frames) < self.window:
+            return False
+        frames, self._frames = np.stack(self._frames), []
+        try:
+            pose = neutral_from_frames(frames, self.max_variance)
+        except CalibrationError:
+            return False  # moving: not a neutral candidate
+        if self.neutral is None:
+            self.neutral = pose
+        else:
+            rate = np.where(pose < self.neutral, self.down_rate, self.up_rate)
+            self.neutral = self.neutral + rate * (pose - self.neutral)
+        return True

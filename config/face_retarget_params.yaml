@@ -1,0 +1,53 @@
+# Parameters of the face_retarget nodes (ros__parameters), for `ros2 run ... --params-file` and
+# launch/face_retarget.launch.py. The nodes run under the namespace `face`; `/**` matches them
+# under any namespace. Every parameter is declared with a descriptor: `ros2 param describe`.
+/**/blendshape_ingest:
+  ros__parameters:
+    protocol: tcp_json          # or livelink_udp (Live Link Face, default port 11111)
+    host: 127.0.0.1             # 0.0.0.0 to accept phones on the network
+    port: 5005
+    allowed_clients: ['']       # IPs or CIDR networks; [''] allows everyone
+    max_frame_bytes: 16384
+    answer_wait: 0.05           # tcp_json: wait this long for the commands of a frame
+    max_clients: 8
+
+/**/calibration:
+  ros__parameters:
+    frames: 10                  # the paper: 10 frames at 0.1 s intervals
+    interval: 0.1
+    max_variance: 0.002
+    frame_timeout: 0.5
+    auto_neutral: false         # true: follow the neutral without a calibrate call
+
+/**/optimiser:
+  ros__parameters:
+    model: ''                   # required: a model file from `face-retarget train`
+    robot: ''                   # '' = the package's config/nikola.yaml
+    steps: 200
+    warm_steps: 50
+    warm_threshold: 0.05
+
+/**/safety_filter:
+  ros__parameters:
+    robot: ''
+    max_step: 0.0               # actuator units per message; 0 = no rate limit
+
+/**/nikola_driver:
+  ros__parameters:
+    robot: ''
+    backend: sim                # or tcp: the robot controller (see docs/NODES.md)
+    host: 127.0.0.1
+    port: 7000
+    reconnect_max: 5.0
+    control_rate: 20.0          # the paper: 4 interpolation steps at 20 Hz
+    ema_alpha: 0.5
+    interpolation_steps: 4
+    watchdog_timeout: 1.0
+    rest_speed: 200.0
+
+/**/virtual_face:
+  ros__parameters:
+    robot: ''
+    sim_parameters: ''
+    seed: 0
+    camera_rate: 60.0

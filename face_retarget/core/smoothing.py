@@ -1,0 +1,95 @@
+"""Command smoothing for the driver (paper, IV-D): EMA, then linear interpolation.
+
+The paper smooths solved commands with an exponential moving average and then steps linearly
+from the previous to the next command in 4 sub-steps, so a loop at ~5 Hz drives the face at
+20 Hz. Also here: per-step rate limiting and easing to rest when commands stop.
+All functions work on (C,) float vectors in actuator units.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+
+import numpy as np
+
+
+def rate_limit(previous: np.ndarray, target: np.ndarray, max_step: float | np.ndarray) -> np.ndarray:
+    """Move from `previous` toward `target` by at most `max_step` per actuator."""
+    previous = np.asarray(previous, dtype=np.float64)
+    step = np.clip(np.asarray(target, dtype=np.float64) - previous, -max_step, max_step)
+    return previous + step
+
+
+def interpolate(previous: np.ndarray, target: np.ndarray, steps: int) -> np.ndarray:
+    """(steps, C) evenly spaced setpoints after `previous`, the last one equal to `target`."""
+    if steps < 1:
+        raise ValueError(f'steps must be at least 1, got {steps}')
+    previous = np.asarray(previous, dtype=np.float64)
+    target = np.asarray(target, dtype=np.float64)
+    frac = np.arange(1, steps + 1, dtype=np.float64)[:, None] / steps
+    return previous[None, :] + frac * (target - previous)[None, :]
+
+
+class ExponentialMovingAverage:
+    """y <- alpha x + (1 - alpha) y; the first value is taken as it is."""
+
+    def __init__(self, alpha: float) -> None:
+        if not 0.0 < alpha <= 1.0:
+            raise ValueError(f'alpha must lie in (0, 1], got {alpha}')
+        self.alpha = alpha
+        self.value: np.ndarray | None = None
+
+    def update(self, x: np.ndarray) -> np.ndarray:
+        x = np.asarray(x, dtype=np.float64)
+        self.value = x.copy() if self.value is None else self.alpha * x + (1 - self.alpha) * self.value
+        return self.value
+
+    def reset(self, value: np.ndarray | None = None) -> None:
+        self.value = None if value is None else np.asarray(value, dtype=np.float64).copy()
+
+
+class CommandSmoother:
+    """The driver's pipeline: each new command is EMA-smoothed, then spread over `steps` ticks.
+
+    `push` queues the interpolation from the last setpoint to the new smoothed value (dropping
+    any not yet played: the newest command wins, there is no backlog); `tick` returns the next
+    setpoint, holding the last one when the queue is empty. `hold` jumps straight to a value
+    (exact commands for data collection); `ease_to_rest` moves toward rest by `max_step`.
+    """
+
+    def __init__(self, rest: np.ndarray, alpha: float = 0.5, steps: int = 4) -> None:
+        if steps < 1:
+            raise ValueError(f'steps must be at least 1, got {steps}')
+        self.rest = np.asarray(rest, dtype=np.float64)
+        self.ema = ExponentialMovingAverage(alpha)
+        self.steps = steps
+        self.current = self.rest.copy()
+        self._queue: deque[np.ndarray] = deque()
+
+    def push(self, commands: np.ndarray) -> None:
+        if self.ema.value is None:
+            self.ema.reset(self.current)  # start smoothing from where the face is
+        smoothed = self.ema.update(commands)
+        self._queue.clear()
+        self._queue.extend(interpolate(self.current, smoothed, self.steps))
+
+    def hold(self, commands: np.ndarray) -> None:
+        self.current = np.asarray(commands, dtype=np.float64).copy()
+        self.ema.reset(self.current)
+        self._queue.clear()
+
+    def tick(self) -> np.ndarray:
+        if self._queue:
+            self.current = self._queue.popleft()
+        return self.current
+
+    def ease_to_rest(self, max_step: float) -> np.ndarray:
+        """One step toward rest; the smoothing restarts from there when commands return."""
+        self._queue.clear()
+        self.current = rate_limit(self.current, self.rest, max_step)
+        self.ema.reset()
+        return self.current
+
+    @property
+    def at_rest(self) -> bool:
+        return bool(np.allclose(self.current, self.rest))

@@ -1,0 +1,151 @@
+"""`calibration`: blendshapes/raw -> blendshapes/target (raw minus the user's neutral).
+
+Service `calibrate` (std_srvs/Trigger) samples the newest raw frame every 0.1 s, 10 times
+(the paper, III-D), and refuses with a reason when no frame has arrived, frames stop coming,
+or the face moved. The neutral is published latched on calibration/neutral. With
+`auto_neutral`, `core.calibration.NeutralTracker` follows the neutral without a button.
+Targets are published only once a neutral exists: uncalibrated targets would be wrong.
+"""
+
+from __future__ import annotations
+
+import sys
+import threading
+import time
+
+import numpy as np
+import rclpy
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.node import Node
+from std_msgs.msg import Float32MultiArray
+from std_srvs.srv import Trigger
+
+from face_retarget.core import arkit
+from face_retarget.core.calibration import (
+    CALIBRATION_FRAMES,
+    CALIBRATION_INTERVAL,
+    MAX_NEUTRAL_VARIANCE,
+    CalibrationError,
+    NeutralTracker,
+    calibrate,
+    neutral_from_frames,
+)
+from face_retarget.nodes.common import (
+    BLENDSHAPES,
+    LATCHED_QOS,
+    SENSOR_QOS,
+    ThrottledWarnings,
+    create_or_exit,
+    declare,
+    from_msg,
+    to_msg,
+)
+
+
+class CalibrationNode(Node):
+    def __init__(self) -> None:
+        super().__init__('calibration')
+        self.frames = declare(self, 'frames', CALIBRATION_FRAMES, 'frames per calibration',
+                              lo=2, hi=100, integer=True)
+        self.interval = declare(self, 'interval', CALIBRATION_INTERVAL,
+                                'seconds between calibration frames', lo=0.0, hi=1.0)
+        self.max_variance = declare(self, 'max_variance', MAX_NEUTRAL_VARIANCE,
+                                    'largest per-blendshape variance of a still face', lo=0.0, hi=1.0)
+        self.frame_timeout = declare(self, 'frame_timeout', 0.5,
+                                     'seconds without a frame that count as frames stopping',
+                                     lo=0.01, hi=10.0)
+        self.auto_neutral = declare(self, 'auto_neutral', False,
+                                    'track the neutral automatically (no button needed)')
+        self.tracker = NeutralTracker(self.frames, self.interval, self.max_variance)
+        self.warnings = ThrottledWarnings(self)
+        self._lock = threading.Lock()
+        self._latest: tuple[float, np.ndarray] | None = None  # (arrival monotonic, raw)
+        self.neutral: np.ndarray | None = None
+        self.target_pub = self.create_publisher(Float32MultiArray, 'blendshapes/target', SENSOR_QOS)
+        self.neutral_pub = self.create_publisher(Float32MultiArray, 'calibration/neutral', LATCHED_QOS)
+        # The service waits ~1 s for frames, so it runs in its own group on a multi-threaded
+        # executor while the subscription keeps receiving.
+        self.create_subscription(Float32MultiArray, 'blendshapes/raw', self._on_raw, SENSOR_QOS,
+                                 callback_group=MutuallyExclusiveCallbackGroup())
+        self.create_service(Trigger, 'calibrate', self._on_calibrate,
+                            callback_group=MutuallyExclusiveCallbackGroup())
+
+    def _on_raw(self, msg: Float32MultiArray) -> None:
+        try:
+            raw = from_msg(msg, arkit.NUM_BLENDSHAPES, 'blendshapes/raw')
+        except ValueError as exc:
+            self.warnings.warn('bad_raw', f'dropped frame: {exc}')
+            return
+        now = time.monotonic()
+        with self._lock:
+            self._latest = (now, raw)
+        if self.auto_neutral and self.tracker.update(now, raw):
+            self._set_neutral(self.tracker.neutral, announce=False)
+        neutral = self.neutral
+        if neutral is None:
+            self.warnings.warn('uncalibrated', 'no neutral yet: call the calibrate service '
+                               '(or set auto_neutral); targets are not published until then')
+            return
+        self.target_pub.publish(to_msg(calibrate(raw, neutral), BLENDSHAPES))
+
+    def _set_neutral(self, neutral: np.ndarray, announce: bool = True) -> None:
+        self.neutral = np.asarray(neutral, dtype=np.float64)
+        self.neutral_pub.publish(to_msg(self.neutral, BLENDSHAPES))
+        if announce:
+            self.get_logger().info(f'neutral set (mean {self.neutral.mean():.3f})')
+
+    def _on_calibrate(self, request, response):
+        try:
+            neutral = neutral_from_frames(self._sample_frames(), self.max_variance)
+        except CalibrationError as exc:
+            response.success, response.message = False, str(exc)
+            self.get_logger().warning(f'calibration refused: {exc}')
+            return response
+        self._set_neutral(neutral)
+        if self.auto_neutral:
+            self.tracker.neutral = neutral.copy()  # tracking continues from the user's neutral
+        response.success = True
+        response.message = (f'neutral from {self.frames} frames over '
+                            f'{(self.frames - 1) * self.interval:.1f} s')
+        return response
+
+    def _sample_frames(self) -> np.ndarray:
+        """The newest frame at each of `frames` instants `interval` apart."""
+        with self._lock:
+            latest = self._latest
+        if latest is None:
+            raise CalibrationError('no blendshape frames received yet on blendshapes/raw: '
+                                   'is the phone streaming?')
+        start = time.monotonic()
+        frames = []
+        for k in range(self.frames):
+            time.sleep(max(0.0, start + k * self.interval - time.monotonic()))
+            with self._lock:
+                arrived, raw = self._latest
+            age = time.monotonic() - arrived
+            if age > self.frame_timeout:
+                raise CalibrationError(
+                    f'frames stopped coming: none for {age:.2f} s (frame {k + 1} of {self.frames})')
+            frames.append(raw)
+        return np.stack(frames)
+
+
+def main(args=None) -> int:
+    rclpy.init(args=args)
+    node = create_or_exit(CalibrationNode, 'calibration')
+    executor = MultiThreadedExecutor(num_threads=2)
+    executor.add_node(node)
+    try:
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,104 @@
+"""`collector`: the paper's automatic data collection (III-A) through the ROS graph.
+
+Sample commands, send them to the driver (commands/direct), wait `settle_time`, read
+blendshapes/observed, record the pair: this is `core.collection.collect` with the ROS-backed
+face (`RosFaceBackend`), written into a crash-safe split bag with rosbags. Started again on an
+unfinished bag it resumes where the last checkpoint left off (same robot and seed), drawing
+exactly the samples an uninterrupted run would have. When done it exits (or keeps idling with
+`exit_when_done: false`).
+"""
+
+from __future__ import annotations
+
+import sys
+import threading
+from pathlib import Path
+
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+
+from face_retarget.core.backend import FaceBackendError
+from face_retarget.core.bagio import BagError, bag_custom_data
+from face_retarget.core.collection import collect
+from face_retarget.core.robot import RobotDescriptionError, load_robot
+from face_retarget.nodes.common import StartupError, create_or_exit, declare
+from face_retarget.nodes.ros_face import RosFaceBackend
+
+
+class CollectorNode(Node):
+    def __init__(self) -> None:
+        super().__init__('collector')
+        robot_path = declare(self, 'robot', '', "robot description YAML (default: package's nikola)",
+                             read_only=True)
+        out = declare(self, 'out', '', 'collection bag folder (resumed if it exists)', read_only=True)
+        self.samples = declare(self, 'samples', 20000, 'samples to collect', lo=1, hi=10_000_000,
+                               integer=True, read_only=True)
+        self.seed = declare(self, 'seed', 0, 'sampling seed', lo=0, hi=2**31 - 1, integer=True,
+                            read_only=True)
+        settle = declare(self, 'settle_time', -1.0,
+                         'seconds to wait before reading (negative: the robot description)',
+                         lo=-1.0, hi=60.0, read_only=True)
+        self.checkpoint_every = declare(self, 'checkpoint_every', 100, 'samples per durable checkpoint',
+                                        lo=1, hi=100000, integer=True, read_only=True)
+        self.exit_when_done = declare(self, 'exit_when_done', True, 'shut down when the bag is complete')
+        if not out:
+            raise StartupError('parameter out (the collection bag folder) is required')
+        try:
+            self.robot = load_robot(robot_path or None)
+        except RobotDescriptionError as exc:
+            raise StartupError(str(exc)) from None
+        self.out = Path(out)
+        self.resume = (self.out / 'metadata.yaml').exists()
+        if self.out.exists() and not self.resume and any(self.out.iterdir()):
+            raise StartupError(f'{self.out}: exists and is not a collection bag')
+        if self.resume:
+            try:
+                done = bag_custom_data(self.out).get('samples_committed', '0')
+            except BagError as exc:
+                raise StartupError(str(exc)) from None
+            self.get_logger().info(f'resuming {self.out} at {done} samples')
+        self.backend = RosFaceBackend(self.robot, node=self,
+                                      settle_time=None if settle < 0 else settle)
+        self.result = None
+        self.error: str | None = None
+        self._worker = threading.Thread(target=self._collect, daemon=True)
+        self._worker.start()
+
+    def _collect(self) -> None:
+        try:
+            self.result = collect(
+                self.backend, self.robot, self.out, self.samples, self.seed,
+                resume=self.resume or self.out.exists(), checkpoint_every=self.checkpoint_every,
+                face_spec='ros', progress=None,
+            )
+        except (FaceBackendError, BagError, ValueError) as exc:
+            self.error = str(exc)
+            self.get_logger().error(f'collection stopped: {exc}')
+        else:
+            self.get_logger().info(f'{self.out}: {self.result.samples} samples '
+                                   f'({self.result.new_samples} new), complete')
+        if self.exit_when_done or self.error:
+            rclpy.try_shutdown(context=self.context)
+
+    def destroy_node(self) -> None:
+        self.backend.stop()
+        self._worker.join(timeout=5.0)
+        super().destroy_node()
+
+
+def main(args=None) -> int:
+    rclpy.init(args=args)
+    node = create_or_exit(CollectorNode, 'collector')
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 1 if node.error and 'stopped while waiting' not in node.error else 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,139 @@
+"""The ROS-backed face backend (`--face ros`): observe(commands) through the running graph.
+
+For each command row: publish it on commands/direct (the driver applies it exactly, no
+smoothing), wait until commands/applied shows it, wait `settle_time`, then take the first
+blendshapes/observed frame that arrived after that. It works with the `virtual_face` node or a
+real robot and camera, and it is what the `collector` node and `face-retarget collect --face
+ros` use, so collection over ROS is the same core loop (`core.collection.collect`).
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+import time
+
+import numpy as np
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from std_msgs.msg import Float32MultiArray
+
+from face_retarget.core import arkit
+from face_retarget.core.backend import FaceBackendError
+from face_retarget.core.robot import RobotDescription
+from face_retarget.nodes.common import ACTUATORS, COMMAND_QOS, SENSOR_QOS, to_msg
+
+DEFAULT_NAMESPACE = '/face'
+
+
+class RosFaceBackend:
+    """A face backend whose face is on the ROS graph (driver + camera or virtual_face)."""
+
+    def __init__(
+        self,
+        robot: RobotDescription,
+        *,
+        node: Node | None = None,
+        namespace: str | None = None,
+        settle_time: float | None = None,
+        timeout: float = 5.0,
+        discovery_timeout: float = 10.0,
+    ) -> None:
+        self.robot = robot
+        self.settle_time = robot.settle_time if settle_time is None else float(settle_time)
+        self.timeout = timeout
+        self.discovery_timeout = discovery_timeout
+        self._own: tuple[Context, SingleThreadedExecutor, threading.Thread] | None = None
+        if node is None:
+            # Standalone (face-retarget collect --face ros): our own context, spun in a thread.
+            namespace = namespace or os.environ.get('FACE_RETARGET_NAMESPACE', DEFAULT_NAMESPACE)
+            context = Context()
+            rclpy.init(context=context)
+            node = Node('ros_face', namespace=namespace, context=context)
+            executor = SingleThreadedExecutor(context=context)
+            executor.add_node(node)
+            thread = threading.Thread(target=executor.spin, daemon=True)
+            thread.start()
+            self._own = (context, executor, thread)
+        self.node = node
+        self._cond = threading.Condition()
+        self._observed: tuple[float, np.ndarray] | None = None
+        self._applied: np.ndarray | None = None
+        self._discovered = False
+        self._stopping = False
+        self.publisher = node.create_publisher(Float32MultiArray, 'commands/direct', COMMAND_QOS)
+        self._subs = [
+            node.create_subscription(Float32MultiArray, 'blendshapes/observed', self._on_observed,
+                                     SENSOR_QOS),
+            node.create_subscription(Float32MultiArray, 'commands/applied', self._on_applied,
+                                     COMMAND_QOS),
+        ]
+
+    def _on_observed(self, msg: Float32MultiArray) -> None:
+        data = np.asarray(msg.data, dtype=np.float64)
+        if data.size != arkit.NUM_BLENDSHAPES or not np.isfinite(data).all():
+            return  # observe() times out with a clear message if only garbage arrives
+        with self._cond:
+            self._observed = (time.monotonic(), data)
+            self._cond.notify_all()
+
+    def _on_applied(self, msg: Float32MultiArray) -> None:
+        with self._cond:
+            self._applied = np.asarray(msg.data, dtype=np.float64)
+            self._cond.notify_all()
+
+    def _wait(self, predicate, timeout: float, what: str):
+        with self._cond:
+            done = self._cond.wait_for(lambda: self._stopping or predicate(), timeout=timeout)
+            if self._stopping:
+                raise FaceBackendError('--face ros: stopped while waiting for the face')
+            if not done:
+                ns = self.node.get_namespace().rstrip('/')
+                raise FaceBackendError(f'--face ros: {what} within {timeout:.1f} s on {ns}/: '
+                                       'are nikola_driver and the camera (or virtual_face) running?')
+
+    def _discover(self) -> None:
+        """Wait for the driver and a camera, so that the first command is not lost."""
+        self._wait(lambda: self.publisher.get_subscription_count() > 0 and self._observed is not None,
+                   self.discovery_timeout, 'no driver on commands/direct or no blendshapes/observed')
+        self._discovered = True
+
+    def observe(self, commands: np.ndarray) -> np.ndarray:
+        commands = np.atleast_2d(np.asarray(commands, dtype=np.float64))
+        if commands.shape[1] != self.robot.num_actuators:
+            raise FaceBackendError(
+                f'expected commands of shape (N, {self.robot.num_actuators}), got {commands.shape}')
+        if not self._discovered:
+            self._discover()
+        readings = []
+        for row in commands:
+            wanted = self.robot.make_safe(row)
+            self.publisher.publish(to_msg(wanted, ACTUATORS))
+            self._wait(lambda w=wanted: self._applied is not None and self._applied.shape == w.shape
+                       and np.allclose(self._applied, w), self.timeout,
+                       'the driver did not apply the command on commands/applied')
+            settled = time.monotonic() + self.settle_time
+            time.sleep(self.settle_time)
+            self._wait(lambda s=settled: self._observed is not None and self._observed[0] >= s,
+                       self.timeout, 'no blendshapes/observed frame after settling')
+            with self._cond:
+                readings.append(self._observed[1].copy())
+        return np.clip(np.stack(readings), 0.0, 1.0)
+
+    def stop(self) -> None:
+        """Make a running observe() give up at once (shutdown from another thread)."""
+        with self._cond:
+            self._stopping = True
+            self._cond.notify_all()
+
+    def close(self) -> None:
+        self.stop()
+        if self._own is not None:
+            context, executor, thread = self._own
+            executor.shutdown()
+            thread.join(timeout=2.0)
+            self.node.destroy_node()
+            rclpy.try_shutdown(context=context)
+            self._own = None

@@ -1,0 +1,203 @@
+"""The whole retargeting graph in separate processes, fed a committed human bag over TCP.
+
+stream (face-retarget stream) -> blendshape_ingest -> calibration (+ service call) -> optimiser
+-> safety_filter -> nikola_driver -> virtual_face; this test process watches every topic. One
+graph serves several checks (DDS discovery is the slow part): bad TCP input first, then the
+calibrate service before and after frames, then the human take.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import socket
+import subprocess
+import threading
+import time
+
+import numpy as np
+from conftest import BAGS, VENV_BIN, node_processes, ros_context, ros_env, spin_until
+
+from face_retarget.core import arkit
+from face_retarget.core.calibration import calibrate
+from face_retarget.core.model import load_model
+
+HUMAN_BAG = BAGS / 'human_alex_rom_3_12s'
+
+
+class Recorder:
+    """Subscribes to the graph's topics; keeps (arrival time, values) per topic."""
+
+    TOPICS = {
+        'blendshapes/raw': 'sensor', 'blendshapes/target': 'sensor', 'commands/solved': 'command',
+        'commands/safe': 'command', 'commands/applied': 'command',
+        'blendshapes/observed': 'sensor', 'calibration/neutral': 'latched',
+    }
+
+    def __init__(self, node) -> None:
+        from std_msgs.msg import Float32MultiArray
+
+        from face_retarget.nodes.common import COMMAND_QOS, LATCHED_QOS, SENSOR_QOS
+
+        qos = {'sensor': SENSOR_QOS, 'command': COMMAND_QOS, 'latched': LATCHED_QOS}
+        self.data: dict[str, list[tuple[float, np.ndarray, str]]] = {t: [] for t in self.TOPICS}
+        self.subs = [
+            node.create_subscription(Float32MultiArray, topic,
+                                     lambda msg, t=topic: self._on(t, msg), qos[kind])
+            for topic, kind in self.TOPICS.items()
+        ]
+
+    def _on(self, topic, msg) -> None:
+        label = msg.layout.dim[0].label if msg.layout.dim else ''
+        self.data[topic].append((time.monotonic(), np.asarray(msg.data, dtype=np.float64), label))
+
+    def values(self, topic: str) -> np.ndarray:
+        return np.stack([v for _, v, _ in self.data[topic]])
+
+    def count(self, topic: str) -> int:
+        return len(self.data[topic])
+
+
+def _tcp_exchange(port: int, lines: list[bytes]) -> list[dict]:
+    with socket.create_connection(('127.0.0.1', port), timeout=5) as sock:
+        answers = []
+        buf = b''
+        for line in lines:
+            sock.sendall(line)
+            while b'\n' not in buf:
+                chunk = sock.recv(65536)
+                assert chunk, 'ingest closed the connection'
+                buf += chunk
+            answer, buf = buf.split(b'\n', 1)
+            answers.append(json.loads(answer))
+        return answers
+
+
+def _frame(values: dict, t: float = 1.0) -> bytes:
+    return (json.dumps({'t': t, 'blendshapes': values}) + '\n').encode()
+
+
+def _call_calibrate(node, executor):
+    from std_srvs.srv import Trigger
+
+    client = node.create_client(Trigger, 'calibrate')
+    assert spin_until(executor, client.service_is_ready, 20), 'no calibrate service'
+    future = client.call_async(Trigger.Request())
+    assert spin_until(executor, future.done, 10), 'calibrate did not answer'
+    return future.result()
+
+
+def test_graph_replays_human_take(ros_domain, trained_model, robot, tmp_path):
+    good = arkit.to_mapping(np.full(52, 0.2))
+    with node_processes(ros_domain, [
+        ('blendshape_ingest', {'protocol': 'tcp_json', 'port': 0}),
+        ('calibration', {}),
+        ('optimiser', {'model': str(trained_model), 'steps': 60, 'warm_steps': 20,
+                       'torch_threads': 1}),
+        ('safety_filter', {}),
+        ('nikola_driver', {'backend': 'sim', 'watchdog_timeout': 2.0}),
+        ('virtual_face', {'camera_rate': 30.0}),
+    ], tmp_path) as procs, ros_context(ros_domain) as (node, executor):
+        rec = Recorder(node)
+        procs['blendshape_ingest'].wait_for_output('listening for tcp_json')
+        port = int(re.search(r'listening for tcp_json on [\d.]+:(\d+)',
+                             procs['blendshape_ingest'].output()).group(1))
+
+        # ---- a service call before any frame fails, saying why
+        result = _call_calibrate(node, executor)
+        assert not result.success and 'no blendshape frames received yet' in result.message
+
+        # ---- bad frames: each refused with its reason, nothing published, node keeps serving
+        assert spin_until(executor, lambda: rec.count('commands/applied') > 0, 20)
+        nan_line = b'{"t": 2, "blendshapes": {' + b', '.join(
+            f'"{n}": {"NaN" if i == 3 else 0.1}'.encode() for i, n in enumerate(arkit.ARKIT_NAMES)) + b'}}\n'
+        bad = [
+            (b'this is not json\n', 'not JSON'),
+            (_frame(good | {'eyeBlinkLeftt': 0.1}), "unknown ARKit blendshape name 'eyeBlinkLeftt'"),
+            (_frame({k: v for k, v in good.items() if k != 'jawOpen'}), 'missing blendshapes: jawOpen'),
+            (nan_line, 'NaN or inf'),
+            (_frame(good | {'jawOpen': 7.5}), 'jawOpen is 7.5, outside [0, 1]'),
+            (b'{"t": 1, "pad": "' + b'x' * 20000 + b'"}\n', 'exceeds the limit'),
+            (b'[1, 2, 3]\n', 'expected a JSON object'),
+        ]
+        answers = _tcp_exchange(port, [line for line, _ in bad] + [_frame(good, t=3.5)])
+        for (line, reason), answer in zip(bad, answers):
+            assert answer['commands'] is None and reason in answer['error'], (line[:60], answer)
+        spin_until(executor, lambda: rec.count('blendshapes/raw') > 0, 5)
+        assert rec.count('blendshapes/raw') == 1, 'only the one good frame may be published'
+        np.testing.assert_allclose(rec.values('blendshapes/raw')[0], 0.2, atol=1e-6)
+        assert answers[-1]['ack'] == 3.5 and 'error' not in answers[-1]
+        # Accepted, but nothing is solved before calibration: no commands yet, and it says so.
+        assert answers[-1]['commands'] is None and 'no safe commands yet' in answers[-1]['note']
+
+        # ---- stream the committed human take; calibrate on its still first frame
+        raw_before = rec.count('blendshapes/raw')
+        stream = subprocess.Popen(
+            [str(VENV_BIN / 'face-retarget'), 'stream', '--bag', str(HUMAN_BAG), '--port', str(port),
+             '--protocol', 'tcp_json', '--speed', '2', '--hold-first', '2.5'],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ros_env(ros_domain))
+        assert spin_until(executor, lambda: rec.count('blendshapes/raw') > raw_before + 3, 20)
+        box = {}
+        calib = threading.Thread(target=lambda: box.update(r=_call_calibrate(node, executor)))
+        calib.start()
+        calib.join(15)
+        assert box['r'].success, box['r'].message
+        calibrated_at = time.monotonic()
+        assert spin_until(executor, lambda: stream.poll() is not None, 40)
+        out, err = stream.communicate()
+        assert stream.returncode == 0, err
+        spin_until(executor, lambda: False, 1.0)  # the last frames through the graph
+
+    stats = dict(re.findall(r'(\w+) (\d+)', out.splitlines()[0].split(':', 2)[-1]))
+    assert int(stats['with_commands']) > 10 and int(stats['refused']) == 0, out
+
+    # ---- what arrived on each topic
+    neutral = rec.values('calibration/neutral')[-1]
+    first_frame = rec.values('blendshapes/raw')[raw_before]
+    np.testing.assert_allclose(neutral, first_frame, atol=1e-6)  # the held still face
+    for topic, size, label in [('blendshapes/raw', 52, 'blendshapes'),
+                               ('blendshapes/target', 52, 'blendshapes'),
+                               ('blendshapes/observed', 52, 'blendshapes'),
+                               ('commands/solved', robot.num_actuators, 'actuators'),
+                               ('commands/safe', robot.num_actuators, 'actuators'),
+                               ('commands/applied', robot.num_actuators, 'actuators')]:
+        assert rec.count(topic) > 0, topic
+        assert {v.size for _, v, _ in rec.data[topic]} == {size}, topic
+        assert {lab for _, _, lab in rec.data[topic]} == {label}, topic
+    for topic in ('blendshapes/raw', 'blendshapes/target', 'blendshapes/observed'):
+        values = rec.values(topic)
+        assert values.min() >= 0 and values.max() <= 1, topic
+    # Targets are raw minus the neutral: the take's frames, calibrated.
+    raw = rec.values('blendshapes/raw')[raw_before:]
+    target = rec.values('blendshapes/target')
+    assert target.max() > 0.3, 'the take has expressions'
+    expected = {tuple(np.round(calibrate(r, neutral), 4)) for r in raw}
+    assert all(tuple(np.round(t, 4)) in expected for t in target)
+    for topic in ('commands/safe', 'commands/applied'):
+        commands = rec.values(topic)
+        assert not robot.violations(commands).any(), f'{topic} breaks a range or the skin rule'
+        np.testing.assert_array_equal(commands, np.rint(commands))
+    assert rec.count('commands/solved') > 10
+
+    # ---- the virtual face follows: its calibrated reading is nearer the target than rest is,
+    # overall and on the shapes the target asks for (> 0.1; many human shapes are out of the
+    # robot's reach, so the overall gain is smaller)
+    default = load_model(trained_model).robot_default
+    t_times = np.array([t for t, _, _ in rec.data['blendshapes/target']])
+    errors, rest_errors, active_errors, active_rest = [], [], [], []
+    for t_obs, obs, _ in rec.data['blendshapes/observed']:
+        if t_obs < calibrated_at + 1.0:
+            continue
+        k = np.searchsorted(t_times, t_obs - 0.3) - 1  # the target ~0.3 s earlier (graph lag)
+        if k < 0 or target[k].mean() < 0.02:
+            continue
+        gap = np.abs(calibrate(obs, default) - target[k])
+        errors.append(gap.mean())
+        rest_errors.append(target[k].mean())  # a face at rest reads 0 once calibrated
+        active = target[k] > 0.1
+        active_errors.append(gap[active].mean())
+        active_rest.append(target[k][active].mean())
+    assert len(errors) > 20
+    assert np.mean(errors) < np.mean(rest_errors), (np.mean(errors), np.mean(rest_errors))
+    assert np.mean(active_errors) < 0.85 * np.mean(active_rest), (
+        np.mean(active_errors), np.mean(active_rest))
