@@ -93,7 +93,7 @@ class NeutralTracker:
 
     def update(self, t: float, raw: np.ndarray) -> bool:
         """Feed one raw frame at time t (s); True when the neutral changed."""
-        if self._last_time is not None and t - self._last_time < self.interval:
+        if self._last_time is not None and t - self._last_time < self.interval - 1e-6:
             return False
         if self._last_time is not None and t - self._last_time > 3 * self.interval:
             self._frames.clear()  # a gap: frames around it are not one still moment

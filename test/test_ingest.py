@@ -1,0 +1,240 @@
+"""ROS-free pieces of the graph: frame decoding, client filter, warning throttle, smoothing,
+automatic neutral tracking."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from conftest import SHARED
+
+from face_retarget.core import arkit
+from face_retarget.core import ingest as ing
+from face_retarget.core.calibration import NeutralTracker
+from face_retarget.core.livelink import encode_livelink_packet, read_gesichter
+from face_retarget.core.smoothing import (
+    CommandSmoother,
+    ExponentialMovingAverage,
+    interpolate,
+    rate_limit,
+)
+
+VALUES = np.linspace(0.0, 1.0, 52)
+
+
+def frame_line(mapping, t=0.5) -> bytes:
+    return json.dumps({'t': t, 'blendshapes': mapping}).encode()
+
+
+def test_json_frame_round_trip_any_spelling_and_order():
+    mapping = {n[0].upper() + n[1:]: float(v) for n, v in reversed(list(zip(arkit.ARKIT_NAMES, VALUES)))}
+    mapping['HeadYaw'] = 0.3  # Live Link's head rotation: ignored, not an error
+    frame = ing.decode_json_frame(frame_line(mapping, t=12.25))
+    assert frame.t == 12.25
+    np.testing.assert_allclose(frame.blendshapes, VALUES)
+    again = ing.decode_json_frame(ing.encode_json_frame(3.0, VALUES).strip())
+    np.testing.assert_allclose(again.blendshapes, VALUES)
+
+
+def test_json_frame_clamps_small_overshoot():
+    mapping = arkit.to_mapping(VALUES) | {'jawOpen': 1.05, 'mouthClose': -0.02}
+    frame = ing.decode_json_frame(frame_line(mapping))
+    assert frame.blendshapes[arkit.blendshape_index('jawOpen')] == 1.0
+    assert frame.blendshapes[arkit.blendshape_index('mouthClose')] == 0.0
+
+
+@pytest.mark.parametrize('line, reason, text', [
+    (b'{"t": 1, "blendshapes": ', ing.NOT_JSON, 'not JSON'),
+    (b'\xff\xfe', ing.NOT_JSON, 'not JSON'),
+    (b'"a string"', ing.BAD_FRAME, 'expected a JSON object'),
+    (b'{"blendshapes": {}}', ing.BAD_FRAME, '"t" must be a number'),
+    (b'{"t": true, "blendshapes": {}}', ing.BAD_FRAME, '"t" must be a number'),
+    (b'{"t": Infinity, "blendshapes": {}}', ing.NOT_FINITE, '"t" is inf'),
+    (b'{"t": 1, "blendshapes": [1, 2]}', ing.BAD_FRAME, '"blendshapes" must be an object'),
+])
+def test_json_frame_structure_errors(line, reason, text):
+    with pytest.raises(ing.IngestError) as err:
+        ing.decode_json_frame(line)
+    assert err.value.reason == reason and text in str(err.value)
+
+
+@pytest.mark.parametrize('change, reason, text', [
+    ({'mouthSmileLeft': 'big'}, ing.BAD_FRAME, "value of 'mouthSmileLeft' is not a number"),
+    ({'mouthSmileLeft': float('nan')}, ing.NOT_FINITE, 'mouthSmileLeft is nan'),
+    ({'tongueOut': float('-inf')}, ing.NOT_FINITE, 'tongueOut is -inf'),
+    ({'browInnerUp': 1.5}, ing.OUT_OF_RANGE, 'browInnerUp is 1.5'),
+    ({'browInnerUp': -0.5}, ing.OUT_OF_RANGE, 'browInnerUp is -0.5'),
+    ({'smile': 0.5}, ing.UNKNOWN_NAME, "unknown ARKit blendshape name 'smile'"),
+    ({'cheekPuff': None}, ing.BAD_FRAME, "value of 'cheekPuff' is not a number"),
+])
+def test_json_frame_value_errors(change, reason, text):
+    with pytest.raises(ing.IngestError) as err:
+        ing.decode_json_frame(frame_line(arkit.to_mapping(VALUES) | change))
+    assert err.value.reason == reason and text in str(err.value)
+
+
+def test_json_frame_missing_and_oversized():
+    mapping = arkit.to_mapping(VALUES)
+    del mapping['cheekPuff'], mapping['jawOpen']
+    with pytest.raises(ing.IngestError, match='missing blendshapes: jawOpen, cheekPuff') as err:
+        ing.decode_json_frame(frame_line(mapping))
+    assert err.value.reason == ing.MISSING_NAME
+    with pytest.raises(ing.IngestError, match='exceeds the limit of 100') as err:
+        ing.decode_json_frame(frame_line(arkit.to_mapping(VALUES)), max_bytes=100)
+    assert err.value.reason == ing.OVERSIZED
+
+
+def test_line_splitter_handles_partial_and_oversized_lines():
+    splitter = ing.LineSplitter(max_bytes=20)
+    assert splitter.feed(b'{"a"') == []
+    assert splitter.feed(b': 1}\r\n\n{"b": 2}\n') == [b'{"a": 1}', b'{"b": 2}']
+    out = splitter.feed(b'x' * 50)           # no newline yet, already too long
+    assert len(out) == 1 and out[0].reason == ing.OVERSIZED
+    assert splitter.feed(b'y' * 50) == []    # still the same line: reported once
+    assert splitter.feed(b'zz\n{"c": 3}\n') == [b'{"c": 3}']  # the stream recovers
+
+
+def test_livelink_datagrams_from_the_capture():
+    packets = read_gesichter(SHARED / 'data' / 'livelink' / 'dao.gesichter')
+    frames = [ing.decode_livelink_datagram(p) for p in packets]
+    assert all(f is not None and f.blendshapes.shape == (52,) for f in frames)
+    assert all(0 <= f.blendshapes.min() and f.blendshapes.max() <= 1 for f in frames)
+    assert frames[1].t > frames[0].t
+    # A face-less packet (the app sends them) is no frame and no error.
+    faceless = packets[0][:1 + 4 + 32 + 4 + len('LLV Default Device')]
+    assert ing.decode_livelink_datagram(faceless) is None
+
+
+def test_livelink_datagram_errors():
+    packet = encode_livelink_packet(VALUES, frame=3)
+    with pytest.raises(ing.IngestError, match='truncated packet') as err:
+        ing.decode_livelink_datagram(packet[:-7])
+    assert err.value.reason == ing.TRUNCATED
+    with pytest.raises(ing.IngestError) as err:
+        ing.decode_livelink_datagram(b'')
+    assert err.value.reason == ing.TRUNCATED
+    with pytest.raises(ing.IngestError, match='oversized') as err:
+        ing.decode_livelink_datagram(packet + b'\0' * 5000)
+    assert err.value.reason == ing.OVERSIZED
+    with pytest.raises(ing.IngestError, match='jawOpen is 3') as err:
+        bad = VALUES.copy()
+        bad[arkit.blendshape_index('jawOpen')] = 3.0
+        ing.decode_livelink_datagram(encode_livelink_packet(bad, frame=1))
+    assert err.value.reason == ing.OUT_OF_RANGE
+    nan = VALUES.copy()
+    nan[0] = np.nan
+    with pytest.raises(ing.IngestError, match='NaN'):
+        ing.decode_livelink_datagram(encode_livelink_packet(nan, frame=1))
+
+
+def test_client_filter():
+    anyone = ing.ClientFilter([''])
+    assert anyone.allows('203.0.113.9')
+    only = ing.ClientFilter(['127.0.0.2', '10.1.0.0/16'])
+    assert only.allows('127.0.0.2') and only.allows('10.1.200.3')
+    assert not only.allows('127.0.0.1') and not only.allows('not an ip')
+    with pytest.raises(ing.IngestError, match='127.0.0.1 is not in allowed_clients'):
+        only.check('127.0.0.1')
+    with pytest.raises(ValueError, match="'10.0.0.300' is not an IP"):
+        ing.ClientFilter(['10.0.0.300'])
+
+
+def test_warning_throttle_per_reason_with_counts():
+    now = [0.0]
+    throttle = ing.WarningThrottle(period=2.0, clock=lambda: now[0])
+    assert throttle.message('a', 'first') == 'first'
+    assert throttle.message('a', 'again') is None
+    assert throttle.message('b', 'other kind') == 'other kind'
+    assert throttle.message('a', 'again') is None
+    now[0] = 2.5
+    assert throttle.message('a', 'later') == 'later (2 more like this suppressed)'
+
+
+def test_answers_are_json_lines():
+    ok = json.loads(ing.encode_answer(1.5, [0.4, 254.6, 3]))
+    assert ok == {'ack': 1.5, 'commands': [0, 255, 3]}
+    refused = json.loads(ing.encode_answer(None, None, error='not JSON'))
+    assert refused == {'ack': None, 'commands': None, 'error': 'not JSON'}
+
+
+# ---- smoothing -------------------------------------------------------------------------
+def test_rate_limit_and_interpolation():
+    np.testing.assert_allclose(rate_limit([0, 100, 50], [30, 0, 52], 10), [10, 90, 52])
+    steps = interpolate(np.array([0.0, 10.0]), np.array([8.0, 2.0]), 4)
+    np.testing.assert_allclose(steps, [[2, 8], [4, 6], [6, 4], [8, 2]])
+    with pytest.raises(ValueError, match='steps must be at least 1'):
+        interpolate(np.zeros(2), np.ones(2), 0)
+
+
+def test_ema():
+    ema = ExponentialMovingAverage(0.5)
+    np.testing.assert_allclose(ema.update([10.0]), [10.0])
+    np.testing.assert_allclose(ema.update([20.0]), [15.0])
+    with pytest.raises(ValueError, match='alpha'):
+        ExponentialMovingAverage(0.0)
+
+
+def test_command_smoother_paper_pipeline():
+    smoother = CommandSmoother(rest=np.zeros(2), alpha=0.5, steps=4)
+    np.testing.assert_allclose(smoother.tick(), [0, 0])      # at rest before any command
+    smoother.push(np.array([80.0, 40.0]))                     # EMA from rest: (40, 20)
+    ticks = np.stack([smoother.tick() for _ in range(5)])
+    np.testing.assert_allclose(ticks, [[10, 5], [20, 10], [30, 15], [40, 20], [40, 20]])
+    smoother.push(np.array([80.0, 40.0]))                     # EMA: (60, 30)
+    smoother.tick()
+    smoother.push(np.array([0.0, 0.0]))                       # newest wins: from (45, 22.5)
+    np.testing.assert_allclose(smoother.tick(), [45 + (30 - 45) / 4, 22.5 + (15 - 22.5) / 4])
+    smoother.hold(np.array([100.0, 7.0]))                     # exact, no smoothing
+    np.testing.assert_allclose(smoother.tick(), [100, 7])
+    for _ in range(3):
+        smoother.ease_to_rest(40.0)
+    np.testing.assert_allclose(smoother.current, [0, 0])
+    assert smoother.at_rest
+
+
+# ---- automatic neutral tracking ---------------------------------------------------------
+def _still(level: np.ndarray, rng, n=10):
+    return [level + rng.normal(0, 0.005, 52) for _ in range(n)]
+
+
+def test_neutral_tracker_follows_relaxed_face_not_expressions():
+    rng = np.random.default_rng(0)
+    neutral = np.full(52, 0.1)
+    smile = neutral.copy()
+    smile[arkit.blendshape_index('mouthSmileLeft')] = 0.8
+    tracker = NeutralTracker(up_rate=0.05, down_rate=0.5)
+    t = 0.0
+    for frame in _still(neutral, rng):
+        tracker.update(t, frame)
+        t += 0.1
+    np.testing.assert_allclose(tracker.neutral, neutral, atol=0.01)
+    # Moving frames never count; a held smile only creeps in slowly.
+    for _ in range(30):
+        tracker.update(t, rng.uniform(0, 1, 52))
+        t += 0.1
+    np.testing.assert_allclose(tracker.neutral, neutral, atol=0.01)
+    for frame in _still(smile, rng):
+        tracker.update(t, frame)
+        t += 0.1
+    i = arkit.blendshape_index('mouthSmileLeft')
+    assert tracker.neutral[i] < 0.15
+    # A new user with a lower resting face is adopted quickly.
+    lower = np.full(52, 0.02)
+    for _ in range(4):
+        for frame in _still(lower, rng):
+            tracker.update(t, frame)
+            t += 0.1
+    assert np.abs(tracker.neutral - lower).max() < 0.06
+
+
+def test_neutral_tracker_ignores_frames_too_close_or_after_gaps():
+    tracker = NeutralTracker(window=3, interval=0.1)
+    assert not tracker.update(0.0, np.zeros(52))
+    assert not tracker.update(0.05, np.ones(52))   # too soon: skipped
+    assert not tracker.update(0.1, np.zeros(52))
+    assert not tracker.update(5.0, np.zeros(52))   # a gap restarts the window
+    assert tracker.neutral is None
+    assert not tracker.update(5.1, np.zeros(52))
+    assert tracker.update(5.2, np.zeros(52))
+    np.testing.assert_allclose(tracker.neutral, 0.0)

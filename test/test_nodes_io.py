@@ -1,0 +1,168 @@
+"""The graph's edges in separate processes: Live Link UDP into blendshape_ingest, and the
+nikola_driver's tcp backend against a real local TCP server (reconnects, watchdog)."""
+
+from __future__ import annotations
+
+import json
+import re
+import socket
+import time
+
+import numpy as np
+import pytest
+from conftest import SHARED, NodeProcess, node_processes, ros_context, spin_until
+
+from face_retarget.core.livelink import encode_livelink_packet, read_gesichter, parse_livelink_packet
+
+
+def test_livelink_udp_ingest_filters_clients_and_bad_packets(ros_domain, tmp_path):
+    from std_msgs.msg import Float32MultiArray
+
+    from face_retarget.nodes.common import SENSOR_QOS
+
+    packets = read_gesichter(SHARED / 'data' / 'livelink' / 'dao.gesichter')[:40]
+    with node_processes(ros_domain, [
+        ('blendshape_ingest', {'protocol': 'livelink_udp', 'port': 0,
+                               'allowed_clients': ['127.0.0.2']}),
+    ], tmp_path) as procs, ros_context(ros_domain) as (node, executor):
+        got = []
+        node.create_subscription(Float32MultiArray, 'blendshapes/raw',
+                                 lambda m: got.append(np.asarray(m.data)), SENSOR_QOS)
+        ingest = procs['blendshape_ingest']
+        ingest.wait_for_output('listening for livelink_udp')
+        port = int(re.search(r'on [\d.]+:(\d+)', ingest.output()).group(1))
+        assert spin_until(executor, lambda: node.count_publishers('blendshapes/raw') > 0, 20)
+        spin_until(executor, lambda: False, 0.5)  # let the subscription match
+        stranger = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        stranger.bind(('127.0.0.1', 0))
+        phone = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        phone.bind(('127.0.0.2', 0))
+        poison = encode_livelink_packet(np.full(52, 0.77), frame=1)
+        for _ in range(3):
+            stranger.sendto(poison, ('127.0.0.1', port))       # not allowed
+        phone.sendto(poison[:-10], ('127.0.0.1', port))        # truncated
+        phone.sendto(poison[:1], ('127.0.0.1', port))          # truncated header
+        for packet in packets:
+            phone.sendto(packet, ('127.0.0.1', port))
+            spin_until(executor, lambda: False, 0.01)
+        spin_until(executor, lambda: len(got) >= len(packets), 5)
+        stranger.close()
+        phone.close()
+        log = ingest.output()
+    assert len(packets) * 0.8 <= len(got) <= len(packets)  # best effort may drop, never add
+    sent = [parse_livelink_packet(p).blendshapes.astype(np.float32) for p in packets]
+    for values in got:
+        assert values.shape == (52,)
+        assert any(np.array_equal(values, s) for s in sent)
+        assert not np.allclose(values, 0.77)
+    assert 'client 127.0.0.1 is not in allowed_clients' in log
+    assert 'truncated packet' in log
+
+
+class ControllerServer:
+    """The robot controller's side of the tcp backend: newline-delimited JSON frames."""
+
+    def __init__(self, port: int = 0) -> None:
+        self.sock = socket.socket()
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        self.sock.bind(('127.0.0.1', port))
+        self.port = self.sock.getsockname()[1]
+        self.conn = None
+        self.buffer = b''
+
+    def listen(self) -> None:
+        self.sock.listen(1)
+        self.sock.settimeout(15)
+
+    def accept(self) -> dict:
+        self.conn, _ = self.sock.accept()
+        self.conn.settimeout(5)
+        self.buffer = b''
+        return self.read()
+
+    def read(self) -> dict:
+        while b'\n' not in self.buffer:
+            chunk = self.conn.recv(65536)
+            assert chunk, 'driver closed the connection'
+            self.buffer += chunk
+        line, self.buffer = self.buffer.split(b'\n', 1)
+        return json.loads(line)
+
+    def drop(self) -> None:
+        self.conn.close()
+        self.sock.close()
+
+
+def test_driver_tcp_backend_reconnects_smooths_and_rests(ros_domain, robot, tmp_path):
+    from std_msgs.msg import Float32MultiArray
+
+    from face_retarget.nodes.common import COMMAND_QOS, to_msg
+
+    server = ControllerServer()  # bound, not listening yet: the controller is "down"
+    target = robot.make_safe(robot.sample_commands(np.random.default_rng(3), 1)[0])
+    with node_processes(ros_domain, [
+        ('nikola_driver', {'backend': 'tcp', 'port': server.port, 'control_rate': 50.0,
+                           'reconnect_max': 0.4, 'watchdog_timeout': 0.6, 'rest_speed': 5000.0}),
+    ], tmp_path) as procs, ros_context(ros_domain) as (node, executor):
+        applied = []
+        node.create_subscription(Float32MultiArray, 'commands/applied',
+                                 lambda m: applied.append(np.asarray(m.data)), COMMAND_QOS)
+        pub = node.create_publisher(Float32MultiArray, 'commands/safe', COMMAND_QOS)
+        driver = procs['nikola_driver']
+        # Controller down: the driver keeps ticking (the executor never blocks on the link).
+        assert spin_until(executor, lambda: len(applied) > 20, 20)
+        driver.wait_for_output('unreachable')
+        server.listen()
+        hello = server.accept()
+        assert hello['hello'] == 'face_retarget.nikola/1'
+        assert hello['actuators'] == list(robot.actuator_names)
+        assert spin_until(executor, lambda: pub.get_subscription_count() > 0, 10)
+        for _ in range(12):  # EMA (alpha 0.5) of a repeated command: within 0.1 after 12
+            pub.publish(to_msg(target, 'actuators'))
+            spin_until(executor, lambda: False, 0.05)
+        frames = [server.read() for _ in range(10)]
+        seqs = [f['seq'] for f in frames]
+        assert seqs == sorted(seqs) and len(set(seqs)) == len(seqs)
+        sent = np.array([f['commands'] for f in frames])
+        assert sent.shape[1] == robot.num_actuators and not robot.violations(sent).any()
+        assert spin_until(executor, lambda: any(np.array_equal(a, target) for a in applied), 5), \
+            'EMA + interpolation converge to a repeated command'
+        # Controller restarts: the driver notices and reconnects with backoff.
+        server.drop()
+        server = ControllerServer(server.port)
+        server.listen()
+        assert server.accept()['hello'] == 'face_retarget.nikola/1'
+        # Watchdog: no command for a while -> the face eases to rest.
+        assert spin_until(executor, lambda: np.array_equal(applied[-1], robot.rest), 10)
+        rest_frame = server.read()
+        while not np.array_equal(rest_frame['commands'], robot.rest):
+            rest_frame = server.read()
+        server.drop()
+        assert not robot.violations(np.stack(applied)).any()
+        log = driver.output()
+    assert 'lost robot controller' in log or log.count('connected to robot controller') >= 2
+    assert 'watchdog: no commands, face at rest' in log
+
+
+def test_optimiser_refuses_a_model_for_another_robot(ros_domain, trained_model, tmp_path):
+    other = tmp_path / 'other.yaml'
+    other.write_text('name: tiny\nactuators:\n  - {name: a, min: 0, max: 255, rest: 0}\n'
+                     '  - {name: b, min: 0, max: 255, rest: 0}\n')
+    proc = NodeProcess('optimiser', ros_domain, {'model': str(trained_model), 'robot': str(other)},
+                       log_dir=tmp_path)
+    proc.proc.wait(60)
+    out = proc.output()
+    assert proc.proc.returncode == 1
+    assert 'cannot start' in out and "model is for robot 'nikola'" in out and "not 'tiny'" in out
+    assert 'Traceback' not in out
+
+
+@pytest.mark.parametrize('params, message', [
+    ({'protocol': 'carrier_pigeon'}, "protocol 'carrier_pigeon' is not one of"),
+    ({'port': 70000}, 'port'),
+])
+def test_ingest_refuses_bad_parameters(ros_domain, tmp_path, params, message):
+    proc = NodeProcess('blendshape_ingest', ros_domain, params, log_dir=tmp_path)
+    proc.proc.wait(60)
+    out = proc.output()
+    assert proc.proc.returncode == 1 and message in out and 'Traceback' not in out, out
