@@ -159,7 +159,7 @@ def test_optimiser_refuses_a_model_for_another_robot(ros_domain, trained_model, 
 
 @pytest.mark.parametrize('params, message', [
     ({'protocol': 'carrier_pigeon'}, "protocol 'carrier_pigeon' is not one of"),
-    ({'port': 70000}, 'port'),
+    ({'port': 70000}, 'Parameter port out of range. Min: 0, Max: 65535'),
 ])
 def test_ingest_refuses_bad_parameters(ros_domain, tmp_path, params, message):
     proc = NodeProcess('blendshape_ingest', ros_domain, params, log_dir=tmp_path)

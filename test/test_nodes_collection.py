@@ -1,0 +1,107 @@
+"""Collection through ROS (collector + nikola_driver + virtual_face), crash and resume; the
+committed collection bag trains a surrogate; bag_record / bag_replay round trip."""
+
+from __future__ import annotations
+
+import signal
+import time
+
+import numpy as np
+import torch
+from conftest import BAGS, NodeProcess, assert_clean_exit, node_processes
+
+from face_retarget.core.bagio import bag_custom_data, read_multiarray_topic
+from face_retarget.core.collection import COMMANDS_TOPIC, RAW_TOPIC, sample_commands_at
+from face_retarget.core.dataset import load_collection_bag, split_indices
+from face_retarget.core.model import SurrogateMLP
+from face_retarget.core.sim import make_virtual_face
+
+COLLECTION_BAG = BAGS / 'collection_virtual_nikola_400'
+HUMAN_BAG = BAGS / 'human_alex_rom_3_12s'
+FACE = [('nikola_driver', {'control_rate': 100.0, 'watchdog_timeout': 5.0}),
+        ('virtual_face', {'camera_rate': 100.0})]
+
+
+def _committed(bag) -> int:
+    try:
+        return int(bag_custom_data(bag).get('samples_committed', 0))
+    except Exception:
+        return 0
+
+
+def test_collector_resumes_after_a_crash(ros_domain, robot, tmp_path):
+    bag = tmp_path / 'collection'
+    params = {'out': str(bag), 'samples': 30, 'seed': 5, 'settle_time': 0.02, 'checkpoint_every': 10}
+    with node_processes(ros_domain, FACE, tmp_path):
+        first = NodeProcess('collector', ros_domain, params, log_dir=tmp_path)
+        deadline = time.monotonic() + 60
+        while _committed(bag) < 10 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        first.proc.send_signal(signal.SIGKILL)  # a crash: no clean-up at all
+        first.proc.wait()
+        crashed_at = _committed(bag)
+        assert 10 <= crashed_at < 30, first.output()
+        second = NodeProcess('collector', ros_domain, params, log_dir=tmp_path)
+        second.proc.wait(90)  # exits by itself when the bag is complete
+        code, out = second.stop()
+        assert_clean_exit('collector', code, out)
+        assert f'resuming {bag} at {crashed_at} samples' in out
+    data = load_collection_bag(bag)
+    assert len(data) == 30 and bag_custom_data(bag)['complete'] == 'true'
+    # Exactly the samples an uninterrupted run draws: none repeated, none skipped.
+    np.testing.assert_array_equal(data.commands, sample_commands_at(robot, 5, 0, 30))
+    assert not robot.violations(data.commands).any()
+    # Each reading is the virtual face at that command (camera noise 0.01).
+    face = make_virtual_face(robot, seed=0)
+    assert np.abs(data.observed - face.expected(data.commands)).max() < 0.06
+    assert np.abs(data.robot_default - face.expected(robot.rest[None])[0]).max() < 0.03
+
+
+def test_committed_collection_bag_trains_a_surrogate(robot):
+    data = load_collection_bag(COLLECTION_BAG)
+    assert len(data) >= 300 and data.robot.fingerprint() == robot.fingerprint()
+    assert bag_custom_data(COLLECTION_BAG)['face'] == 'ros'
+    assert not robot.violations(data.commands).any()
+    train, val, _ = split_indices(len(data), seed=0)
+    torch.manual_seed(0)
+    torch.set_num_threads(1)  # small batches on shared cores: threads only contend
+    x = torch.as_tensor(robot.normalise(data.commands), dtype=torch.float32)
+    y = torch.as_tensor(data.targets, dtype=torch.float32)
+    model = SurrogateMLP(robot.num_actuators, hidden=64, depth=2)
+    opt = torch.optim.Adam(model.parameters(), lr=3e-3)
+
+    def val_loss() -> float:
+        with torch.no_grad():
+            return float((model(x[val]) - y[val]).abs().mean())
+
+    before = val_loss()
+    for _ in range(150):
+        opt.zero_grad()
+        torch.nn.functional.smooth_l1_loss(model(x[train]), y[train]).backward()
+        opt.step()
+    assert val_loss() < 0.6 * before, (before, val_loss())
+
+
+def test_bag_replay_and_record_round_trip(ros_domain, tmp_path):
+    out = tmp_path / 'recorded'
+    with node_processes(ros_domain, [
+        ('bag_record', {'topics': [RAW_TOPIC, COMMANDS_TOPIC], 'out': str(out),
+                        'checkpoint_period': 0.5}),
+    ], tmp_path) as procs:
+        procs['bag_record'].wait_for_output('recording [')
+        replay = NodeProcess('bag_replay', ros_domain,
+                             {'bag': str(HUMAN_BAG), 'rate': 6.0, 'topics': [RAW_TOPIC],
+                              'wait_for_subscribers': 20.0}, log_dir=tmp_path)
+        replay.proc.wait(60)
+        code, replay_out = replay.stop()
+        assert_clean_exit('bag_replay', code, replay_out)
+        assert 'replayed 361 messages' in replay_out
+        time.sleep(1.0)
+    stamps_in, frames_in = read_multiarray_topic(HUMAN_BAG, RAW_TOPIC)
+    stamps_out, frames_out = read_multiarray_topic(out, RAW_TOPIC)
+    # Reliable on both ends: every message, in order, byte for byte the same values.
+    np.testing.assert_array_equal(frames_out, frames_in)
+    # Recorded at 6x speed: the recording spans about 1/6 of the original.
+    span_in = (stamps_in[-1] - stamps_in[0]) / 1e9
+    span_out = (stamps_out[-1] - stamps_out[0]) / 1e9
+    assert span_in / 6 * 0.7 < span_out < span_in / 6 * 2.0, (span_in, span_out)
