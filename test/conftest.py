@@ -73,10 +73,11 @@ class NodeProcess:
 
     def __init__(self, executable: str | Path, domain_id: int, params: dict | None = None,
                  namespace: str = '/face', log_dir: Path | None = None, env: dict | None = None,
-                 args: list[str] | None = None) -> None:
+                 args: list[str] | None = None, extra_ros_args: list[str] | None = None) -> None:
         self.name = Path(executable).name
         cmd = [str(executable if Path(executable).is_absolute() else VENV_BIN / executable)]
-        cmd += list(args or []) + ['--ros-args', '-r', f'__ns:={namespace}']
+        # Parameter files first: a later -p overrides them.
+        cmd += list(args or []) + ['--ros-args', '-r', f'__ns:={namespace}'] + list(extra_ros_args or [])
         for key, value in (params or {}).items():
             if isinstance(value, bool):
                 value = 'true' if value else 'false'

@@ -6,13 +6,12 @@ from __future__ import annotations
 import json
 import re
 import socket
-import time
 
 import numpy as np
 import pytest
 from conftest import SHARED, NodeProcess, node_processes, ros_context, spin_until
 
-from face_retarget.core.livelink import encode_livelink_packet, read_gesichter, parse_livelink_packet
+from face_retarget.core.livelink import encode_livelink_packet, parse_livelink_packet, read_gesichter
 
 
 def test_livelink_udp_ingest_filters_clients_and_bad_packets(ros_domain, tmp_path):
