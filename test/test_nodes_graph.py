@@ -147,6 +147,12 @@ def test_graph_replays_human_take(ros_domain, trained_model, robot, tmp_path):
         out, err = stream.communicate()
         assert stream.returncode == 0, err
         spin_until(executor, lambda: False, 1.0)  # the last frames through the graph
+        # ---- the phone stopped: a calibration now is refused, saying so
+        result = _call_calibrate(node, executor)
+        assert not result.success and 'frames stopped coming' in result.message, result.message
+        ingest_log = procs['blendshape_ingest'].output()
+    # Rate-limited warnings that say why (and which client).
+    assert 'dropped frame from 127.0.0.1:' in ingest_log and 'not JSON' in ingest_log
 
     stats = dict(re.findall(r'(\w+) (\d+)', out.splitlines()[0].split(':', 2)[-1]))
     assert int(stats['with_commands']) > 10 and int(stats['refused']) == 0, out
