@@ -3,7 +3,9 @@ committed collection bag trains a surrogate; bag_record / bag_replay round trip.
 
 from __future__ import annotations
 
+import re
 import signal
+import subprocess
 import time
 
 import numpy as np
@@ -31,7 +33,8 @@ def _committed(bag) -> int:
 
 def test_collector_resumes_after_a_crash(ros_domain, robot, tmp_path):
     bag = tmp_path / 'collection'
-    params = {'out': str(bag), 'samples': 30, 'seed': 5, 'settle_time': 0.02, 'checkpoint_every': 10}
+    # settle_time: long enough that the camera has surely seen the command on 2 busy cores.
+    params = {'out': str(bag), 'samples': 30, 'seed': 5, 'settle_time': 0.1, 'checkpoint_every': 10}
     with node_processes(ros_domain, FACE, tmp_path):
         first = NodeProcess('collector', ros_domain, params, log_dir=tmp_path)
         deadline = time.monotonic() + 60
@@ -105,3 +108,39 @@ def test_bag_replay_and_record_round_trip(ros_domain, tmp_path):
     span_in = (stamps_in[-1] - stamps_in[0]) / 1e9
     span_out = (stamps_out[-1] - stamps_out[0]) / 1e9
     assert span_in / 6 * 0.7 < span_out < span_in / 6 * 2.0, (span_in, span_out)
+
+
+def test_cli_collect_with_the_ros_face(ros_domain, robot, tmp_path):
+    """`face-retarget collect --face ros`: the CLI's collection loop, the face on the graph."""
+    from conftest import REPO, VENV_BIN, ros_env
+
+    fast = tmp_path / 'nikola_fast.yaml'  # Nikola with a short settle time, same fingerprint
+    fast.write_text(re.sub(r'^settle_time: [0-9.]+', 'settle_time: 0.1',
+                           (REPO / 'config' / 'nikola.yaml').read_text(), flags=re.M))
+    (tmp_path / 'nikola_fast_sim.yaml').write_text((REPO / 'config' / 'nikola_sim.yaml').read_text())
+    assert 'settle_time: 0.1' in fast.read_text()
+    face = [(exe, params | {'robot': str(fast)}) for exe, params in FACE]
+    out = tmp_path / 'cli_bag'
+    with node_processes(ros_domain, face, tmp_path):
+        result = subprocess.run(
+            [str(VENV_BIN / 'face-retarget'), 'collect', '--face', 'ros', '--robot', str(fast),
+             '--samples', '12', '--seed', '2', '--out', str(out), '--quiet'],
+            capture_output=True, text=True, env=ros_env(ros_domain), timeout=120)
+    assert result.returncode == 0, result.stderr
+    data = load_collection_bag(out)
+    np.testing.assert_array_equal(data.commands, sample_commands_at(robot, 2, 0, 12))
+    expected = make_virtual_face(robot, seed=0).expected(data.commands)
+    assert np.abs(data.observed - expected).max() < 0.06
+
+
+def test_cli_collect_ros_face_without_a_graph_fails_in_one_line(ros_domain, tmp_path):
+    from conftest import VENV_BIN, ros_env
+
+    result = subprocess.run(
+        [str(VENV_BIN / 'face-retarget'), 'collect', '--face', 'ros', '--samples', '2',
+         '--out', str(tmp_path / 'bag'), '--quiet'],
+        capture_output=True, text=True, env=ros_env(ros_domain, FACE_RETARGET_DISCOVERY_TIMEOUT='1'),
+        timeout=60)
+    assert result.returncode == 2, result.stderr
+    assert 'face-retarget collect: error: --face ros: no driver on commands/direct' in result.stderr
+    assert 'Traceback' not in result.stderr

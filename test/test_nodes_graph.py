@@ -120,12 +120,20 @@ def test_graph_replays_human_take(ros_domain, trained_model, robot, tmp_path):
             (b'{"t": 1, "pad": "' + b'x' * 20000 + b'"}\n', 'exceeds the limit'),
             (b'[1, 2, 3]\n', 'expected a JSON object'),
         ]
+        # A probe frame until it arrives: the best-effort subscription has matched.
+        probe = _frame(arkit.to_mapping(np.full(52, 0.3)), t=0.5)
+        assert spin_until(executor, lambda: rec.count('blendshapes/raw') > 0
+                          or bool(_tcp_exchange(port, [probe])) and False, 20, step=0.2)
+        spin_until(executor, lambda: False, 0.3)
+        probes = rec.count('blendshapes/raw')
         answers = _tcp_exchange(port, [line for line, _ in bad] + [_frame(good, t=3.5)])
         for (line, reason), answer in zip(bad, answers):
             assert answer['commands'] is None and reason in answer['error'], (line[:60], answer)
-        spin_until(executor, lambda: rec.count('blendshapes/raw') > 0, 5)
-        assert rec.count('blendshapes/raw') == 1, 'only the one good frame may be published'
-        np.testing.assert_allclose(rec.values('blendshapes/raw')[0], 0.2, atol=1e-6)
+        spin_until(executor, lambda: rec.count('blendshapes/raw') > probes, 5)
+        spin_until(executor, lambda: False, 0.3)
+        after = rec.values('blendshapes/raw')[probes:]
+        assert len(after) == 1, 'only the one good frame may be published'
+        np.testing.assert_allclose(after[0], 0.2, atol=1e-6)
         assert answers[-1]['ack'] == 3.5 and 'error' not in answers[-1]
         # Accepted, but nothing is solved before calibration: no commands yet, and it says so.
         assert answers[-1]['commands'] is None and 'no safe commands yet' in answers[-1]['note']

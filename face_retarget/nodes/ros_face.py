@@ -39,11 +39,13 @@ class RosFaceBackend:
         namespace: str | None = None,
         settle_time: float | None = None,
         timeout: float = 5.0,
-        discovery_timeout: float = 10.0,
+        discovery_timeout: float | None = None,
     ) -> None:
         self.robot = robot
         self.settle_time = robot.settle_time if settle_time is None else float(settle_time)
         self.timeout = timeout
+        if discovery_timeout is None:
+            discovery_timeout = float(os.environ.get('FACE_RETARGET_DISCOVERY_TIMEOUT', 10.0))
         self.discovery_timeout = discovery_timeout
         self._own: tuple[Context, SingleThreadedExecutor, threading.Thread] | None = None
         if node is None:
