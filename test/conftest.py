@@ -130,8 +130,9 @@ def assert_clean_exit(name: str, code: int, output: str) -> None:
 
 @contextmanager
 def node_processes(domain_id: int, specs, log_dir: Path):
-    """Start several nodes; on exit SIGINT all and check each exited cleanly."""
-    procs = [NodeProcess(exe, domain_id, params, log_dir=log_dir) for exe, params in specs]
+    """Start nodes from (executable, params[, namespace]); on exit SIGINT all, check clean exits."""
+    procs = [NodeProcess(spec[0], domain_id, spec[1], log_dir=log_dir,
+                         namespace=spec[2] if len(spec) > 2 else '/face') for spec in specs]
     try:
         yield {p.name: p for p in procs}
     except BaseException:
