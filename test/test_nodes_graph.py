@@ -162,6 +162,7 @@ def test_graph_replays_human_take(ros_domain, trained_model, robot, tmp_path):
     # Rate-limited warnings that say why (and which client).
     assert 'dropped frame from 127.0.0.1:' in ingest_log and 'not JSON' in ingest_log
 
+    print(out)  # the stream's own summary: frames sent / skipped / answered, round trips
     stats = dict(re.findall(r'(\w+) (\d+)', out.splitlines()[0].split(':', 2)[-1]))
     assert int(stats['with_commands']) > 10 and int(stats['refused']) == 0, out
 
@@ -213,5 +214,8 @@ def test_graph_replays_human_take(ros_domain, trained_model, robot, tmp_path):
         active_rest.append(target[k][active].mean())
     assert len(errors) > 20
     assert np.mean(errors) < np.mean(rest_errors), (np.mean(errors), np.mean(rest_errors))
+    print(f'graph tracking: mean |reading - target| {np.mean(errors):.4f} vs {np.mean(rest_errors):.4f} '
+          f'at rest; on active shapes {np.mean(active_errors):.4f} vs {np.mean(active_rest):.4f}; '
+          f'{rec.count("commands/solved")} solves, {rec.count("blendshapes/target")} targets')
     assert np.mean(active_errors) < 0.85 * np.mean(active_rest), (
         np.mean(active_errors), np.mean(active_rest))
