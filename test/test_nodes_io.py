@@ -215,3 +215,33 @@ def test_stream_cli_errors_are_one_line(tmp_path):
         capture_output=True, text=True)
     closed.close()
     assert refused.returncode == 2 and f'cannot connect to 127.0.0.1:{port}' in refused.stderr
+
+
+def test_tcp_ingest_closes_clients_not_allowed_and_serves_the_others(ros_domain, tmp_path):
+    from face_retarget.core.ingest import encode_json_frame
+
+    with node_processes(ros_domain, [
+        ('blendshape_ingest', {'protocol': 'tcp_json', 'port': 0, 'allowed_clients': ['127.0.0.2/32'],
+                               'answer_wait': 0.0}),
+    ], tmp_path) as procs:
+        ingest = procs['blendshape_ingest']
+        ingest.wait_for_output('listening for tcp_json')
+        port = int(re.search(r'on [\d.]+:(\d+)', ingest.output()).group(1))
+        stranger = socket.create_connection(('127.0.0.1', port), timeout=5,
+                                            source_address=('127.0.0.1', 0))
+        try:
+            stranger.sendall(encode_json_frame(1.0, np.full(52, 0.5)))
+            reply = stranger.recv(100)
+        except ConnectionResetError:  # closed with our frame unread: a reset, not a FIN
+            reply = b''
+        assert reply == b'', 'a client not allowed is disconnected unanswered'
+        stranger.close()
+        phone = socket.create_connection(('127.0.0.1', port), timeout=5,
+                                         source_address=('127.0.0.2', 0))
+        phone.sendall(encode_json_frame(2.0, np.full(52, 0.5)))
+        answer = json.loads(phone.makefile().readline())
+        phone.close()
+        assert answer['ack'] == 2.0 and 'error' not in answer  # accepted (no graph: no commands)
+        assert answer['commands'] is None and 'no safe commands yet' in answer['note']
+        log = ingest.output()
+    assert 'refused connection from 127.0.0.1:' in log and 'not in allowed_clients' in log
