@@ -5,23 +5,23 @@ rosbag2_bagfile_information:
     format: live link face csv
     source: alex_rom_3.csv
   duration:
-    nanoseconds: 19997300000
+    nanoseconds: 11998383333
   files:
   - duration:
-      nanoseconds: 19997300000
-    message_count: 600
-    path: human_alex_rom_3_20s_0.mcap
+      nanoseconds: 11998383333
+    message_count: 361
+    path: human_alex_rom_3_12s_0.mcap
     starting_time:
       nanoseconds_since_epoch: 1700000000000000000
-  message_count: 600
+  message_count: 361
   relative_file_paths:
-  - human_alex_rom_3_20s_0.mcap
+  - human_alex_rom_3_12s_0.mcap
   ros_distro: rosbags
   starting_time:
     nanoseconds_since_epoch: 1700000000000000000
   storage_identifier: mcap
   topics_with_message_count:
-  - message_count: 600
+  - message_count: 361
     topic_metadata:
       name: blendshapes/raw
       offered_qos_profiles: []
