@@ -58,3 +58,10 @@ def test_mapping_round_trip_and_rotations_ignored():
     mapping = arkit.to_mapping(vec)
     mapping['HeadYaw'] = 0.3
     np.testing.assert_array_equal(arkit.from_mapping(mapping), vec)
+
+
+def test_nan_value_is_kept_not_reported_missing():
+    values = arkit.to_mapping(np.zeros(52))
+    values['jawOpen'] = float('nan')
+    vec = arkit.from_mapping(values)
+    assert np.isnan(vec[17]) and np.isfinite(np.delete(vec, 17)).all()

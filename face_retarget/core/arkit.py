@@ -77,18 +77,18 @@ def from_mapping(
     Unknown names raise KeyError; non-blendshape channels are ignored. With `require_all`,
     a missing blendshape raises KeyError (MediaPipe has no tongueOut: pass require_all=False).
     """
-    out = np.full(NUM_BLENDSHAPES, np.nan)
+    out = np.full(NUM_BLENDSHAPES, float(fill))
+    missing = np.ones(NUM_BLENDSHAPES, dtype=bool)   # a NaN value is a value, not a gap
     for name, value in values.items():
         if is_ignored_name(name):
             continue
         idx = blendshape_index(name)
         out[idx] = float(value)
-    missing = np.isnan(out)
+        missing[idx] = False
     if missing.any():
         if require_all:
             names = [ARKIT_NAMES[i] for i in np.flatnonzero(missing)]
             raise KeyError(f'missing blendshapes: {", ".join(names)}')
-        out[missing] = fill
     return out
 
 

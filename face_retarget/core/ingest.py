@@ -95,8 +95,6 @@ def decode_json_frame(line: bytes | str, max_bytes: int = MAX_FRAME_BYTES) -> Fr
     for name, value in shapes.items():
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise IngestError(BAD_FRAME, f'value of {name!r} is not a number: {value!r}')
-        if not math.isfinite(value):  # checked here: from_mapping reads NaN as "missing"
-            raise IngestError(NOT_FINITE, f'{name} is {value} (NaN or inf)')
     try:
         vector = arkit.from_mapping(shapes)
     except KeyError as exc:
