@@ -19,7 +19,7 @@ $(STAMP): requirements.txt setup.py setup.cfg package.xml
 	touch $(STAMP)
 
 lint: $(STAMP)
-	$(VENV)/bin/ruff check face_retarget test
+	$(VENV)/bin/ruff check face_retarget test launch setup.py
 
 test: $(STAMP) lint
 	$(VENV)/bin/pytest -q -n $(PYTEST_WORKERS) test
