@@ -14,6 +14,8 @@ from face_retarget.cli.common import run_guarded
 
 SUBCOMMAND_MODULES = (
     'face_retarget.cli.collect',
+    'face_retarget.cli.amortized',
+    'face_retarget.cli.bench',
 )
 
 

@@ -1,0 +1,420 @@
+"""`bench`: how fast retargeting is, measured in one process on one model; writes BENCHMARKS.md.
+
+Everything is compared with the plain loop, `core.solver.adam_solve` (torch.optim.Adam on the
+surrogate, autograd every step, written the obvious way), on the same model, targets and
+thread count, in the same process. Samples of the two are interleaved so that a change in the
+machine's load hits both alike. BD is measured in closed loop: the commands are made safe,
+sent to a fresh virtual face with the same seed for every method, read back, calibrated with
+the robot default and compared with the target (sum of absolute errors over the robot's
+blendshapes, the paper's BD).
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import os
+import platform
+import shlex
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from face_retarget.cli.common import CliError
+from face_retarget.core import amortized as amz
+from face_retarget.core.calibration import calibrate, calibration_frame_indices, neutral_from_frames
+from face_retarget.core.fast_solver import (
+    numba_available,
+    solve_normalised_np,
+    surrogate_distance,
+    surrogate_weights,
+)
+from face_retarget.core.livelink import read_livelink_csv
+from face_retarget.core.model import ModelBundle, load_model
+from face_retarget.core.robot import RobotDescription, load_robot
+from face_retarget.core.sim import make_virtual_face
+from face_retarget.core.solver import DEFAULT_LR, DEFAULT_STEPS, adam_solve
+
+
+@dataclass
+class BenchSizes:
+    """How much to measure; `quick` sizes keep a test run to seconds."""
+
+    latency_plain: int = 30        # plain-loop solves at batch 1 (about 0.1 s each)
+    latency_fast: int = 200        # fast-solver solves at batch 1
+    throughput_batch: int = 2000
+    bd_targets: int = 300          # robot-like and human targets for BD
+    amortized_frames: int = 500    # batch-1 calls for the amortized latencies
+    steps: int = DEFAULT_STEPS
+    refine_steps: int = amz.DEFAULT_REFINE_STEPS
+
+    @classmethod
+    def quick(cls) -> BenchSizes:
+        return cls(latency_plain=3, latency_fast=5, throughput_batch=40, bd_targets=12,
+                   amortized_frames=10, steps=20, refine_steps=3)
+
+
+def timing_stats(seconds: np.ndarray | list[float]) -> dict[str, float]:
+    """Median and 99th percentile in milliseconds (linear interpolation), and the count."""
+    s = np.asarray(seconds, dtype=np.float64) * 1e3
+    if s.size == 0:
+        raise ValueError('no timing samples')
+    return {'median_ms': float(np.median(s)), 'p99_ms': float(np.percentile(s, 99)), 'n': int(s.size)}
+
+
+def _timed(fn: Callable[[], Any]) -> tuple[float, Any]:
+    start = time.perf_counter()
+    out = fn()
+    return time.perf_counter() - start, out
+
+
+def robot_mask(robot: RobotDescription) -> np.ndarray:
+    mask = np.zeros(52, dtype=np.float32)
+    mask[robot.blendshape_indices] = 1.0
+    return mask
+
+
+def robot_like_targets(bundle: ModelBundle, face_robot: RobotDescription, n: int,
+                       seed: int) -> np.ndarray:
+    """Calibrated readings of the virtual face for fresh random commands (the paper's rule)."""
+    rng = np.random.default_rng([seed, 5])
+    commands = face_robot.sample_commands(rng, n)
+    face = make_virtual_face(face_robot, seed=seed)
+    return calibrate(face.observe(commands), bundle.robot_default)
+
+
+def human_targets(paths: list[str], n: int) -> np.ndarray:
+    """Calibrated frames of Live Link Face takes: neutral from the take's first second (10
+    frames at 0.1 s), then n frames spread evenly over all takes."""
+    frames = []
+    for path in paths:
+        rec = read_livelink_csv(path)
+        neutral = neutral_from_frames(rec.blendshapes[calibration_frame_indices(rec.times)])
+        frames.append(calibrate(rec.blendshapes, neutral))
+    allf = np.concatenate(frames)
+    return allf[np.linspace(0, len(allf) - 1, min(n, len(allf))).astype(int)]
+
+
+def closed_loop_bd(bundle: ModelBundle, face_robot: RobotDescription, normalised: np.ndarray,
+                   targets: np.ndarray, face_seed: int) -> float:
+    """Mean BD of normalised commands on a fresh virtual face (same seed: same camera noise).
+
+    A stand-in for the closed-loop metric of core/metrics.py (issue 3) until that lands.
+    """
+    commands = bundle.robot.make_safe(bundle.robot.denormalise(normalised))
+    face = make_virtual_face(face_robot, seed=face_seed)
+    observed = calibrate(face.observe(commands), bundle.robot_default)
+    idx = bundle.robot.blendshape_indices
+    return float(np.abs(observed[:, idx] - np.asarray(targets)[:, idx]).sum(axis=1).mean())
+
+
+def _start(bundle: ModelBundle, n: int) -> np.ndarray:
+    return np.repeat(bundle.robot.normalise(bundle.robot.rest)[None, :], n, axis=0).astype(np.float32)
+
+
+def plain_solve(bundle: ModelBundle, targets: np.ndarray, steps: int, device: str = 'cpu') -> np.ndarray:
+    """The baseline: core.solver.adam_solve, the plain torch.optim.Adam loop."""
+    surrogate = bundle.surrogate.to(device)
+    with torch.enable_grad():
+        x = adam_solve(
+            surrogate,
+            torch.as_tensor(np.clip(targets, 0, 1), dtype=torch.float32, device=device),
+            torch.as_tensor(_start(bundle, len(targets)), device=device),
+            steps=steps, lr=DEFAULT_LR, projection='final',
+            blendshape_mask=torch.as_tensor(robot_mask(bundle.robot), device=device),
+        )
+    return x.cpu().numpy()
+
+
+def fast_solve(bundle: ModelBundle, targets: np.ndarray, steps: int, kernel: str = 'auto',
+               device: str = 'cpu', x0: np.ndarray | None = None) -> np.ndarray:
+    return solve_normalised_np(
+        surrogate_weights(bundle.surrogate), np.clip(targets, 0, 1),
+        _start(bundle, len(targets)) if x0 is None else x0,
+        steps=steps, lr=DEFAULT_LR, projection='final', blendshape_mask=robot_mask(bundle.robot),
+        kernel=kernel, device=device,
+    )
+
+
+def bench_latency(bundle: ModelBundle, targets: np.ndarray, sizes: BenchSizes) -> dict[str, Any]:
+    """Batch 1, `steps` steps: plain loop vs fast solver, interleaved; and their distances."""
+    fast_per_plain = max(1, sizes.latency_fast // sizes.latency_plain)
+    fast_solve(bundle, targets[:1], 2)                 # compile / load the kernel first
+    plain_solve(bundle, targets[:1], 2)
+    plain_t, fast_t, plain_d, fast_d = [], [], [], []
+    mask = robot_mask(bundle.robot)
+    for i in range(sizes.latency_plain):
+        t = targets[i % len(targets)][None, :]
+        dt, xp = _timed(lambda t=t: plain_solve(bundle, t, sizes.steps))
+        plain_t.append(dt)
+        plain_d.append(surrogate_distance(bundle.surrogate, t, xp, mask)[0])
+        for _ in range(fast_per_plain):
+            dt, xf = _timed(lambda t=t: fast_solve(bundle, t, sizes.steps))
+            fast_t.append(dt)
+        fast_d.append(surrogate_distance(bundle.surrogate, t, xf, mask)[0])
+    plain, fast = timing_stats(plain_t), timing_stats(fast_t)
+    return {
+        'plain': plain, 'fast': fast, 'ratio': plain['median_ms'] / fast['median_ms'],
+        'kernel': 'numba' if numba_available() else 'torch',
+        'plain_distance': float(np.mean(plain_d)), 'fast_distance': float(np.mean(fast_d)),
+    }
+
+
+def bench_throughput(bundle: ModelBundle, targets: np.ndarray, steps: int, device: str) -> dict[str, Any]:
+    """Targets solved per second at one large batch: plain loop vs fast solver (torch kernel)."""
+    n = len(targets)
+    fast_solve(bundle, targets[:2], 2, kernel='torch', device=device)
+    plain_solve(bundle, targets[:2], 2, device=device)
+    if device != 'cpu':
+        torch.cuda.synchronize()
+    t_plain, _ = _timed(lambda: plain_solve(bundle, targets, steps, device=device))
+    t_fast, _ = _timed(lambda: fast_solve(bundle, targets, steps, kernel='torch', device=device))
+    return {
+        'batch': n, 'device': device, 'plain_per_s': n / t_plain, 'fast_per_s': n / t_fast,
+        'ratio': t_plain / t_fast,
+    }
+
+
+def bench_amortized(bundle: ModelBundle, face_robot: RobotDescription, sets: dict[str, np.ndarray],
+                    sizes: BenchSizes, face_seed: int) -> dict[str, Any]:
+    """Latency at batch 1 and closed-loop BD of surrogate_adam, amortized, amortized_refine."""
+    rows: dict[str, dict[str, Any]] = {}
+    methods: dict[str, Callable[[np.ndarray], np.ndarray]] = {
+        'surrogate_adam': lambda t: fast_solve(bundle, t, sizes.steps),
+    }
+    if amz.has_amortized(bundle):
+        methods['amortized'] = lambda t: amz.amortized_solve(bundle, t)
+        methods['amortized_refine'] = lambda t: amz.amortized_refine_solve(
+            bundle, t, steps=sizes.refine_steps)
+    frames = np.concatenate(list(sets.values()))
+    for name, solve in methods.items():
+        solve(frames[:1])                                 # warm up
+        count = sizes.latency_fast if name == 'surrogate_adam' else sizes.amortized_frames
+        times = [_timed(lambda i=i, f=solve: f(frames[i % len(frames)][None, :]))[0]
+                 for i in range(count)]
+        row: dict[str, Any] = {'latency': timing_stats(times)}
+        for set_name, targets in sets.items():
+            x = solve(targets)
+            row[f'bd_{set_name}'] = closed_loop_bd(bundle, face_robot, x, targets, face_seed)
+            row[f'sd_{set_name}'] = float(surrogate_distance(
+                bundle.surrogate, targets, x, robot_mask(bundle.robot)).mean())
+        rows[name] = row
+    return rows
+
+
+def bench_end_to_end(args: argparse.Namespace) -> dict[str, Any]:
+    """Response time through the real ROS graph (issue 4): one frame to blendshape_ingest and
+    the acknowledgement with the safe commands back, single frames and a 60 Hz stream.
+
+    Not measured on this branch: the graph is built in another branch and has not landed on
+    main. This is the one function to fill in once it has.
+    """
+    try:
+        import face_retarget.nodes.blendshape_ingest  # noqa: F401
+    except ImportError:
+        return {'status': 'not measured: the ROS graph (issue 4, node blendshape_ingest) is '
+                          'not on this branch yet'}
+    return {'status': 'not measured: the end-to-end client is not written yet'}
+
+
+# ---- report -----------------------------------------------------------------------------------
+def _cpu_model() -> str:
+    try:
+        for line in Path('/proc/cpuinfo').read_text().splitlines():
+            if line.startswith('model name'):
+                return line.split(':', 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def machine_context(argv: list[str], threads: int, device: str) -> dict[str, Any]:
+    ctx = {
+        'date': datetime.datetime.now(datetime.UTC).strftime('%Y-%m-%d %H:%M UTC'),
+        'command': 'face-retarget ' + ' '.join(shlex.quote(a) for a in argv),
+        'cpu': _cpu_model(),
+        'cores': os.cpu_count(),
+        'threads': threads,
+        'python': platform.python_version(),
+        'torch': torch.__version__,
+        'numpy': np.__version__,
+        'device': device,
+        'load_before': os.getloadavg() if hasattr(os, 'getloadavg') else None,
+    }
+    try:
+        import numba
+
+        ctx['numba'] = numba.__version__
+    except ImportError:
+        ctx['numba'] = 'not installed (torch kernel at batch 1)'
+    if device == 'cuda':
+        ctx['gpu'] = torch.cuda.get_device_name(0)
+    return ctx
+
+
+def _ms(stats: dict[str, float]) -> str:
+    return f'{stats["median_ms"]:.3g} / {stats["p99_ms"]:.3g}'
+
+
+def render(results: dict[str, Any]) -> str:
+    ctx = results['context']
+    lat = results['latency']
+    load = ctx.get('load_before'), ctx.get('load_after')
+    lines = [
+        '# Benchmarks',
+        '',
+        f'Generated by `{ctx["command"]}` on {ctx["date"]}. Regenerate it, never edit it by hand.',
+        '',
+        f'- machine: {ctx["cpu"]}, {ctx["cores"]} cores; torch threads: {ctx["threads"]}'
+        + (f'; GPU: {ctx["gpu"]}' if 'gpu' in ctx else ''),
+        f'- load average (1/5/15 min) before: {_load(load[0])}, after: {_load(load[1])} '
+        '(other work on the machine makes absolute times drift: read the ratios)',
+        f'- python {ctx["python"]}, torch {ctx["torch"]}, numpy {ctx["numpy"]}, numba {ctx["numba"]}',
+        f'- model: `{results["model"]}`, surrogate {results["architecture"]}',
+        f'- solver: {results["steps"]} Adam steps, lr {DEFAULT_LR}, projection final, from the rest pose;'
+        ' baseline = `core.solver.adam_solve` (plain torch.optim.Adam loop), same process and model',
+        '',
+        '## Solver',
+        '',
+        '| measurement | plain loop | fast solver | ratio |',
+        '| --- | --- | --- | --- |',
+        f'| latency, batch 1, 1 thread: median / p99 ms | {_ms(lat["plain"])} | {_ms(lat["fast"])} '
+        f'({lat["kernel"]} kernel) | **{lat["ratio"]:.1f}x** |',
+        f'| final surrogate distance (mean over the latency targets) | {lat["plain_distance"]:.5f} '
+        f'| {lat["fast_distance"]:.5f} | |',
+    ]
+    for tp in results['throughput']:
+        lines.append(
+            f'| throughput, batch {tp["batch"]} on {tp["device"]}: targets/s | {tp["plain_per_s"]:.0f} '
+            f'| {tp["fast_per_s"]:.0f} (torch kernel) | {tp["ratio"]:.1f}x |')
+    am = results['amortized']
+    sets = results['target_sets']
+    lines += [
+        '',
+        '## Amortized retargeting',
+        '',
+        'BD: closed loop on the virtual face (lower is better); surrogate distance: the solver\'s '
+        'objective. Latency at batch 1, one frame per call. '
+        + '; '.join(f'{k}: {v}' for k, v in sets.items()) + '.',
+        '',
+        '| method | latency median / p99 ms | ' + ' | '.join(
+            f'BD {k} | surrogate distance {k}' for k in sets) + ' |',
+        '| --- | --- | ' + ' | '.join('--- | ---' for _ in sets) + ' |',
+    ]
+    for name, row in am.items():
+        label = name if name != 'amortized_refine' else f'amortized_refine ({results["refine_steps"]} steps)'
+        lines.append(f'| {label} | {_ms(row["latency"])} | ' + ' | '.join(
+            f'{row[f"bd_{k}"]:.4f} | {row[f"sd_{k}"]:.5f}' for k in sets) + ' |')
+    if 'amortized' not in am:
+        lines.append('')
+        lines.append('The model file has no amortized network: add it with '
+                     '`face-retarget train-amortized --model MODEL --bags BAG`.')
+    else:
+        base = am['surrogate_adam']
+        for name in ('amortized', 'amortized_refine'):
+            row = am[name]
+            rel = ', '.join(f'BD {k} {100 * (row[f"bd_{k}"] / base[f"bd_{k}"] - 1):+.1f}%' for k in sets)
+            lines.append(f'- {name} vs surrogate_adam: {rel}; time '
+                         f'{row["latency"]["median_ms"] / base["latency"]["median_ms"]:.3f} of the fast '
+                         f'surrogate_adam, {row["latency"]["median_ms"] / lat["plain"]["median_ms"]:.4f} '
+                         'of the plain loop')
+    e2e = results['end_to_end']
+    lines += ['', '## End-to-end response (ROS graph, separate processes)', '', f'- {e2e["status"]}', '']
+    return '\n'.join(lines)
+
+
+def _load(value) -> str:
+    return 'n/a' if value is None else '/'.join(f'{v:.2f}' for v in value)
+
+
+def run_bench(args: argparse.Namespace, argv: list[str]) -> dict[str, Any]:
+    if args.device == 'cuda' and not torch.cuda.is_available():
+        raise CliError('--device cuda: no CUDA device is available to torch here')
+    if args.threads < 1:
+        raise CliError('--threads must be at least 1')
+    torch.set_num_threads(args.threads)
+    sizes = BenchSizes.quick() if args.quick else BenchSizes()
+    face_robot = load_robot(args.robot)
+    bundle = load_model(args.model, robot=face_robot)
+    context = machine_context(argv, args.threads, args.device)
+    robot_t = robot_like_targets(bundle, face_robot, max(sizes.bd_targets, sizes.throughput_batch),
+                                 args.seed)
+    sets = {'robot': robot_t[: sizes.bd_targets]}
+    set_notes = {'robot': f'{sizes.bd_targets} calibrated readings of the virtual face for fresh '
+                          f'random commands (seed {args.seed})'}
+    if args.human:
+        sets['human'] = human_targets(args.human, sizes.bd_targets)
+        set_notes['human'] = (f'{len(sets["human"])} calibrated frames spread over '
+                              + ', '.join(Path(p).name for p in args.human))
+    say = (lambda *a: None) if args.quiet else (lambda *a: print(*a, file=sys.stderr))
+    say('bench: solver latency at batch 1 ...')
+    latency = bench_latency(bundle, robot_t, sizes)
+    say('bench: throughput ...')
+    throughput = [bench_throughput(bundle, robot_t[: sizes.throughput_batch], sizes.steps, 'cpu')]
+    if args.device == 'cuda':
+        throughput.append(bench_throughput(bundle, robot_t[: sizes.throughput_batch], sizes.steps, 'cuda'))
+        bundle.surrogate.to('cpu')
+    say('bench: amortized ...')
+    amortized_rows = bench_amortized(bundle, face_robot, sets, sizes, args.face_seed)
+    context['load_after'] = os.getloadavg() if hasattr(os, 'getloadavg') else None
+    arch = bundle.surrogate.config
+    return {
+        'context': context,
+        'model': str(args.model),
+        'architecture': f'{arch["depth"]}x{arch["hidden"]} {arch["activation"]}, '
+                        f'{arch["num_actuators"]} actuators',
+        'steps': sizes.steps,
+        'refine_steps': sizes.refine_steps,
+        'latency': latency,
+        'throughput': throughput,
+        'amortized': amortized_rows,
+        'target_sets': set_notes,
+        'end_to_end': bench_end_to_end(args),
+    }
+
+
+def _argv(args: argparse.Namespace) -> list[str]:
+    """The command line that reproduces this run (options as parsed)."""
+    argv = ['bench', '--model', str(args.model), '--device', args.device, '--out', str(args.out),
+            '--threads', str(args.threads), '--seed', str(args.seed), '--face-seed', str(args.face_seed)]
+    if args.robot:
+        argv += ['--robot', args.robot]
+    if args.human:
+        argv += ['--human', *args.human]
+    if args.quick:
+        argv.append('--quick')
+    return argv
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    results = run_bench(args, _argv(args))
+    text = render(results)
+    Path(args.out).write_text(text)
+    print(text)
+    print(f'wrote {args.out}', file=sys.stderr)
+    return 0
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        'bench', help='measure solver, amortized and throughput speed; write BENCHMARKS.md')
+    p.add_argument('--model', required=True, metavar='MODEL', help='model file')
+    p.add_argument('--device', choices=('cpu', 'cuda'), default='cpu',
+                   help='cuda adds throughput rows on the GPU (CPU is always measured)')
+    p.add_argument('--out', default='BENCHMARKS.md', metavar='PATH', help='report (default BENCHMARKS.md)')
+    p.add_argument('--robot', metavar='PATH', default=None,
+                   help="robot description of the virtual face (default: the package's nikola)")
+    p.add_argument('--human', nargs='*', default=[], metavar='CSV',
+                   help='Live Link Face CSV takes for human BD rows')
+    p.add_argument('--threads', type=int, default=1, help='torch threads (default 1)')
+    p.add_argument('--seed', type=int, default=987, help='seed of the robot-like targets')
+    p.add_argument('--face-seed', type=int, default=11, help='seed of the virtual face for BD')
+    p.add_argument('--quick', action='store_true', help='tiny sizes (a smoke run, not a benchmark)')
+    p.add_argument('--quiet', action='store_true')
+    p.set_defaults(func=cmd_bench)

@@ -1,0 +1,327 @@
+"""Amortized retargeting: one network pass from target blendshapes to commands.
+
+The paper (V-A) warns that a network trained to map blendshapes to the *collected* commands
+cannot work: many commands are unpredictable from the face they make (invisible actuators,
+dead zones, several commands for one face). This inverse network never sees a command. It is
+trained *through the frozen surrogate*: for a target t it proposes x = net(t) and is penalised
+by the solver's own objective, the weighted mean |surrogate(x) - t| over the robot's
+blendshapes. Any command that makes the right face is equally good, so nothing unpredictable
+has to be predicted; the network learns what 200 Adam steps would find, in one pass.
+
+Training targets: the calibrated readings of the surrogate's training split (faces the robot
+can make) plus synthetic human-like targets drawn fresh every step (`human_like_targets`):
+blends of training faces, partial faces, and sparse, mostly left/right-symmetric activations
+of a few shapes, which is what calibrated human frames look like (most shapes near zero, a few
+active, symmetric). The recorded human takes in shared/data/human-arkit are *not* used: they
+are the evaluation set for human retargeting, and training on them would flatter the result.
+
+`amortized` = the network alone; `amortized_refine` = the network's output as the start of a
+few fast-solver Adam steps. Both return normalised commands; `amortized_methods` wraps them as
+evaluation methods (targets -> safe integer commands).
+
+The network is stored in the model file: weights in `extra_state['amortized']`, its
+architecture and training summary in `metadata['amortized']`.
+"""
+
+from __future__ import annotations
+
+import math
+import weakref
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from face_retarget.core import arkit
+from face_retarget.core.fast_solver import solve_normalised_np, surrogate_weights
+from face_retarget.core.model import ModelBundle, ModelFileError, SurrogateMLP
+
+AMORTIZED_KEY = 'amortized'
+DEFAULT_REFINE_STEPS = 20
+DEFAULT_REFINE_LR = 0.01     # smaller than the cold-start 0.05: the start is already close
+
+
+class AmortizedError(ModelFileError):
+    """A model file without an (intact) amortized network."""
+
+
+class InverseMLP(nn.Module):
+    """Calibrated targets (N, 52) -> normalised commands (N, C) in (-1, 1).
+
+    The body is the surrogate's residual MLP run the other way round (52 inputs, C outputs);
+    its pre-activation output is squashed by tanh so commands always lie in range.
+    """
+
+    def __init__(
+        self, num_actuators: int, num_blendshapes: int = 52, hidden: int = 256, depth: int = 3,
+        activation: str = 'silu',
+    ) -> None:
+        super().__init__()
+        self.config = {
+            'num_actuators': num_actuators, 'num_blendshapes': num_blendshapes,
+            'hidden': hidden, 'depth': depth, 'activation': activation,
+        }
+        self.body = SurrogateMLP(num_blendshapes, num_actuators, hidden=hidden, depth=depth,
+                                 activation=activation)
+
+    def forward(self, targets: torch.Tensor) -> torch.Tensor:
+        return torch.tanh(self.body.logits(targets))
+
+
+def blendshape_weights(bundle: ModelBundle) -> np.ndarray:
+    """The solver's per-shape loss weights: 1/|S| on the robot's blendshapes S, 0 elsewhere."""
+    mask = np.zeros(arkit.NUM_BLENDSHAPES, dtype=np.float32)
+    mask[bundle.robot.blendshape_indices] = 1.0
+    return mask / mask.sum()
+
+
+_MIRROR = np.array([
+    arkit.blendshape_index(name.replace('Left', 'Right')) if 'Left' in name
+    else arkit.blendshape_index(name.replace('Right', 'Left')) if 'Right' in name
+    else i
+    for i, name in enumerate(arkit.ARKIT_NAMES)
+])
+
+
+def human_like_targets(
+    train_targets: np.ndarray, n: int, rng: np.random.Generator
+) -> np.ndarray:
+    """n synthetic calibrated targets (n, 52) in [0, 1], shaped like human frames.
+
+    A third each: convex blends of 2-3 training faces at a random intensity; training faces
+    with a random part of their shapes switched off; 1-6 active shapes (values skewed small),
+    mirrored to the other side with small asymmetry 70% of the time, like real faces.
+    """
+    train_targets = np.asarray(train_targets, dtype=np.float64)
+    if train_targets.ndim != 2 or train_targets.shape[1] != arkit.NUM_BLENDSHAPES or not len(train_targets):
+        raise ValueError(f'train_targets must be (N, 52) with N >= 1, got {train_targets.shape}')
+    n_blend, n_part = n // 3, n // 3
+    n_sparse = n - n_blend - n_part
+    k = train_targets.shape[0]
+    picks = train_targets[rng.integers(0, k, size=(n_blend, 3))]            # (n, 3, 52)
+    weights = rng.dirichlet(np.ones(3), size=n_blend)
+    weights[rng.random(n_blend) < 0.5, 2] = 0.0                            # half of them: 2 faces
+    weights /= weights.sum(axis=1, keepdims=True)
+    blends = np.einsum('nk,nkb->nb', weights, picks) * rng.uniform(0.6, 1.4, (n_blend, 1))
+    partial = train_targets[rng.integers(0, k, size=n_part)]
+    partial = partial * (rng.random((n_part, arkit.NUM_BLENDSHAPES)) < rng.uniform(0.3, 0.8, (n_part, 1)))
+    sparse = np.zeros((n_sparse, arkit.NUM_BLENDSHAPES))
+    count = rng.integers(1, 7, size=n_sparse)
+    for row in range(n_sparse):
+        shapes = rng.choice(arkit.NUM_BLENDSHAPES, size=count[row], replace=False)
+        sparse[row, shapes] = rng.uniform(0.0, 1.0, count[row]) ** 1.5
+        if rng.random() < 0.7:
+            mirrored = sparse[row, shapes] * rng.uniform(0.8, 1.2, count[row])
+            sparse[row, _MIRROR[shapes]] = np.maximum(sparse[row, _MIRROR[shapes]], mirrored)
+    out = np.concatenate([blends, partial, sparse])
+    return np.clip(out, 0.0, 1.0)[rng.permutation(n)]
+
+
+@dataclass
+class AmortizedTraining:
+    """The result of `train_amortized`: the network and what its training did."""
+
+    net: InverseMLP
+    info: dict[str, Any] = field(default_factory=dict)
+
+
+def _surrogate_distance(surrogate: nn.Module, net: nn.Module, targets: torch.Tensor,
+                        weight: torch.Tensor) -> torch.Tensor:
+    """Per-target solver objective of the network's commands (N,)."""
+    return ((surrogate(net(targets)) - targets).abs() * weight).sum(dim=1)
+
+
+def train_amortized(
+    bundle: ModelBundle,
+    train_targets: np.ndarray,
+    *,
+    val_targets: np.ndarray | None = None,
+    steps: int = 3000,
+    batch: int = 256,
+    lr: float = 2e-3,
+    hidden: int = 256,
+    depth: int = 3,
+    activation: str = 'silu',
+    synthetic_fraction: float = 0.5,
+    seed: int = 0,
+    eval_every: int = 250,
+    progress: Callable[[int, float], None] | None = None,
+) -> AmortizedTraining:
+    """Train the inverse network through the bundle's frozen surrogate.
+
+    Each step draws `batch` targets: (1 - synthetic_fraction) from `train_targets` (calibrated
+    readings of the surrogate's training split) and the rest fresh from `human_like_targets`.
+    Adam with a cosine learning-rate decay; with `val_targets`, the weights with the lowest
+    validation distance are kept. `progress(step, loss)` is called every `eval_every` steps.
+    """
+    train_targets = np.asarray(train_targets, dtype=np.float64)
+    if train_targets.ndim != 2 or train_targets.shape[1] != arkit.NUM_BLENDSHAPES:
+        raise ValueError(f'train_targets must have shape (N, 52), got {train_targets.shape}')
+    if train_targets.shape[0] < 1:
+        raise ValueError('train_targets is empty')
+    if not np.isfinite(train_targets).all():
+        raise ValueError('train_targets contain NaN or inf')
+    if steps < 1 or batch < 1:
+        raise ValueError(f'steps and batch must be at least 1, got {steps} and {batch}')
+    if not 0.0 <= synthetic_fraction <= 1.0:
+        raise ValueError(f'synthetic_fraction must lie in [0, 1], got {synthetic_fraction}')
+    train_targets = np.clip(train_targets, 0.0, 1.0)
+    rng = np.random.default_rng(seed)
+    torch.manual_seed(seed)
+    surrogate = bundle.surrogate
+    device = next(surrogate.parameters()).device
+    net = InverseMLP(bundle.robot.num_actuators, hidden=hidden, depth=depth,
+                     activation=activation).to(device)
+    weight = torch.as_tensor(blendshape_weights(bundle), device=device)
+    val = None if val_targets is None else torch.as_tensor(
+        np.clip(np.asarray(val_targets, dtype=np.float32), 0, 1), device=device)
+    optimiser = torch.optim.Adam(net.parameters(), lr=lr)
+    schedule = torch.optim.lr_scheduler.LambdaLR(
+        optimiser, lambda k: 0.05 + 0.95 * 0.5 * (1 + math.cos(math.pi * min(k, steps) / steps)))
+    n_syn = int(round(batch * synthetic_fraction))
+    frozen = [p.requires_grad for p in surrogate.parameters()]
+    was_training = surrogate.training
+    surrogate.eval()
+    for p in surrogate.parameters():
+        p.requires_grad_(False)            # frozen: only the inverse network learns
+    best_val, best_state, history = math.inf, None, []
+    try:
+        for step in range(1, steps + 1):
+            rows = train_targets[rng.integers(0, train_targets.shape[0], size=batch - n_syn)]
+            if n_syn:
+                rows = np.concatenate([rows, human_like_targets(train_targets, n_syn, rng)])
+            t = torch.as_tensor(rows, dtype=torch.float32, device=device)
+            loss = _surrogate_distance(surrogate, net, t, weight).mean()
+            optimiser.zero_grad(set_to_none=True)
+            loss.backward()
+            optimiser.step()
+            schedule.step()
+            if step % eval_every == 0 or step == steps:
+                entry = {'step': step, 'train_distance': float(loss.detach())}
+                if val is not None:
+                    net.eval()
+                    with torch.no_grad():
+                        entry['val_distance'] = float(_surrogate_distance(surrogate, net, val, weight).mean())
+                    net.train()
+                    if entry['val_distance'] < best_val:
+                        best_val = entry['val_distance']
+                        best_state = {k: v.detach().clone() for k, v in net.state_dict().items()}
+                history.append(entry)
+                if progress:
+                    progress(step, entry['train_distance'])
+    finally:
+        for p, flag in zip(surrogate.parameters(), frozen):
+            p.requires_grad_(flag)
+        surrogate.train(was_training)
+    if best_state is not None:
+        net.load_state_dict(best_state)
+    net.eval()
+    info = {
+        'steps': steps, 'batch': batch, 'lr': lr, 'seed': seed,
+        'synthetic_fraction': synthetic_fraction,
+        'train_targets': int(train_targets.shape[0]),
+        'objective': 'weighted mean |surrogate(net(t)) - t| over the robot blendshapes',
+        'history': history,
+    }
+    if val is not None:
+        info['best_val_distance'] = best_val
+    return AmortizedTraining(net, info)
+
+
+def attach_amortized(bundle: ModelBundle, training: AmortizedTraining) -> None:
+    """Put the network into the bundle (save it with core.model.save_model)."""
+    bundle.extra_state[AMORTIZED_KEY] = {
+        k: v.detach().cpu() for k, v in training.net.state_dict().items()
+    }
+    bundle.metadata[AMORTIZED_KEY] = {'architecture': training.net.config, **training.info}
+    _NETS.pop(id(bundle), None)
+
+
+_NETS: dict[int, tuple[weakref.ref, dict, InverseMLP]] = {}
+
+
+def load_amortized(bundle: ModelBundle) -> InverseMLP:
+    """The bundle's inverse network (built once per bundle, then cached)."""
+    state = bundle.extra_state.get(AMORTIZED_KEY)
+    cached = _NETS.get(id(bundle))
+    if cached is not None and cached[0]() is bundle and cached[1] is state:
+        return cached[2]
+    meta = bundle.metadata.get(AMORTIZED_KEY)
+    if state is None or not isinstance(meta, dict):
+        raise AmortizedError(
+            'the model file has no amortized network; add one with '
+            '`face-retarget train-amortized --model MODEL --bags BAG...`'
+        )
+    try:
+        net = InverseMLP(**meta['architecture'])
+        net.load_state_dict(state)
+    except (KeyError, TypeError, ValueError, RuntimeError) as exc:
+        raise AmortizedError(f'the amortized network in the model file is malformed: {exc}') from None
+    if net.config['num_actuators'] != bundle.robot.num_actuators:
+        raise AmortizedError(
+            f'the amortized network outputs {net.config["num_actuators"]} commands, the robot has '
+            f'{bundle.robot.num_actuators}'
+        )
+    device = next(bundle.surrogate.parameters()).device
+    net = net.to(device).eval()
+    for p in net.parameters():
+        p.requires_grad_(False)
+    _NETS[id(bundle)] = (weakref.ref(bundle, lambda _r, key=id(bundle): _NETS.pop(key, None)), state, net)
+    return net
+
+
+def has_amortized(bundle: ModelBundle) -> bool:
+    return AMORTIZED_KEY in bundle.extra_state and AMORTIZED_KEY in bundle.metadata
+
+
+def _checked_targets(targets: np.ndarray) -> np.ndarray:
+    targets = np.atleast_2d(np.asarray(targets, dtype=np.float32))
+    if targets.ndim != 2 or targets.shape[1] != arkit.NUM_BLENDSHAPES:
+        raise ValueError(f'targets must have 52 blendshapes, got shape {targets.shape}')
+    if not np.isfinite(targets).all():
+        raise ValueError('targets contain NaN or inf')
+    return np.clip(targets, 0.0, 1.0)
+
+
+def amortized_solve(bundle: ModelBundle, targets: np.ndarray) -> np.ndarray:
+    """One network pass: calibrated targets (N, 52) -> normalised commands (N, C) in [-1, 1]."""
+    net = load_amortized(bundle)
+    t = torch.from_numpy(_checked_targets(targets))
+    with torch.inference_mode():
+        x = net(t.to(next(net.parameters()).device))
+    return x.cpu().numpy().astype(np.float64)
+
+
+def amortized_refine_solve(
+    bundle: ModelBundle, targets: np.ndarray, steps: int = DEFAULT_REFINE_STEPS,
+    lr: float = DEFAULT_REFINE_LR, kernel: str = 'auto',
+) -> np.ndarray:
+    """The network's commands refined by `steps` fast-solver Adam steps (the solver objective)."""
+    targets = _checked_targets(targets)
+    x0 = amortized_solve(bundle, targets)
+    mask = np.zeros(arkit.NUM_BLENDSHAPES, dtype=np.float32)
+    mask[bundle.robot.blendshape_indices] = 1.0
+    x = solve_normalised_np(
+        surrogate_weights(bundle.surrogate), targets, x0, steps=steps, lr=lr,
+        projection='final', blendshape_mask=mask, kernel=kernel,
+    )
+    return x.astype(np.float64)
+
+
+def amortized_methods(
+    bundle: ModelBundle, refine_steps: int = DEFAULT_REFINE_STEPS
+) -> dict[str, Callable[[np.ndarray], np.ndarray]]:
+    """Evaluation methods `amortized` and `amortized_refine`: targets -> safe integer commands."""
+    robot = bundle.robot
+
+    def safe(normalised: np.ndarray) -> np.ndarray:
+        return robot.make_safe(robot.denormalise(normalised)).astype(np.int64)
+
+    return {
+        'amortized': lambda targets: safe(amortized_solve(bundle, targets)),
+        'amortized_refine': lambda targets: safe(
+            amortized_refine_solve(bundle, targets, steps=refine_steps)),
+    }
