@@ -40,8 +40,8 @@ from face_retarget.core.fast_solver import solve_normalised_np, surrogate_weight
 from face_retarget.core.model import ModelBundle, ModelFileError, SurrogateMLP
 
 AMORTIZED_KEY = 'amortized'
-DEFAULT_REFINE_STEPS = 20
-DEFAULT_REFINE_LR = 0.01     # smaller than the cold-start 0.05: the start is already close
+DEFAULT_REFINE_STEPS = 10
+DEFAULT_REFINE_LR = 0.02     # smaller than the cold-start 0.05: the start is already close
 
 
 class AmortizedError(ModelFileError):

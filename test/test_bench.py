@@ -1,0 +1,117 @@
+"""`face-retarget bench`: correct measurements and a complete report (no timing assertions)."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from speed_helpers import quick_model
+
+from face_retarget.cli import main
+from face_retarget.cli.bench import (
+    closed_loop_bd,
+    fast_solve,
+    plain_solve,
+    robot_like_targets,
+    timing_stats,
+)
+from face_retarget.core.model import load_model
+from face_retarget.core.robot import load_robot
+
+SHARED = Path(__file__).resolve().parents[2] / 'shared'
+HUMAN = SHARED / 'data' / 'human-arkit' / 'alex_rom_3.csv'
+
+
+@pytest.fixture(scope='module')
+def models(tmp_path_factory):
+    out = tmp_path_factory.mktemp('bench')
+    plain, bag = quick_model(out, samples=400, epochs=10, hidden=16, depth=1)
+    extended = out / 'with_amortized.pt'
+    assert main(['train-amortized', '--model', str(plain), '--bags', str(bag), '--out', str(extended),
+                 '--steps', '20', '--batch', '32', '--hidden', '16', '--depth', '1', '--quiet']) == 0
+    return {'plain': plain, 'amortized': extended, 'dir': out}
+
+
+def test_timing_stats():
+    stats = timing_stats(np.arange(1, 101) / 1e3)        # 1 .. 100 ms
+    assert stats == {'median_ms': pytest.approx(50.5), 'p99_ms': pytest.approx(99.01), 'n': 100}
+    with pytest.raises(ValueError):
+        timing_stats([])
+
+
+def test_closed_loop_bd_is_zero_for_the_commands_that_made_the_targets(models):
+    bundle = load_model(models['plain'])
+    robot = load_robot()
+    targets = robot_like_targets(bundle, robot, 20, seed=5)
+    commands = robot.sample_commands(np.random.default_rng([5, 5]), 20)   # the same draw
+    # the same face seed replays the same camera noise: the loop closes exactly
+    assert closed_loop_bd(bundle, robot, robot.normalise(commands), targets, face_seed=5) == 0.0
+    rest = np.repeat(robot.normalise(robot.rest)[None], 20, axis=0)
+    assert closed_loop_bd(bundle, robot, rest, targets, face_seed=5) > 0.1
+
+
+def test_baseline_and_fast_solver_agree(models):
+    bundle = load_model(models['plain'])
+    targets = robot_like_targets(bundle, load_robot(), 3, seed=1)
+    np.testing.assert_allclose(fast_solve(bundle, targets, 10), plain_solve(bundle, targets, 10),
+                               atol=2e-5)
+
+
+def _number(pattern: str, text: str) -> list[float]:
+    match = re.search(pattern, text)
+    assert match, pattern
+    return [float(g) for g in match.groups()]
+
+
+def test_bench_writes_a_complete_consistent_report(models, tmp_path, capsys):
+    out = tmp_path / 'BENCHMARKS.md'
+    assert main(['bench', '--model', str(models['amortized']), '--quick', '--quiet',
+                 '--out', str(out), '--human', str(HUMAN)]) == 0
+    text = out.read_text()
+    assert capsys.readouterr().out.strip() == text.strip()
+    assert text.startswith('# Benchmarks')
+    for needle in ('face-retarget bench --model', 'torch threads: 1', f'torch {torch.__version__}',
+                   'load average', '## Solver', 'throughput, batch 40 on cpu', '## Amortized',
+                   '| amortized |', '| amortized_refine (3 steps) |', 'BD human', '## End-to-end',
+                   'alex_rom_3.csv'):
+        assert needle in text, needle
+    plain_med, _, fast_med, _, ratio = _number(
+        r'latency, batch 1, 1 thread: median / p99 ms \| ([\d.e+-]+) / ([\d.e+-]+) \| '
+        r'([\d.e+-]+) / ([\d.e+-]+) \(\w+ kernel\) \| \*\*([\d.]+)x', text)
+    assert ratio == pytest.approx(plain_med / fast_med, rel=0.1)     # 3 significant digits shown
+    d_plain, d_fast = _number(r'final surrogate distance .*? \| ([\d.]+) \| ([\d.]+)', text)
+    assert d_fast == pytest.approx(d_plain, abs=2e-4)
+    rows = re.findall(r'^\| (surrogate_adam|amortized|amortized_refine[^|]*) \| ([\d.e+-]+) / ([\d.e+-]+)'
+                      r' \| ([\d.]+) \| ([\d.]+) \| ([\d.]+) \| ([\d.]+) \|$', text, flags=re.M)
+    assert [r[0].split()[0] for r in rows] == ['surrogate_adam', 'amortized', 'amortized_refine']
+    for row in rows:
+        median, p99 = float(row[1]), float(row[2])
+        assert 0 < median <= p99
+        assert all(float(v) >= 0 for v in row[3:])
+
+
+def test_bench_without_amortized_network_says_how_to_add_it(models, tmp_path):
+    out = tmp_path / 'B.md'
+    assert main(['bench', '--model', str(models['plain']), '--quick', '--quiet', '--out', str(out)]) == 0
+    text = out.read_text()
+    assert '| surrogate_adam |' in text and '| amortized |' not in text
+    assert 'face-retarget train-amortized' in text
+
+
+def test_bench_input_errors_are_one_line(models, tmp_path, capsys):
+    assert main(['bench', '--model', str(tmp_path / 'nope.pt'), '--quick']) == 2
+    assert 'no such model file' in capsys.readouterr().err
+    assert main(['bench', '--model', str(models['plain']), '--quick', '--threads', '0']) == 2
+    assert '--threads must be at least 1' in capsys.readouterr().err
+    if not torch.cuda.is_available():
+        assert main(['bench', '--model', str(models['plain']), '--quick', '--device', 'cuda',
+                     '--out', str(tmp_path / 'c.md')]) == 2
+        err = capsys.readouterr().err
+        assert 'no CUDA device' in err and err.count('\n') == 1
+    else:  # pragma: no cover - on a GPU machine the CUDA rows must appear
+        assert main(['bench', '--model', str(models['plain']), '--quick', '--quiet', '--device', 'cuda',
+                     '--out', str(tmp_path / 'c.md')]) == 0
+        assert 'on cuda' in (tmp_path / 'c.md').read_text()
