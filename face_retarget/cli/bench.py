@@ -12,9 +12,7 @@ blendshapes, the paper's BD).
 from __future__ import annotations
 
 import argparse
-import datetime
 import os
-import platform
 import shlex
 import sys
 import time
@@ -36,6 +34,7 @@ from face_retarget.core.fast_solver import (
     surrogate_weights,
 )
 from face_retarget.core.livelink import read_livelink_csv
+from face_retarget.core.machine import machine_markdown
 from face_retarget.core.model import ModelBundle, load_model
 from face_retarget.core.robot import RobotDescription, load_robot
 from face_retarget.core.sim import make_virtual_face
@@ -51,13 +50,15 @@ class BenchSizes:
     throughput_batch: int = 2000
     bd_targets: int = 300          # robot-like and human targets for BD
     amortized_frames: int = 500    # batch-1 calls for the amortized latencies
+    sequence_frames: int = 300     # consecutive human frames (5 s at 60 fps) for warm starts
+    warm_steps: int = 20
     steps: int = DEFAULT_STEPS
     refine_steps: int = amz.DEFAULT_REFINE_STEPS
 
     @classmethod
     def quick(cls) -> BenchSizes:
         return cls(latency_plain=3, latency_fast=5, throughput_batch=40, bd_targets=12,
-                   amortized_frames=10, steps=20, refine_steps=3)
+                   amortized_frames=10, sequence_frames=8, warm_steps=3, steps=20, refine_steps=3)
 
 
 def timing_stats(seconds: np.ndarray | list[float]) -> dict[str, float]:
@@ -99,6 +100,17 @@ def human_targets(paths: list[str], n: int) -> np.ndarray:
         frames.append(calibrate(rec.blendshapes, neutral))
     allf = np.concatenate(frames)
     return allf[np.linspace(0, len(allf) - 1, min(n, len(allf))).astype(int)]
+
+
+def human_sequence(path: str, n: int, start: float = 2.0) -> np.ndarray:
+    """n consecutive calibrated frames of a take from `start` seconds (after its calibration)."""
+    rec = read_livelink_csv(path)
+    neutral = neutral_from_frames(rec.blendshapes[calibration_frame_indices(rec.times)])
+    first = int(np.searchsorted(rec.times, start))
+    frames = calibrate(rec.blendshapes[first:first + n], neutral)
+    if len(frames) < 2:
+        raise CliError(f'{path}: fewer than 2 frames after {start} s')
+    return frames
 
 
 def closed_loop_bd(bundle: ModelBundle, face_robot: RobotDescription, normalised: np.ndarray,
@@ -208,6 +220,46 @@ def bench_amortized(bundle: ModelBundle, face_robot: RobotDescription, sets: dic
     return rows
 
 
+def bench_sequence(bundle: ModelBundle, face_robot: RobotDescription, frames: np.ndarray,
+                   sizes: BenchSizes, face_seed: int) -> dict[str, Any]:
+    """A live stream, frame by frame at batch 1: cold starts from the rest pose against temporal
+    warm starts from the previous frame's solution, and the amortized methods."""
+    rest = _start(bundle, 1)
+
+    def cold(t, prev):
+        return fast_solve(bundle, t, sizes.steps)
+
+    def warm(steps):
+        return lambda t, prev: fast_solve(bundle, t, steps, x0=rest if prev is None else prev)
+
+    methods: dict[str, Callable] = {
+        f'surrogate_adam, cold start ({sizes.steps} steps)': cold,
+        f'surrogate_adam, warm start ({sizes.steps} steps)': warm(sizes.steps),
+        f'surrogate_adam, warm start ({sizes.warm_steps} steps)': warm(sizes.warm_steps),
+    }
+    if amz.has_amortized(bundle):
+        methods['amortized'] = lambda t, prev: amz.amortized_solve(bundle, t)
+        methods[f'amortized_refine ({sizes.refine_steps} steps)'] = \
+            lambda t, prev: amz.amortized_refine_solve(bundle, t, steps=sizes.refine_steps)
+    rows: dict[str, dict[str, Any]] = {}
+    for name, solve in methods.items():
+        solve(frames[:1], None)                          # warm up
+        prev, out, times = None, [], []
+        for i in range(len(frames)):
+            dt, x = _timed(lambda i=i, f=solve, p=prev: f(frames[i:i + 1], p))
+            times.append(dt)
+            out.append(x[0])
+            prev = x.astype(np.float32)
+        x = np.array(out)
+        commands = bundle.robot.make_safe(bundle.robot.denormalise(x))
+        rows[name] = {
+            'latency': timing_stats(times),
+            'bd': closed_loop_bd(bundle, face_robot, x, frames, face_seed),
+            'jitter': float(np.abs(np.diff(commands, axis=0)).mean()),
+        }
+    return rows
+
+
 def bench_end_to_end(args: argparse.Namespace) -> dict[str, Any]:
     """Response time through the real ROS graph (issue 4): one frame to blendshape_ingest and
     the acknowledgement with the safe commands back, single frames and a 60 Hz stream.
@@ -224,37 +276,18 @@ def bench_end_to_end(args: argparse.Namespace) -> dict[str, Any]:
 
 
 # ---- report -----------------------------------------------------------------------------------
-def _cpu_model() -> str:
-    try:
-        for line in Path('/proc/cpuinfo').read_text().splitlines():
-            if line.startswith('model name'):
-                return line.split(':', 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
-
-
-def machine_context(argv: list[str], threads: int, device: str) -> dict[str, Any]:
-    ctx = {
-        'date': datetime.datetime.now(datetime.UTC).strftime('%Y-%m-%d %H:%M UTC'),
-        'command': 'face-retarget ' + ' '.join(shlex.quote(a) for a in argv),
-        'cpu': _cpu_model(),
-        'cores': os.cpu_count(),
-        'threads': threads,
-        'python': platform.python_version(),
-        'torch': torch.__version__,
-        'numpy': np.__version__,
-        'device': device,
-        'load_before': os.getloadavg() if hasattr(os, 'getloadavg') else None,
-    }
+def machine_context(argv: list[str], device: str) -> dict[str, Any]:
+    """core.machine's description of the machine, plus what matters for timings here."""
+    ctx: dict[str, Any] = {'command': 'face-retarget ' + ' '.join(shlex.quote(a) for a in argv),
+                           'machine': machine_markdown(), 'device': device,
+                           'numpy': np.__version__}
     try:
         import numba
 
         ctx['numba'] = numba.__version__
     except ImportError:
-        ctx['numba'] = 'not installed (torch kernel at batch 1)'
-    if device == 'cuda':
-        ctx['gpu'] = torch.cuda.get_device_name(0)
+        ctx['numba'] = 'not installed (the torch kernel serves batch 1)'
+    ctx['load_before'] = os.getloadavg() if hasattr(os, 'getloadavg') else None
     return ctx
 
 
@@ -269,16 +302,16 @@ def render(results: dict[str, Any]) -> str:
     lines = [
         '# Benchmarks',
         '',
-        f'Generated by `{ctx["command"]}` on {ctx["date"]}. Regenerate it, never edit it by hand.',
+        f'Generated by `{ctx["command"]}`. Regenerate it, never edit it by hand.',
         '',
-        f'- machine: {ctx["cpu"]}, {ctx["cores"]} cores; torch threads: {ctx["threads"]}'
-        + (f'; GPU: {ctx["gpu"]}' if 'gpu' in ctx else ''),
-        f'- load average (1/5/15 min) before: {_load(load[0])}, after: {_load(load[1])} '
-        '(other work on the machine makes absolute times drift: read the ratios)',
-        f'- python {ctx["python"]}, torch {ctx["torch"]}, numpy {ctx["numpy"]}, numba {ctx["numba"]}',
-        f'- model: `{results["model"]}`, surrogate {results["architecture"]}',
-        f'- solver: {results["steps"]} Adam steps, lr {DEFAULT_LR}, projection final, from the rest pose;'
-        ' baseline = `core.solver.adam_solve` (plain torch.optim.Adam loop), same process and model',
+        ctx['machine'],
+        f'- **numpy / numba**: {ctx["numpy"]} / {ctx["numba"]}',
+        f'- **load average** (1/5/15 min) before: {_load(load[0])}, after: {_load(load[1])} '
+        '(the machine is shared: absolute times drift with its load, read the ratios)',
+        f'- **model**: `{results["model"]}`, surrogate {results["architecture"]}',
+        f'- **solver**: {results["steps"]} Adam steps, lr {DEFAULT_LR}, projection final, from the '
+        'rest pose; baseline = `core.solver.adam_solve` (the plain torch.optim.Adam loop), same '
+        'process, model, targets and thread count, samples interleaved',
         '',
         '## Solver',
         '',
@@ -324,6 +357,20 @@ def render(results: dict[str, Any]) -> str:
                          f'{row["latency"]["median_ms"] / base["latency"]["median_ms"]:.3f} of the fast '
                          f'surrogate_adam, {row["latency"]["median_ms"] / lat["plain"]["median_ms"]:.4f} '
                          'of the plain loop')
+    if results['sequence']:
+        lines += [
+            '',
+            '## A live stream: temporal warm start',
+            '',
+            f'{results["sequence_source"]}, solved one frame at a time as the optimiser node does. '
+            'Warm start: Adam starts from the previous frame\'s (unrounded) solution instead of the '
+            'rest pose. Jitter: mean |change| of the safe commands between frames, actuator units.',
+            '',
+            '| method | latency median / p99 ms | BD | jitter |',
+            '| --- | --- | --- | --- |',
+        ]
+        for name, row in results['sequence'].items():
+            lines.append(f'| {name} | {_ms(row["latency"])} | {row["bd"]:.4f} | {row["jitter"]:.2f} |')
     e2e = results['end_to_end']
     lines += ['', '## End-to-end response (ROS graph, separate processes)', '', f'- {e2e["status"]}', '']
     return '\n'.join(lines)
@@ -342,7 +389,7 @@ def run_bench(args: argparse.Namespace, argv: list[str]) -> dict[str, Any]:
     sizes = BenchSizes.quick() if args.quick else BenchSizes()
     face_robot = load_robot(args.robot)
     bundle = load_model(args.model, robot=face_robot)
-    context = machine_context(argv, args.threads, args.device)
+    context = machine_context(argv, args.device)
     robot_t = robot_like_targets(bundle, face_robot, max(sizes.bd_targets, sizes.throughput_batch),
                                  args.seed)
     sets = {'robot': robot_t[: sizes.bd_targets]}
@@ -362,6 +409,11 @@ def run_bench(args: argparse.Namespace, argv: list[str]) -> dict[str, Any]:
         bundle.surrogate.to('cpu')
     say('bench: amortized ...')
     amortized_rows = bench_amortized(bundle, face_robot, sets, sizes, args.face_seed)
+    sequence = None
+    if args.human:
+        say('bench: human stream (warm starts) ...')
+        sequence = bench_sequence(bundle, face_robot, human_sequence(args.human[0], sizes.sequence_frames),
+                                  sizes, args.face_seed)
     context['load_after'] = os.getloadavg() if hasattr(os, 'getloadavg') else None
     arch = bundle.surrogate.config
     return {
@@ -374,6 +426,9 @@ def run_bench(args: argparse.Namespace, argv: list[str]) -> dict[str, Any]:
         'latency': latency,
         'throughput': throughput,
         'amortized': amortized_rows,
+        'sequence': sequence,
+        'sequence_source': (f'{sizes.sequence_frames} consecutive frames of {Path(args.human[0]).name} '
+                            'from 2 s on') if args.human else None,
         'target_sets': set_notes,
         'end_to_end': bench_end_to_end(args),
     }
