@@ -176,3 +176,34 @@ def test_bad_input_is_refused_with_a_clear_message():
         solve_normalised_np(w, targets.numpy(), x0.numpy(), kernel='numba', device='cuda')
     with pytest.raises(TypeError, match='SurrogateMLP'):
         fast_adam_solve(torch.nn.Linear(6, 52), targets, x0)
+
+
+def test_without_numba_the_torch_kernel_serves_every_batch():
+    """A ROS install without numba still solves (torch kernel), and asking for numba says why."""
+    import subprocess
+    import sys
+
+    code = '''
+import sys
+sys.modules['numba'] = None          # as if numba were not installed
+import numpy as np, torch
+from face_retarget.core import fast_solver
+from face_retarget.core.model import SurrogateMLP
+from face_retarget.core.solver import adam_solve
+assert not fast_solver.numba_available()
+torch.manual_seed(0)
+m = SurrogateMLP(4, 52, hidden=16, depth=1).eval()
+t, x0 = torch.rand(1, 52) * 0.5, torch.zeros(1, 4)
+fast = fast_solver.fast_adam_solve(m, t, x0, steps=5)
+assert torch.allclose(fast, adam_solve(m, t, x0, steps=5), atol=2e-5)
+try:
+    fast_solver.fast_adam_solve(m, t, x0, steps=5, kernel='numba')
+except RuntimeError as exc:
+    assert 'numba is not installed' in str(exc), exc
+else:
+    raise AssertionError('no error')
+print('ok')
+'''
+    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip().endswith('ok')

@@ -178,18 +178,28 @@ def bench_latency(bundle: ModelBundle, targets: np.ndarray, sizes: BenchSizes) -
     }
 
 
-def bench_throughput(bundle: ModelBundle, targets: np.ndarray, steps: int, device: str) -> dict[str, Any]:
-    """Targets solved per second at one large batch: plain loop vs fast solver (torch kernel)."""
+def bench_throughput(bundle: ModelBundle, targets: np.ndarray, steps: int, device: str,
+                     rounds: int = 2) -> dict[str, Any]:
+    """Targets solved per second at one large batch: plain loop vs fast solver (torch kernel),
+    interleaved, best of `rounds` each (load from other work only ever slows a run down)."""
     n = len(targets)
     fast_solve(bundle, targets[:2], 2, kernel='torch', device=device)
     plain_solve(bundle, targets[:2], 2, device=device)
-    if device != 'cpu':
-        torch.cuda.synchronize()
-    t_plain, _ = _timed(lambda: plain_solve(bundle, targets, steps, device=device))
-    t_fast, _ = _timed(lambda: fast_solve(bundle, targets, steps, kernel='torch', device=device))
+
+    def run(fn: Callable[[], Any]) -> float:
+        start = time.perf_counter()
+        fn()
+        if device != 'cpu':
+            torch.cuda.synchronize()
+        return time.perf_counter() - start
+
+    t_plain, t_fast = [], []
+    for _ in range(rounds):
+        t_plain.append(run(lambda: plain_solve(bundle, targets, steps, device=device)))
+        t_fast.append(run(lambda: fast_solve(bundle, targets, steps, kernel='torch', device=device)))
     return {
-        'batch': n, 'device': device, 'plain_per_s': n / t_plain, 'fast_per_s': n / t_fast,
-        'ratio': t_plain / t_fast,
+        'batch': n, 'device': device, 'plain_per_s': n / min(t_plain), 'fast_per_s': n / min(t_fast),
+        'ratio': min(t_plain) / min(t_fast), 'rounds': rounds,
     }
 
 
@@ -205,12 +215,15 @@ def bench_amortized(bundle: ModelBundle, face_robot: RobotDescription, sets: dic
         methods['amortized_refine'] = lambda t: amz.amortized_refine_solve(
             bundle, t, steps=sizes.refine_steps)
     frames = np.concatenate(list(sets.values()))
-    for name, solve in methods.items():
+    times: dict[str, list[float]] = {name: [] for name in methods}
+    for solve in methods.values():
         solve(frames[:1])                                 # warm up
-        count = sizes.latency_fast if name == 'surrogate_adam' else sizes.amortized_frames
-        times = [_timed(lambda i=i, f=solve: f(frames[i % len(frames)][None, :]))[0]
-                 for i in range(count)]
-        row: dict[str, Any] = {'latency': timing_stats(times)}
+    for i in range(sizes.amortized_frames):               # round robin: the same load for all
+        frame = frames[i % len(frames)][None, :]
+        for name, solve in methods.items():
+            times[name].append(_timed(lambda f=solve, t=frame: f(t))[0])
+    for name, solve in methods.items():
+        row: dict[str, Any] = {'latency': timing_stats(times[name])}
         for set_name, targets in sets.items():
             x = solve(targets)
             row[f'bd_{set_name}'] = closed_loop_bd(bundle, face_robot, x, targets, face_seed)
@@ -326,6 +339,9 @@ def render(results: dict[str, Any]) -> str:
         lines.append(
             f'| throughput, batch {tp["batch"]} on {tp["device"]}: targets/s | {tp["plain_per_s"]:.0f} '
             f'| {tp["fast_per_s"]:.0f} (torch kernel) | {tp["ratio"]:.1f}x |')
+    if results['throughput']:
+        lines.append('')
+        lines.append(f'Throughput: best of {results["throughput"][0]["rounds"]} interleaved runs each.')
     am = results['amortized']
     sets = results['target_sets']
     lines += [
@@ -333,7 +349,7 @@ def render(results: dict[str, Any]) -> str:
         '## Amortized retargeting',
         '',
         'BD: closed loop on the virtual face (lower is better); surrogate distance: the solver\'s '
-        'objective. Latency at batch 1, one frame per call. '
+        'objective. Latency at batch 1, one frame per call, the methods taking turns frame by frame. '
         + '; '.join(f'{k}: {v}' for k, v in sets.items()) + '.',
         '',
         '| method | latency median / p99 ms | ' + ' | '.join(

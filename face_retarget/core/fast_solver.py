@@ -129,11 +129,34 @@ def loss_weights(num_blendshapes: int, blendshape_mask: np.ndarray | None) -> np
 
 
 # ---- torch kernel (no autograd) -------------------------------------------------------------
+_ATEN = torch.ops.aten
+
+
+def _act_forward(kind: str, a: torch.Tensor, out: torch.Tensor) -> None:
+    if kind == 'silu':
+        _ATEN.silu.out(a, out=out)
+    elif kind == 'relu':
+        torch.clamp_min(a, 0.0, out=out)
+    else:
+        _ATEN.elu.out(a, 1.0, 1.0, 1.0, out=out)
+
+
+def _act_backward(kind: str, grad: torch.Tensor, a: torch.Tensor, out: torch.Tensor) -> None:
+    """The backward kernels autograd itself calls: zero relu gradient at 0, elu' = exp(a)."""
+    if kind == 'silu':
+        _ATEN.silu_backward.grad_input(grad, a, grad_input=out)
+    elif kind == 'relu':
+        _ATEN.threshold_backward.grad_input(grad, a, 0.0, grad_input=out)
+    else:
+        _ATEN.elu_backward.grad_input(grad, 1.0, 1.0, 1.0, False, a, grad_input=out)
+
+
 class _TorchBlock:
     """Preallocated buffers for one block of rows; `run` does all steps on them in place.
 
-    Plain tensor ops with out= / in-place: no autograd graph, no optimiser object, no
-    allocation per step. Obeys torch.set_num_threads and runs on any torch device.
+    The forward and backward kernels autograd would call (silu / silu_backward, hardsigmoid /
+    hardsigmoid_backward, addmm), called directly with out= buffers: no graph, no optimiser
+    object, no allocation per step. Obeys torch.set_num_threads; runs on any torch device.
     """
 
     def __init__(self, w: SurrogateWeights, rows: int, device: torch.device) -> None:
@@ -155,64 +178,41 @@ class _TorchBlock:
             return torch.empty((rows, cols), dtype=torch.float32, device=device)
 
         self.h = [buf(hidden) for _ in range(depth + 1)]     # h_0 .. h_D
-        self.d = [buf(hidden) for _ in range(depth + 1)]     # act'(a_l)
-        self.a, self.t1, self.t2, self.gh = buf(hidden), buf(hidden), buf(hidden), buf(hidden)
-        self.z, self.y = buf(n_out), buf(n_out)
-        self.zmask = torch.empty((rows, n_out), dtype=torch.bool, device=device)
+        self.a = [buf(hidden) for _ in range(depth + 1)]     # pre-activations, for backward
+        self.f, self.gh, self.ga = buf(hidden), buf(hidden), buf(hidden)
+        self.z, self.y, self.gz = buf(n_out), buf(n_out), buf(n_out)
         self.gx, self.m, self.v, self.tc = buf(n_cmd), buf(n_cmd), buf(n_cmd), buf(n_cmd)
 
-    def _act(self, n: int, a: torch.Tensor, f: torch.Tensor, d: torch.Tensor) -> None:
-        """f = act(a) and d = act'(a), the derivative written as torch's backward computes it."""
-        t1, t2 = self.t1[:n], self.t2[:n]
-        if self.activation == 'silu':
-            torch.neg(a, out=t1)
-            t1.exp_().add_(1.0)
-            torch.div(a, t1, out=f)              # silu = a / (1 + exp(-a)), torch's forward
-            t1.reciprocal_()                     # s = sigmoid(a)
-            torch.sub(t1, 1.0, out=t2).neg_()  # 1 - s
-            t2.mul_(a).add_(1.0)
-            torch.mul(t1, t2, out=d)             # s (1 + a (1 - s))
-        elif self.activation == 'relu':
-            torch.clamp_min(a, 0.0, out=f)
-            torch.sign(f, out=d)                 # [a > 0]: zero gradient at a = 0, as torch
-        else:  # elu, alpha = 1
-            torch.clamp_max(a, 0.0, out=t1)
-            torch.exp(t1, out=d)                 # exp(min(a, 0)): exp(a) below 0, 1 above
-            t1.expm1_()
-            torch.clamp_min(a, 0.0, out=f)
-            f.add_(t1)                           # a above 0, exp(a) - 1 below
-
-    def run(self, x: torch.Tensor, targets: torch.Tensor, w6: torch.Tensor, steps: int,
+    def run(self, x: torch.Tensor, targets: torch.Tensor, weight: torch.Tensor, steps: int,
             neg_step: np.ndarray, bc2_sqrt: np.ndarray, step_projection: bool) -> None:
         n = x.shape[0]
+        kind = self.activation
         h = [b[:n] for b in self.h]
-        d = [b[:n] for b in self.d]
-        a, gh, z, y, zmask = self.a[:n], self.gh[:n], self.z[:n], self.y[:n], self.zmask[:n]
-        gx, m, v, tc = self.gx[:n], self.m[:n], self.v[:n], self.tc[:n]
+        a = [b[:n] for b in self.a]
+        f, gh, ga, z, y, gz = (b[:n] for b in (self.f, self.gh, self.ga, self.z, self.y, self.gz))
+        gx, m, v, tc = (b[:n] for b in (self.gx, self.m, self.v, self.tc))
         m.zero_()
         v.zero_()
         depth = len(self.w_hidden)
         for k in range(steps):
             # forward
-            torch.addmm(self.b_in, x, self.w_in_t, out=a)
-            self._act(n, a, h[0], d[0])
+            torch.addmm(self.b_in, x, self.w_in_t, out=a[0])
+            _act_forward(kind, a[0], h[0])
             for layer in range(depth):
-                torch.addmm(self.b_hidden[layer], h[layer], self.w_hidden_t[layer], out=a)
-                self._act(n, a, gh, d[layer + 1])  # gh is free in the forward pass
-                torch.add(h[layer], gh, out=h[layer + 1])
+                torch.addmm(self.b_hidden[layer], h[layer], self.w_hidden_t[layer], out=a[layer + 1])
+                _act_forward(kind, a[layer + 1], f)
+                torch.add(h[layer], f, out=h[layer + 1])
             torch.addmm(self.b_out, h[depth], self.w_out_t, out=z)
-            torch.add(z, 3.0, out=y)
-            y.clamp_(0.0, 6.0).div_(6.0)
-            # backward: dL/dz = sign(y - t) * w / 6 inside (-3, 3), 0 outside
-            y.sub_(targets).sign_().mul_(w6)
-            torch.lt(z.abs_(), 3.0, out=zmask)
-            y.mul_(zmask)
-            torch.mm(y, self.w_out, out=gh)
+            _ATEN.hardsigmoid.out(z, out=y)
+            # backward: d/dy sum w |y - t| = w sign(y - t); hardsigmoid_backward adds the 1/6
+            y.sub_(targets).sign_().mul_(weight)
+            _ATEN.hardsigmoid_backward.grad_input(y, z, grad_input=gz)
+            torch.mm(gz, self.w_out, out=gh)
             for layer in range(depth - 1, -1, -1):
-                torch.mul(gh, d[layer + 1], out=a)
-                gh.addmm_(a, self.w_hidden[layer])
-            gh.mul_(d[0])
-            torch.mm(gh, self.w_in, out=gx)
+                _act_backward(kind, gh, a[layer + 1], ga)
+                gh.addmm_(ga, self.w_hidden[layer])
+            _act_backward(kind, gh, a[0], ga)
+            torch.mm(ga, self.w_in, out=gx)
             # Adam (torch's single-tensor update)
             m.lerp_(gx, 1.0 - BETA1)
             v.mul_(BETA2).addcmul_(gx, gx, value=1.0 - BETA2)
@@ -223,31 +223,38 @@ class _TorchBlock:
                 x.clamp_(-1.0, 1.0)
 
 
-def _solve_torch(w, x, targets, w6, steps, neg_step, bc2_sqrt, step_projection, device) -> np.ndarray:
+def _solve_torch(w, x, targets, weight, steps, neg_step, bc2_sqrt, step_projection, device) -> np.ndarray:
     dev = torch.device(device)
     xt = torch.from_numpy(x).to(dev)
     tt = torch.from_numpy(targets).to(dev)
-    w6t = torch.from_numpy(w6).to(dev)
+    wt = torch.from_numpy(weight).to(dev)
     block = _TorchBlock(w, min(BLOCK_ROWS, x.shape[0]), dev)
     for start in range(0, x.shape[0], BLOCK_ROWS):
         stop = min(start + BLOCK_ROWS, x.shape[0])
-        block.run(xt[start:stop], tt[start:stop], w6t, steps, neg_step, bc2_sqrt, step_projection)
+        block.run(xt[start:stop], tt[start:stop], wt, steps, neg_step, bc2_sqrt, step_projection)
     return xt.cpu().numpy()
 
 
-# ---- compiled kernel ------------------------------------------------------------------------
+_KERNEL_ERROR: list[str] = []
+
 
 def _compiled_kernel():
-    """The numba row kernel (compiled at first use, then cached on disk by numba)."""
+    """The numba row kernel (compiled at first use, then cached on disk by numba), or None
+    where it cannot be had; the reason is kept for the error message."""
     if numba is None:
-        raise RuntimeError('the numba kernel needs numba, which is not installed')
-    from face_retarget.core._fast_kernel import _solve_rows
-
+        _KERNEL_ERROR[:] = ['numba is not installed']
+        return None
+    try:
+        from face_retarget.core._fast_kernel import _solve_rows
+    except (ImportError, RuntimeError, OSError) as exc:   # e.g. no writable cache location
+        _KERNEL_ERROR[:] = [f'numba kernel unavailable: {exc}']
+        return None
     return _solve_rows
 
 
 def numba_available() -> bool:
-    return numba is not None
+    """Whether the compiled batch-1 kernel can be used in this process."""
+    return _compiled_kernel() is not None
 
 
 # ---- public API -----------------------------------------------------------------------------
@@ -294,16 +301,18 @@ def solve_normalised_np(
     on_cpu = torch.device(device).type == 'cpu'
     if kernel == 'auto':
         small = x.shape[0] <= NUMBA_MAX_ROWS
-        kernel = 'numba' if numba is not None and on_cpu and small else 'torch'
+        kernel = 'numba' if on_cpu and small and numba_available() else 'torch'
     if kernel == 'numba':
         if not on_cpu:
             raise ValueError(f"kernel 'numba' runs on the CPU only, not on {device!r}")
         solve_rows = _compiled_kernel()
+        if solve_rows is None:
+            raise RuntimeError(f"kernel 'numba': {_KERNEL_ERROR[0]}; use kernel='torch'")
         solve_rows(x, tgt, w6, w.w_in, w.b_in, w.w_hidden, w.b_hidden, w.w_out, w.b_out,
                    neg_step, bc2_sqrt, int(steps), ACTIVATION_CODES[w.activation],
                    projection == 'step')
     else:
-        x = _solve_torch(w, x, tgt, w6, steps, neg_step, bc2_sqrt, projection == 'step', device)
+        x = _solve_torch(w, x, tgt, weight[keep], steps, neg_step, bc2_sqrt, projection == 'step', device)
     return np.clip(x, -1.0, 1.0)
 
 
@@ -349,8 +358,9 @@ def surrogate_distance(
 
 
 def warm_up(steps: int = 2) -> None:
-    """Compile the numba kernel now (a few seconds) instead of at the first solve."""
-    if numba is None:
+    """Compile (or load from numba's cache) the kernel now instead of at the first solve:
+    call it when a node starts, so the first frame is not seconds late."""
+    if not numba_available():
         return
     w = SurrogateWeights.from_module(SurrogateMLP(4, 4, hidden=8, depth=1))
     solve_normalised_np(w, np.zeros((1, 4)), np.zeros((1, 4)), steps=steps, kernel='numba')
