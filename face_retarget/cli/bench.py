@@ -321,7 +321,7 @@ def render(results: dict[str, Any]) -> str:
         f'- **numpy / numba**: {ctx["numpy"]} / {ctx["numba"]}',
         f'- **load average** (1/5/15 min) before: {_load(load[0])}, after: {_load(load[1])} '
         '(the machine is shared: absolute times drift with its load, read the ratios)',
-        f'- **model**: `{results["model"]}`, surrogate {results["architecture"]}',
+        f'- **model**: `{results["model"]}`, surrogate {results["architecture"]}; {results["provenance"]}',
         f'- **solver**: {results["steps"]} Adam steps, lr {DEFAULT_LR}, projection final, from the '
         'rest pose; baseline = `core.solver.adam_solve` (the plain torch.optim.Adam loop), same '
         'process, model, targets and thread count, samples interleaved',
@@ -432,7 +432,13 @@ def run_bench(args: argparse.Namespace, argv: list[str]) -> dict[str, Any]:
                                   sizes, args.face_seed)
     context['load_after'] = os.getloadavg() if hasattr(os, 'getloadavg') else None
     arch = bundle.surrogate.config
+    meta_am = bundle.metadata.get(amz.AMORTIZED_KEY) or {}
+    provenance = f'surrogate trained by {bundle.metadata.get("trainer", "an unrecorded trainer")}; ' + (
+        f'amortized network {meta_am["architecture"]["depth"]}x{meta_am["architecture"]["hidden"]}, '
+        f'{meta_am.get("steps")} steps on {meta_am.get("train_targets")} training targets + synthetic'
+        if meta_am else 'no amortized network')
     return {
+        'provenance': provenance,
         'context': context,
         'model': str(args.model),
         'architecture': f'{arch["depth"]}x{arch["hidden"]} {arch["activation"]}, '
