@@ -218,10 +218,14 @@ def bench_amortized(bundle: ModelBundle, face_robot: RobotDescription, sets: dic
     times: dict[str, list[float]] = {name: [] for name in methods}
     for solve in methods.values():
         solve(frames[:1])                                 # warm up
-    for i in range(sizes.amortized_frames):               # round robin: the same load for all
-        frame = frames[i % len(frames)][None, :]
+    # Methods take turns in blocks of frames: load from other work hits them alike, while
+    # within a block each runs as it would alone in a node (its weights stay in cache).
+    block = max(1, min(50, sizes.amortized_frames // 10))
+    for first in range(0, sizes.amortized_frames, block):
         for name, solve in methods.items():
-            times[name].append(_timed(lambda f=solve, t=frame: f(t))[0])
+            for i in range(first, min(first + block, sizes.amortized_frames)):
+                frame = frames[i % len(frames)][None, :]
+                times[name].append(_timed(lambda f=solve, t=frame: f(t))[0])
     for name, solve in methods.items():
         row: dict[str, Any] = {'latency': timing_stats(times[name])}
         for set_name, targets in sets.items():
@@ -349,7 +353,7 @@ def render(results: dict[str, Any]) -> str:
         '## Amortized retargeting',
         '',
         'BD: closed loop on the virtual face (lower is better); surrogate distance: the solver\'s '
-        'objective. Latency at batch 1, one frame per call, the methods taking turns frame by frame. '
+        'objective. Latency at batch 1, one frame per call, the methods taking turns in blocks of frames. '
         + '; '.join(f'{k}: {v}' for k, v in sets.items()) + '.',
         '',
         '| method | latency median / p99 ms | ' + ' | '.join(
