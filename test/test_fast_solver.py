@@ -207,3 +207,10 @@ print('ok')
     out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip().endswith('ok')
+
+
+def test_warm_up_compiles_the_kernel_for_a_node_start():
+    from face_retarget.core.fast_solver import numba_available, warm_up
+
+    warm_up()
+    assert numba_available()          # numba is pinned in requirements.txt
