@@ -214,3 +214,15 @@ def test_warm_up_compiles_the_kernel_for_a_node_start():
 
     warm_up()
     assert numba_available()          # numba is pinned in requirements.txt
+
+
+def test_same_signature_as_adam_solve_so_it_can_replace_it():
+    import inspect
+
+    ref = inspect.signature(adam_solve).parameters
+    fast = inspect.signature(fast_adam_solve).parameters
+    for name, param in ref.items():
+        assert name in fast, name
+        assert (fast[name].kind, fast[name].default) == (param.kind, param.default), name
+    extra = [p for n, p in fast.items() if n not in ref]
+    assert all(p.default is not inspect.Parameter.empty for p in extra)
