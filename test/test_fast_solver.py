@@ -226,3 +226,29 @@ def test_same_signature_as_adam_solve_so_it_can_replace_it():
         assert (fast[name].kind, fast[name].default) == (param.kind, param.default), name
     extra = [p for n, p in fast.items() if n not in ref]
     assert all(p.default is not inspect.Parameter.empty for p in extra)
+
+
+class HeldAt(torch.nn.Module):
+    """Reference: the surrogate seeing x~ = -1 wherever keep is False (held at min)."""
+
+    def __init__(self, surrogate, keep):
+        super().__init__()
+        self.surrogate, self.keep = surrogate, keep
+
+    def forward(self, x):
+        return self.surrogate(torch.where(self.keep, x, torch.full_like(x, -1.0)))
+
+
+@pytest.mark.parametrize('kernel', KERNELS)
+def test_held_actuators_match_adam_solve_on_a_wrapped_surrogate(kernel):
+    model, targets, x0, mask = make_problem('silu', rows=5, seed=8)
+    keep = torch.as_tensor(np.random.default_rng(8).random(x0.shape) < 0.6)
+    start = torch.where(keep, x0, torch.full_like(x0, -1.0))
+    ref = adam_solve(HeldAt(model, keep), targets, start, steps=15, blendshape_mask=mask)
+    fast = fast_adam_solve(model, targets, start, steps=15, blendshape_mask=mask, kernel=kernel,
+                           keep=keep)
+    np.testing.assert_allclose(fast.numpy(), ref.numpy(), atol=2e-5, rtol=0)
+    assert torch.equal(fast[~keep], start[~keep])       # held entries never move
+    assert (fast[keep] != start[keep]).all()
+    with pytest.raises(ValueError, match='keep must be a bool array'):
+        fast_adam_solve(model, targets, start, keep=keep[:, :2], kernel=kernel)

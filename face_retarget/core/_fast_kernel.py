@@ -13,9 +13,13 @@ _jit = numba.njit(fastmath={'reassoc', 'contract', 'nsz'}, nogil=True, cache=Tru
 
 
 @_jit
-def _solve_rows(x, targets, w6, w_in, b_in, w_hid, b_hid, w_out, b_out,
+def _solve_rows(x, keep, targets, w6, w_in, b_in, w_hid, b_hid, w_out, b_out,
                 neg_step, bc2_sqrt, steps, act, step_projection):
-    """All steps for every row, in place on x (N, C); float32 throughout."""
+    """All steps for every row, in place on x (N, C); float32 throughout.
+
+    keep (N, C) bool: where False the surrogate sees -1 (actuator held at its min) and that
+    entry gets no gradient, as torch.where(keep, x, -1) would give it.
+    """
     n_rows, n_cmd = x.shape
     hidden = w_in.shape[0]
     depth = w_hid.shape[0]
@@ -37,14 +41,18 @@ def _solve_rows(x, targets, w6, w_in, b_in, w_hid, b_hid, w_out, b_out,
     gx = np.empty(n_cmd, np.float32)
     m = np.empty(n_cmd, np.float32)
     v = np.empty(n_cmd, np.float32)
+    xe = np.empty(n_cmd, np.float32)
     for r in range(n_rows):
         xr = x[r]
+        kr = keep[r]
         tr = targets[r]
         m[:] = zero
         v[:] = zero
         for k in range(steps):
             # ---- forward
-            _matvec(w_in, xr, b_in, a)
+            for j in range(n_cmd):
+                xe[j] = xr[j] if kr[j] else -one
+            _matvec(w_in, xe, b_in, a)
             _activate(a, h[0], d[0], act)
             for layer in range(depth):
                 _matvec(w_hid[layer], h[layer], b_hid[layer], a)
@@ -70,6 +78,9 @@ def _solve_rows(x, targets, w6, w_in, b_in, w_hid, b_hid, w_out, b_out,
             for i in range(hidden):
                 ga[i] = gh[i] * d[0, i]
             _matvec_t(w_in, ga, gx)
+            for j in range(n_cmd):
+                if not kr[j]:
+                    gx[j] = zero
             # ---- Adam
             ns = neg_step[k]
             bc = bc2_sqrt[k]

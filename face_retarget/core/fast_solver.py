@@ -182,21 +182,27 @@ class _TorchBlock:
         self.f, self.gh, self.ga = buf(hidden), buf(hidden), buf(hidden)
         self.z, self.y, self.gz = buf(n_out), buf(n_out), buf(n_out)
         self.gx, self.m, self.v, self.tc = buf(n_cmd), buf(n_cmd), buf(n_cmd), buf(n_cmd)
+        self.xe = buf(n_cmd)
 
     def run(self, x: torch.Tensor, targets: torch.Tensor, weight: torch.Tensor, steps: int,
-            neg_step: np.ndarray, bc2_sqrt: np.ndarray, step_projection: bool) -> None:
+            neg_step: np.ndarray, bc2_sqrt: np.ndarray, step_projection: bool,
+            keep: torch.Tensor | None = None) -> None:
         n = x.shape[0]
         kind = self.activation
         h = [b[:n] for b in self.h]
         a = [b[:n] for b in self.a]
         f, gh, ga, z, y, gz = (b[:n] for b in (self.f, self.gh, self.ga, self.z, self.y, self.gz))
         gx, m, v, tc = (b[:n] for b in (self.gx, self.m, self.v, self.tc))
+        xe = x if keep is None else self.xe[:n]
+        held_at = torch.full_like(xe, -1.0)
         m.zero_()
         v.zero_()
         depth = len(self.w_hidden)
         for k in range(steps):
-            # forward
-            torch.addmm(self.b_in, x, self.w_in_t, out=a[0])
+            # forward (held actuators, keep False, are seen at -1 and get no gradient)
+            if keep is not None:
+                torch.where(keep, x, held_at, out=xe)
+            torch.addmm(self.b_in, xe, self.w_in_t, out=a[0])
             _act_forward(kind, a[0], h[0])
             for layer in range(depth):
                 torch.addmm(self.b_hidden[layer], h[layer], self.w_hidden_t[layer], out=a[layer + 1])
@@ -213,6 +219,8 @@ class _TorchBlock:
                 gh.addmm_(ga, self.w_hidden[layer])
             _act_backward(kind, gh, a[0], ga)
             torch.mm(ga, self.w_in, out=gx)
+            if keep is not None:
+                gx.mul_(keep)
             # Adam (torch's single-tensor update)
             m.lerp_(gx, 1.0 - BETA1)
             v.mul_(BETA2).addcmul_(gx, gx, value=1.0 - BETA2)
@@ -223,15 +231,18 @@ class _TorchBlock:
                 x.clamp_(-1.0, 1.0)
 
 
-def _solve_torch(w, x, targets, weight, steps, neg_step, bc2_sqrt, step_projection, device) -> np.ndarray:
+def _solve_torch(w, x, targets, weight, steps, neg_step, bc2_sqrt, step_projection, device,
+                 keep=None) -> np.ndarray:
     dev = torch.device(device)
     xt = torch.from_numpy(x).to(dev)
+    kt = None if keep is None else torch.from_numpy(keep).to(dev)
     tt = torch.from_numpy(targets).to(dev)
     wt = torch.from_numpy(weight).to(dev)
     block = _TorchBlock(w, min(BLOCK_ROWS, x.shape[0]), dev)
     for start in range(0, x.shape[0], BLOCK_ROWS):
         stop = min(start + BLOCK_ROWS, x.shape[0])
-        block.run(xt[start:stop], tt[start:stop], wt, steps, neg_step, bc2_sqrt, step_projection)
+        block.run(xt[start:stop], tt[start:stop], wt, steps, neg_step, bc2_sqrt, step_projection,
+                  None if kt is None else kt[start:stop])
     return xt.cpu().numpy()
 
 
@@ -269,8 +280,13 @@ def solve_normalised_np(
     blendshape_mask: np.ndarray | None = None,
     kernel: str = 'auto',
     device: str = 'cpu',
+    keep: np.ndarray | None = None,
 ) -> np.ndarray:
     """adam_solve on numpy arrays: targets (N, B), x0 (N, C) -> normalised commands (N, C).
+
+    `keep` (N, C) bool, optional: where False the actuator is held at its min, i.e. the
+    surrogate sees x~ = -1 there and that entry is not optimised (adam_solve on a surrogate
+    wrapped as `surrogate(torch.where(keep, x, -1))`, the solver's skin-aware phase).
 
     kernel 'numba' (compiled, row by row: fastest at small batch, CPU only), 'torch' (tensor
     ops without autograd on blocks of rows: large batches, any `device`) or 'auto' (numba up to
@@ -291,12 +307,17 @@ def solve_normalised_np(
         raise ValueError(f'x0 must have shape {(targets.shape[0], n_cmd)}, got {x.shape}')
     if not (np.isfinite(targets).all() and np.isfinite(x).all()):
         raise ValueError('targets or x0 contain NaN or inf')
+    if keep is not None:
+        keep = np.asarray(keep)
+        if keep.shape != x.shape or keep.dtype != np.bool_:
+            raise ValueError(f'keep must be a bool array of shape {x.shape}, got {keep.dtype} {keep.shape}')
+        keep = np.ascontiguousarray(keep)
     weight = loss_weights(n_out, blendshape_mask)
-    keep = np.flatnonzero(weight > 0)
-    w = weights.masked(keep) if keep.size < n_out else weights
+    kept = np.flatnonzero(weight > 0)
+    w = weights.masked(kept) if kept.size < n_out else weights
     # torch: grad of |.| * weight is weight * sign, then hardsigmoid multiplies by float32 1/6.
-    w6 = (weight[keep] * _F32(1.0 / 6.0)).astype(_F32)
-    tgt = np.ascontiguousarray(targets[:, keep])
+    w6 = (weight[kept] * _F32(1.0 / 6.0)).astype(_F32)
+    tgt = np.ascontiguousarray(targets[:, kept])
     neg_step, bc2_sqrt = adam_schedule(steps, lr)
     on_cpu = torch.device(device).type == 'cpu'
     if kernel == 'auto':
@@ -308,11 +329,13 @@ def solve_normalised_np(
         solve_rows = _compiled_kernel()
         if solve_rows is None:
             raise RuntimeError(f"kernel 'numba': {_KERNEL_ERROR[0]}; use kernel='torch'")
-        solve_rows(x, tgt, w6, w.w_in, w.b_in, w.w_hidden, w.b_hidden, w.w_out, w.b_out,
+        rows_keep = np.ones(x.shape, dtype=np.bool_) if keep is None else keep
+        solve_rows(x, rows_keep, tgt, w6, w.w_in, w.b_in, w.w_hidden, w.b_hidden, w.w_out, w.b_out,
                    neg_step, bc2_sqrt, int(steps), ACTIVATION_CODES[w.activation],
                    projection == 'step')
     else:
-        x = _solve_torch(w, x, tgt, weight[keep], steps, neg_step, bc2_sqrt, projection == 'step', device)
+        x = _solve_torch(w, x, tgt, weight[kept], steps, neg_step, bc2_sqrt, projection == 'step',
+                         device, keep)
     return np.clip(x, -1.0, 1.0)
 
 
@@ -326,8 +349,11 @@ def fast_adam_solve(
     projection: str = 'final',
     blendshape_mask: torch.Tensor | None = None,
     kernel: str = 'auto',
+    keep: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """Drop-in for `core.solver.adam_solve` (same arguments, same result up to float rounding).
+
+    `keep` (N, C) bool holds actuators at their min where False (see solve_normalised_np).
 
     `surrogate` must be a SurrogateMLP (its weights are read, not called). Targets on a CUDA
     device are solved there with the torch kernel. Returns float32 (N, C) in [-1, 1] on x0's
@@ -340,7 +366,7 @@ def fast_adam_solve(
         targets.detach().cpu().numpy(),
         x0.detach().cpu().numpy(),
         steps=steps, lr=lr, projection=projection, blendshape_mask=mask, kernel=kernel,
-        device=str(targets.device),
+        device=str(targets.device), keep=None if keep is None else keep.detach().cpu().numpy(),
     )
     return torch.from_numpy(x).to(x0.device)
 
