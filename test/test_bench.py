@@ -76,7 +76,8 @@ def test_bench_writes_a_complete_consistent_report(models, tmp_path, capsys):
     for needle in ('face-retarget bench --model', '**torch threads**: 1', f'**torch**: {torch.__version__}',
                    'load average', '## Solver', 'throughput, batch 40 on cpu', '## Amortized',
                    '| amortized |', '| amortized_refine (3 steps) |', 'BD human', '## End-to-end',
-                   'alex_rom_3.csv', '## A live stream', 'warm start (3 steps)'):
+                   'alex_rom_3.csv', '## A live stream', 'warm start (3 steps)', '## Goals of issue 5',
+                   'fast solver >= 15x the plain loop at batch 1:', 'amortized under 0.5 ms'):
         assert needle in text, needle
     plain_med, _, fast_med, _, ratio = _number(
         r'latency, batch 1, 1 thread: median / p99 ms \| ([\d.e+-]+) / ([\d.e+-]+) \| '
