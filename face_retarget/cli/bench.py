@@ -372,6 +372,7 @@ def render(results: dict[str, Any]) -> str:
                      '`face-retarget train-amortized --model MODEL --bags BAG`.')
     else:
         base = am['surrogate_adam']
+        lines.append('')
         for name in ('amortized', 'amortized_refine'):
             row = am[name]
             rel = ', '.join(f'BD {k} {100 * (row[f"bd_{k}"] / base[f"bd_{k}"] - 1):+.1f}%' for k in sets)
