@@ -25,6 +25,7 @@ architecture and training summary in `metadata['amortized']`.
 
 from __future__ import annotations
 
+import functools
 import math
 import weakref
 from collections.abc import Callable
@@ -38,6 +39,7 @@ from torch import nn
 from face_retarget.core import arkit
 from face_retarget.core.fast_solver import solve_normalised_np, surrogate_weights
 from face_retarget.core.model import ModelBundle, ModelFileError, SurrogateMLP
+from face_retarget.core.robot import RobotDescription
 
 AMORTIZED_KEY = 'amortized'
 DEFAULT_REFINE_STEPS = 10
@@ -73,9 +75,16 @@ class InverseMLP(nn.Module):
 
 def blendshape_weights(bundle: ModelBundle) -> np.ndarray:
     """The solver's per-shape loss weights: 1/|S| on the robot's blendshapes S, 0 elsewhere."""
+    return _robot_weights(bundle.robot).copy()
+
+
+@functools.lru_cache(maxsize=16)
+def _robot_weights(robot: RobotDescription) -> np.ndarray:
     mask = np.zeros(arkit.NUM_BLENDSHAPES, dtype=np.float32)
-    mask[bundle.robot.blendshape_indices] = 1.0
-    return mask / mask.sum()
+    mask[robot.blendshape_indices] = 1.0
+    weights = mask / mask.sum()
+    weights.flags.writeable = False       # shared between calls
+    return weights
 
 
 _MIRROR = np.array([
@@ -240,7 +249,7 @@ def attach_amortized(bundle: ModelBundle, training: AmortizedTraining) -> None:
     _NETS.pop(id(bundle), None)
 
 
-_NETS: dict[int, tuple[weakref.ref, dict, InverseMLP]] = {}
+_NETS: dict[int, tuple[weakref.ref, dict, InverseMLP, torch.device]] = {}
 
 
 def load_amortized(bundle: ModelBundle) -> InverseMLP:
@@ -249,6 +258,10 @@ def load_amortized(bundle: ModelBundle) -> InverseMLP:
     cached = _NETS.get(id(bundle))
     if cached is not None and cached[0]() is bundle and cached[1] is state:
         return cached[2]
+    return _load_amortized(bundle, state)[0]
+
+
+def _load_amortized(bundle: ModelBundle, state: dict | None) -> tuple[InverseMLP, torch.device]:
     meta = bundle.metadata.get(AMORTIZED_KEY)
     if state is None or not isinstance(meta, dict):
         raise AmortizedError(
@@ -269,8 +282,9 @@ def load_amortized(bundle: ModelBundle) -> InverseMLP:
     net = net.to(device).eval()
     for p in net.parameters():
         p.requires_grad_(False)
-    _NETS[id(bundle)] = (weakref.ref(bundle, lambda _r, key=id(bundle): _NETS.pop(key, None)), state, net)
-    return net
+    _NETS[id(bundle)] = (weakref.ref(bundle, lambda _r, key=id(bundle): _NETS.pop(key, None)),
+                         state, net, device)
+    return net, device
 
 
 def has_amortized(bundle: ModelBundle) -> bool:
@@ -286,13 +300,21 @@ def _checked_targets(targets: np.ndarray) -> np.ndarray:
     return np.clip(targets, 0.0, 1.0)
 
 
+def _net_pass(bundle: ModelBundle, targets: np.ndarray) -> np.ndarray:
+    state = bundle.extra_state.get(AMORTIZED_KEY)
+    cached = _NETS.get(id(bundle))
+    if cached is not None and cached[0]() is bundle and cached[1] is state:
+        net, device = cached[2], cached[3]
+    else:
+        net, device = _load_amortized(bundle, state)
+    with torch.inference_mode():
+        x = net(torch.from_numpy(targets).to(device))
+    return x.cpu().numpy()
+
+
 def amortized_solve(bundle: ModelBundle, targets: np.ndarray) -> np.ndarray:
     """One network pass: calibrated targets (N, 52) -> normalised commands (N, C) in [-1, 1]."""
-    net = load_amortized(bundle)
-    t = torch.from_numpy(_checked_targets(targets))
-    with torch.inference_mode():
-        x = net(t.to(next(net.parameters()).device))
-    return x.cpu().numpy().astype(np.float64)
+    return _net_pass(bundle, _checked_targets(targets)).astype(np.float64)
 
 
 def amortized_refine_solve(
@@ -301,12 +323,9 @@ def amortized_refine_solve(
 ) -> np.ndarray:
     """The network's commands refined by `steps` fast-solver Adam steps (the solver objective)."""
     targets = _checked_targets(targets)
-    x0 = amortized_solve(bundle, targets)
-    mask = np.zeros(arkit.NUM_BLENDSHAPES, dtype=np.float32)
-    mask[bundle.robot.blendshape_indices] = 1.0
     x = solve_normalised_np(
-        surrogate_weights(bundle.surrogate), targets, x0, steps=steps, lr=lr,
-        projection='final', blendshape_mask=mask, kernel=kernel,
+        surrogate_weights(bundle.surrogate), targets, _net_pass(bundle, targets), steps=steps,
+        lr=lr, projection='final', blendshape_mask=blendshape_weights(bundle), kernel=kernel,
     )
     return x.astype(np.float64)
 

@@ -98,12 +98,14 @@ def surrogate_weights(surrogate: SurrogateMLP) -> SurrogateWeights:
     """Cached float32 numpy copy of a SurrogateMLP's parameters."""
     if not isinstance(surrogate, SurrogateMLP):
         raise TypeError(f'the fast solver needs a SurrogateMLP, got {type(surrogate).__name__}')
-    stamp = tuple((id(p), p._version) for p in surrogate.parameters())
     cached = _WEIGHT_CACHE.get(surrogate)
-    if cached is not None and cached[0] == stamp:
-        return cached[1]
+    if cached is not None:
+        params, stamp, weights = cached
+        if tuple(p._version for p in params) == stamp:   # per-frame path: no module walk
+            return weights
+    params = list(surrogate.parameters())
     weights = SurrogateWeights.from_module(surrogate)
-    _WEIGHT_CACHE[surrogate] = (stamp, weights)
+    _WEIGHT_CACHE[surrogate] = (params, tuple(p._version for p in params), weights)
     return weights
 
 
