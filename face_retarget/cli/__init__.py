@@ -16,6 +16,8 @@ SUBCOMMAND_MODULES = (
     'face_retarget.cli.collect',
     'face_retarget.cli.reliability',
     'face_retarget.cli.stream',
+    'face_retarget.cli.amortized',
+    'face_retarget.cli.bench',
 )
 
 
