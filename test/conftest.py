@@ -1,54 +1,32 @@
 """Shared test fixtures: ROS domain isolation, node processes, small models and bags.
 
-Every ROS graph a test builds gets its own DDS domain id, allocated with an fcntl lock on
-/tmp/face_retarget_domain_<id>.lock: parallel pytest workers and other test runs on the same
-machine (any checkout of this project) never share a domain. Discovery stays on loopback.
+Node processes and domain ids come from `face_retarget.process_graph` (shared with the
+benchmarks and the reliability checks); the names are re-exported here for the tests.
 """
 
 from __future__ import annotations
 
-import fcntl
 import os
-import signal
-import subprocess
-import sys
-import time
-from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
 
+from face_retarget.process_graph import (  # noqa: F401  (re-exported for the tests)
+    VENV_BIN,
+    DomainLock,
+    NodeProcess,
+    assert_clean_exit,
+    node_processes,
+    ros_context,
+    ros_env,
+    spin_until,
+)
+
 REPO = Path(__file__).resolve().parents[1]
 SHARED = Path(__file__).resolve().parents[2] / 'shared'
 BAGS = REPO / 'bags'
-VENV_BIN = Path(sys.executable).parent
-# Domain ids usable with the default port mapping are 0..232; stay clear of the default 0 and
-# of low ids people pick by hand.
-DOMAIN_IDS = range(101, 233)
 
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-
-
-class DomainLock:
-    def __init__(self) -> None:
-        self.fh = None
-        self.domain_id = -1
-        for candidate in DOMAIN_IDS:
-            fh = open(f'/tmp/face_retarget_domain_{candidate}.lock', 'a')
-            try:
-                fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except BlockingIOError:
-                fh.close()
-                continue
-            self.fh, self.domain_id = fh, candidate
-            return
-        raise RuntimeError(f'no free ROS domain id in {DOMAIN_IDS}')
-
-    def release(self) -> None:
-        if self.fh is not None:
-            fcntl.flock(self.fh, fcntl.LOCK_UN)
-            self.fh.close()
-            self.fh = None
 
 
 @pytest.fixture
@@ -57,121 +35,6 @@ def ros_domain():
     lock = DomainLock()
     yield lock.domain_id
     lock.release()
-
-
-def ros_env(domain_id: int, **extra: str) -> dict[str, str]:
-    env = dict(os.environ)
-    env.update(ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
-               PYTHONUNBUFFERED='1', RCUTILS_COLORIZED_OUTPUT='0')
-    env.pop('ROS_LOCALHOST_ONLY', None)
-    env.update(extra)
-    return env
-
-
-class NodeProcess:
-    """A node started as its own process (console script), stopped with SIGINT."""
-
-    def __init__(self, executable: str | Path, domain_id: int, params: dict | None = None,
-                 namespace: str = '/face', log_dir: Path | None = None, env: dict | None = None,
-                 args: list[str] | None = None, extra_ros_args: list[str] | None = None) -> None:
-        self.name = Path(executable).name
-        cmd = [str(executable if Path(executable).is_absolute() else VENV_BIN / executable)]
-        # Parameter files first: a later -p overrides them.
-        cmd += list(args or []) + ['--ros-args', '-r', f'__ns:={namespace}'] + list(extra_ros_args or [])
-        for key, value in (params or {}).items():
-            if isinstance(value, bool):
-                value = 'true' if value else 'false'
-            elif isinstance(value, list):
-                value = '[' + ','.join(f"'{v}'" if isinstance(v, str) else str(v) for v in value) + ']'
-            cmd += ['-p', f'{key}:={value}']
-        self.cmd = cmd
-        self.log_path = (log_dir or Path('/tmp')) / f'{self.name}.{os.getpid()}.{time.time_ns()}.log'
-        self.log = open(self.log_path, 'w+')
-        self.proc = subprocess.Popen(cmd, stdout=self.log, stderr=subprocess.STDOUT,
-                                     env=env or ros_env(domain_id), start_new_session=True)
-
-    def output(self) -> str:
-        self.log.flush()
-        return self.log_path.read_text()
-
-    def wait_for_output(self, text: str, timeout: float = 20.0) -> None:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if text in self.output():
-                return
-            if self.proc.poll() is not None:
-                break
-            time.sleep(0.05)
-        raise AssertionError(f'{self.name}: {text!r} not in its output:\n{self.output()}')
-
-    def stop(self, timeout: float = 15.0) -> tuple[int, str]:
-        """SIGINT, wait; returns (exit status, output). Killed (-9) if it does not stop."""
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
-            try:
-                self.proc.wait(timeout)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
-        out = self.output()
-        self.log.close()
-        return self.proc.returncode, out
-
-    def kill(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.kill()
-            self.proc.wait()
-
-
-def assert_clean_exit(name: str, code: int, output: str) -> None:
-    assert code == 0, f'{name} exited {code}:\n{output}'
-    assert 'Traceback' not in output, f'{name} printed a traceback:\n{output}'
-
-
-@contextmanager
-def node_processes(domain_id: int, specs, log_dir: Path):
-    """Start nodes from (executable, params[, namespace]); on exit SIGINT all, check clean exits."""
-    procs = [NodeProcess(spec[0], domain_id, spec[1], log_dir=log_dir,
-                         namespace=spec[2] if len(spec) > 2 else '/face') for spec in specs]
-    try:
-        yield {p.name: p for p in procs}
-    except BaseException:
-        for p in procs:
-            p.kill()
-        raise
-    results = [(p.name, *p.stop()) for p in procs]
-    for name, code, out in results:
-        assert_clean_exit(name, code, out)
-
-
-@contextmanager
-def ros_context(domain_id: int):
-    """An rclpy context and node in this test process, on the test's domain."""
-    import rclpy
-    from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.node import Node
-
-    context = Context()
-    rclpy.init(context=context, domain_id=domain_id)
-    node = Node('test_observer', namespace='/face', context=context)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
-    try:
-        yield node, executor
-    finally:
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown(context=context)
-
-
-def spin_until(executor, predicate, timeout: float, step: float = 0.05) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        executor.spin_once(timeout_sec=step)
-    return predicate()
 
 
 @pytest.fixture(scope='session')
