@@ -278,18 +278,29 @@ def bench_sequence(bundle: ModelBundle, face_robot: RobotDescription, frames: np
 
 
 def bench_end_to_end(args: argparse.Namespace) -> dict[str, Any]:
-    """Response time through the real ROS graph (issue 4): one frame to blendshape_ingest and
-    the acknowledgement with the safe commands back, single frames and a 60 Hz stream.
+    """Response time through the real ROS graph (face_retarget.end_to_end), driven by the
+    first human take: its calibration frame as the neutral, then its frames in order."""
+    if args.no_end_to_end:
+        return {'status': 'not measured (--no-end-to-end)'}
+    if not args.human:
+        return {'status': 'not measured: needs a human take (--human CSV) to send'}
+    from face_retarget.end_to_end import measure_end_to_end
 
-    Not measured on this branch: the graph is built in another branch and has not landed on
-    main. This is the one function to fill in once it has.
-    """
-    try:
-        import face_retarget.nodes.blendshape_ingest  # noqa: F401
-    except ImportError:
-        return {'status': 'not measured: the ROS graph (issue 4, node blendshape_ingest) is '
-                          'not on this branch yet'}
-    return {'status': 'not measured: the end-to-end client is not written yet'}
+    rec = read_livelink_csv(args.human[0])
+    neutral = rec.blendshapes[calibration_frame_indices(rec.times)].mean(axis=0)
+    first = int(np.searchsorted(rec.times, 2.0))
+    count = 120 if args.quick else 1200
+    frames = rec.blendshapes[first:first + count]
+    result = measure_end_to_end(args.model, neutral, frames)
+    paced, stream = result['paced'], result['stream']
+    result['status'] = (
+        f'paced (answer before next frame): median {paced["median_ms"]:.1f} ms, p99 '
+        f'{paced["p99_ms"]:.1f} ms over {paced["n"]} frames; 60 Hz stream: median '
+        f'{stream["median_ms"]:.1f} ms, p99 {stream["p99_ms"]:.1f} ms over {stream["n"]} of '
+        f'{stream["sent"]} frames (first third median {result["stream_first_third"]["median_ms"]:.1f}'
+        f' ms, last third {result["stream_last_third"]["median_ms"]:.1f} ms)'
+    )
+    return result
 
 
 # ---- report -----------------------------------------------------------------------------------
@@ -431,7 +442,15 @@ def goals(results: dict[str, Any]) -> list[str]:
             f'{verdict(ok)}')
     else:
         out.append('amortized goals: not measured (no amortized network in the model file)')
-    out.append(f'end-to-end median < 10 ms, p99 < 25 ms: {results["end_to_end"]["status"]}')
+    e2e = results['end_to_end']
+    if 'paced' in e2e:
+        med, p99 = e2e['paced']['median_ms'], e2e['paced']['p99_ms']
+        smed, sp99 = e2e['stream']['median_ms'], e2e['stream']['p99_ms']
+        ok = max(med, smed) < 10 and max(p99, sp99) < 25
+        out.append(f'end-to-end median < 10 ms, p99 < 25 ms: paced {med:.1f} / {p99:.1f} ms, '
+                   f'60 Hz stream {smed:.1f} / {sp99:.1f} ms, {verdict(ok)}')
+    else:
+        out.append(f'end-to-end median < 10 ms, p99 < 25 ms: {e2e["status"]}')
     return out
 
 
@@ -538,4 +557,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument('--face-seed', type=int, default=11, help='seed of the virtual face for BD')
     p.add_argument('--quick', action='store_true', help='tiny sizes (a smoke run, not a benchmark)')
     p.add_argument('--quiet', action='store_true')
+    p.add_argument('--no-end-to-end', action='store_true',
+                   help='skip the end-to-end measurement through the ROS graph')
     p.set_defaults(func=cmd_bench)

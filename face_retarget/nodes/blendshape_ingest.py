@@ -8,7 +8,8 @@ says why (and, over TCP, an answer line with the error).
 tcp_json answers: after publishing a frame the connection waits up to `answer_wait` seconds for
 the first commands/safe message that arrives after it: in the paper's paced loop (the app sends
 its next frame only once answered) that is the answer computed for this very frame. If none
-comes in time, the latest commands seen are sent (or null with a "note" before any arrived).
+comes in time, the latest commands seen are sent; before any commands ever arrived (calibration
+pending) it answers at once with null and a "note", since nothing is being solved yet.
 """
 
 from __future__ import annotations
@@ -113,7 +114,9 @@ class BlendshapeIngestNode(Node):
     def _answer_for(self, t: float, seq_before: int) -> bytes:
         deadline = time.monotonic() + self.answer_wait
         with self._commands_lock:
-            while self._seq == seq_before and not self._stop.is_set():
+            # No commands ever (calibration pending): nothing will come, answer at once.
+            while (self._commands is not None and self._seq == seq_before
+                   and not self._stop.is_set()):
                 left = deadline - time.monotonic()
                 if left <= 0:
                     break
@@ -124,10 +127,15 @@ class BlendshapeIngestNode(Node):
         return encode_answer(t, commands)
 
     # ---- publishing ---------------------------------------------------------------------
-    def _publish(self, blendshapes) -> int:
+    def _publish(self, blendshapes) -> int | None:
         with self._commands_lock:
             seq = self._seq
-        self.publisher.publish(to_msg(blendshapes, BLENDSHAPES))
+        try:
+            self.publisher.publish(to_msg(blendshapes, BLENDSHAPES))
+        except Exception:
+            if self.context.ok():
+                raise
+            return None  # SIGINT shut the context down under a client thread: stopping
         self.accepted += 1
         return seq
 
@@ -186,6 +194,8 @@ class BlendshapeIngestNode(Node):
             self._refuse(client, exc)
             return encode_answer(_frame_time(line), None, error=str(exc))
         seq = self._publish(frame.blendshapes)
+        if seq is None:
+            return encode_answer(frame.t, None, error='ingest is shutting down')
         return self._answer_for(frame.t, seq)
 
     # ---- livelink_udp -------------------------------------------------------------------

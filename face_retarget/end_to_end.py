@@ -1,0 +1,221 @@
+"""End-to-end response time through the real ROS graph, in separate processes.
+
+The paper's loop: a client sends one frame to `blendshape_ingest` over tcp_json and waits for
+the acknowledgement carrying the safe commands computed for it (ingest -> calibration ->
+optimiser -> safety_filter -> ingest, every hop a DDS topic). Measured twice:
+
+- *paced*: the next frame leaves only after the answer to the previous one (the paper's app);
+- *stream*: frames leave at a steady 60 Hz whatever the answers; each frame's latency is the
+  time to its own acknowledgement. Comparing the first and the last third shows a backlog.
+
+The ingest node's `answer_wait` is raised to 1 s here so that an answer always carries commands
+produced after its frame arrived, never stale ones that would flatter the figure.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import socket
+import tempfile
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from face_retarget.core.ingest import encode_json_frame
+from face_retarget.process_graph import DomainLock, node_processes, ros_context, spin_until
+
+
+def _stats_ms(seconds: list[float]) -> dict[str, float]:
+    ms = np.asarray(seconds, dtype=np.float64) * 1000.0
+    if ms.size == 0:
+        return {'n': 0}
+    return {'n': int(ms.size), 'median_ms': float(np.median(ms)),
+            'p99_ms': float(np.percentile(ms, 99)), 'max_ms': float(ms.max())}
+
+
+class _Connection:
+    """One tcp_json client connection with line-buffered reads."""
+
+    def __init__(self, port: int) -> None:
+        self.sock = socket.create_connection(('127.0.0.1', port), timeout=10)
+        self.buffer = b''
+
+    def send(self, t: float, frame: np.ndarray) -> None:
+        self.sock.sendall(encode_json_frame(t, frame))
+
+    def read_answer(self) -> dict[str, Any]:
+        while b'\n' not in self.buffer:
+            chunk = self.sock.recv(65536)
+            if not chunk:
+                raise ConnectionError('blendshape_ingest closed the connection')
+            self.buffer += chunk
+        line, self.buffer = self.buffer.split(b'\n', 1)
+        return json.loads(line)
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+def _calibrate(port: int, neutral: np.ndarray, node, executor) -> str:
+    """Hold the neutral face in front of the graph while calling the calibrate service."""
+    from std_srvs.srv import Trigger
+
+    stop = threading.Event()
+
+    def hold() -> None:
+        # Answers are drained without waiting for them: before calibration there are no
+        # commands, and ingest would hold each answer for its whole `answer_wait`.
+        conn = _Connection(port)
+        conn.sock.settimeout(0.0)
+        t = 0.0
+        while not stop.is_set():
+            conn.sock.setblocking(True)
+            conn.send(t, neutral)
+            conn.sock.setblocking(False)
+            try:
+                while conn.sock.recv(65536):
+                    pass
+            except (BlockingIOError, InterruptedError):
+                pass
+            t += 1 / 30
+            time.sleep(1 / 30)
+        conn.close()
+
+    holder = threading.Thread(target=hold, daemon=True)
+    holder.start()
+    try:
+        client = node.create_client(Trigger, 'calibrate')
+        if not spin_until(executor, client.service_is_ready, 20):
+            raise RuntimeError('no calibrate service')
+        spin_until(executor, lambda: False, 0.5)  # some frames in first
+        future = client.call_async(Trigger.Request())
+        if not spin_until(executor, future.done, 15):
+            raise RuntimeError('calibrate did not answer')
+        result = future.result()
+        if not result.success:
+            raise RuntimeError(f'calibration refused: {result.message}')
+        return result.message
+    finally:
+        stop.set()
+        holder.join(5)
+
+
+def _warm_up(port: int, frame: np.ndarray, timeout: float = 60.0) -> None:
+    """Send one frame at a time until answers carry commands: the first solve loads and
+    compiles (torch, numba), which is start-up, not response time."""
+    conn = _Connection(port)
+    deadline = time.monotonic() + timeout
+    try:
+        while time.monotonic() < deadline:
+            conn.send(0.0, frame)
+            if conn.read_answer().get('commands') is not None:
+                for k in range(20):
+                    conn.send(0.1 * k, frame)
+                    conn.read_answer()
+                return
+            time.sleep(0.05)
+    finally:
+        conn.close()
+    raise RuntimeError(f'no commands came back within {timeout:.0f} s of calibration')
+
+
+def _paced(port: int, frames: np.ndarray) -> tuple[list[float], int]:
+    conn = _Connection(port)
+    latencies, without = [], 0
+    try:
+        for k, frame in enumerate(frames):
+            start = time.perf_counter()
+            conn.send(1000.0 + k, frame)
+            answer = conn.read_answer()
+            latencies.append(time.perf_counter() - start)
+            without += answer.get('commands') is None
+            time.sleep(max(0.0, 1 / 60 - (time.perf_counter() - start)))
+    finally:
+        conn.close()
+    return latencies, without
+
+
+def _stream(port: int, frames: np.ndarray, rate: float = 60.0) -> tuple[list[float], int, int]:
+    conn = _Connection(port)
+    sent: dict[float, float] = {}
+    latencies: list[float] = []
+    without = [0]
+    done = threading.Event()
+
+    def reader() -> None:
+        try:
+            while len(latencies) < len(frames):
+                answer = conn.read_answer()
+                at = time.perf_counter()
+                start = sent.pop(answer.get('ack'), None)
+                if start is not None:
+                    latencies.append(at - start)
+                without[0] += answer.get('commands') is None
+        except (OSError, ConnectionError):
+            pass
+        finally:
+            done.set()
+
+    thread = threading.Thread(target=reader, daemon=True)
+    thread.start()
+    begin = time.perf_counter()
+    for k, frame in enumerate(frames):
+        time.sleep(max(0.0, begin + k / rate - time.perf_counter()))
+        t = 2000.0 + k
+        sent[t] = time.perf_counter()
+        conn.send(t, frame)
+    done.wait(10)
+    conn.close()
+    return latencies, without[0], len(frames)
+
+
+def measure_end_to_end(
+    model: str | Path,
+    neutral: np.ndarray,
+    frames: np.ndarray,
+    *,
+    optimiser_params: dict[str, Any] | None = None,
+    log_dir: str | Path | None = None,
+) -> dict[str, Any]:
+    """Start the graph on a private domain, calibrate, then time paced and 60 Hz frames.
+
+    `neutral` is a raw neutral face (52,), `frames` raw frames (N, 52) sent in order.
+    """
+    lock = DomainLock()
+    log_dir = Path(log_dir or tempfile.mkdtemp(prefix='face_retarget_e2e_'))
+    params = {'model': str(model), 'torch_threads': 1} | dict(optimiser_params or {})
+    specs = [
+        ('blendshape_ingest', {'protocol': 'tcp_json', 'port': 0, 'answer_wait': 1.0}),
+        ('calibration', {}),
+        ('optimiser', params),
+        ('safety_filter', {}),
+        ('nikola_driver', {'backend': 'sim'}),
+        ('virtual_face', {}),
+    ]
+    try:
+        with node_processes(lock.domain_id, specs, log_dir) as procs, \
+                ros_context(lock.domain_id) as (node, executor):
+            ingest = procs['blendshape_ingest']
+            ingest.wait_for_output('listening for tcp_json', timeout=30)
+            port = int(re.search(r'listening for tcp_json on [\d.]+:(\d+)', ingest.output()).group(1))
+            _calibrate(port, neutral, node, executor)
+            half = len(frames) // 2
+            _warm_up(port, frames[0])
+            paced, paced_none = _paced(port, frames[:half])
+            stream, stream_none, stream_sent = _stream(port, frames[half:])
+    finally:
+        lock.release()
+    third = max(1, len(stream) // 3)
+    return {
+        'status': 'measured',
+        'optimiser': {k: v for k, v in params.items() if k != 'model'},
+        'paced': _stats_ms(paced) | {'without_commands': paced_none},
+        'stream': _stats_ms(stream) | {'without_commands': stream_none, 'sent': stream_sent,
+                                       'rate_hz': 60.0},
+        'stream_first_third': _stats_ms(stream[:third]),
+        'stream_last_third': _stats_ms(stream[-third:]),
+    }
