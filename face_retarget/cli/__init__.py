@@ -14,6 +14,9 @@ from face_retarget.cli.common import run_guarded
 
 SUBCOMMAND_MODULES = (
     'face_retarget.cli.collect',
+    'face_retarget.cli.train',
+    'face_retarget.cli.evaluate',
+    'face_retarget.cli.demo',
 )
 
 

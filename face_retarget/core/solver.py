@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from face_retarget.core.model import ModelBundle, load_model
+from face_retarget.core.model import ModelBundle, ModelFileError, load_model
 from face_retarget.core.robot import RobotDescription
 
 DEFAULT_STEPS = 200
@@ -59,14 +59,65 @@ def adam_solve(
     return x.detach().clamp(-1.0, 1.0)
 
 
+INIT_STRATEGIES = ('rest', 'mid', 'nearest', 'multi')
+# Chosen by measurement (`face-retarget evaluate --compare-solvers`, EVALUATION.md): on faces
+# with dead zones near rest a rest start sits where the surrogate's gradient is ~0.
+DEFAULT_INIT = 'nearest'
+DEFAULT_PROJECTION = 'final'
+
+
+def default_solver_settings() -> dict[str, object]:
+    """What a new model file records in metadata['solver'] unless told otherwise."""
+    return {'init': DEFAULT_INIT, 'lr': DEFAULT_LR, 'steps': DEFAULT_STEPS,
+            'projection': DEFAULT_PROJECTION}
+
+
+def surrogate_distance(
+    surrogate: torch.nn.Module, x: np.ndarray, targets: np.ndarray, indices: np.ndarray
+) -> np.ndarray:
+    """Per-target mean absolute distance (eq. 7) over the robot's blendshapes, (N,)."""
+    with torch.no_grad():
+        pred = surrogate(torch.as_tensor(x, dtype=torch.float32)).numpy()
+    return np.abs(pred[:, indices] - np.asarray(targets)[:, indices]).mean(axis=1)
+
+
+def nearest_neighbour_index(
+    reference: np.ndarray, queries: np.ndarray, indices: np.ndarray | None = None,
+    chunk: int = 512,
+) -> np.ndarray:
+    """Index of each query's L1-nearest row of `reference` over the blendshapes `indices`."""
+    ref = torch.as_tensor(np.asarray(reference, dtype=np.float32))
+    q = torch.as_tensor(np.asarray(queries, dtype=np.float32))
+    if indices is not None:
+        sel = torch.as_tensor(np.asarray(indices, dtype=np.int64))
+        ref, q = ref[:, sel], q[:, sel]
+    out = [torch.cdist(q[k:k + chunk], ref, p=1).argmin(dim=1) for k in range(0, q.shape[0], chunk)]
+    return torch.cat(out).numpy() if out else np.zeros(0, dtype=np.int64)
+
+
 @dataclass
 class Retargeter:
-    """Target blendshapes -> safe integer commands, for users embedding it without ROS."""
+    """Target blendshapes -> safe integer commands, for users embedding it without ROS.
+
+    Solver settings default to the model file's metadata['solver'] (see load_retargeter).
+    `init` picks the start point: 'rest' (the paper), 'mid' (mid-range, x~ = 0), 'nearest'
+    (the commands of the L1-nearest training target) or 'multi' (all three, keeping per
+    target the result with the lowest surrogate distance).
+    """
 
     bundle: ModelBundle
     steps: int = DEFAULT_STEPS
     lr: float = DEFAULT_LR
-    projection: str = 'final'
+    projection: str = DEFAULT_PROJECTION
+    init: str = 'rest'
+
+    def __post_init__(self) -> None:
+        if self.init not in INIT_STRATEGIES:
+            raise ValueError(f'init must be one of {INIT_STRATEGIES}, got {self.init!r}')
+        if self.projection not in PROJECTIONS:
+            raise ValueError(f'projection must be one of {PROJECTIONS}, got {self.projection!r}')
+        if self.steps < 0:
+            raise ValueError(f'steps must be >= 0, got {self.steps}')
 
     @property
     def robot(self) -> RobotDescription:
@@ -86,38 +137,79 @@ class Retargeter:
         mask[torch.as_tensor(self.robot.blendshape_indices)] = 1.0
         return mask
 
-    def initial_guess(self, n: int) -> np.ndarray:
-        """Normalised start (N, C): the rest pose, as in the paper."""
-        return np.repeat(self.robot.normalise(self.robot.rest)[None, :], n, axis=0)
-
-    def solve_normalised(
-        self, targets: np.ndarray, x0: np.ndarray | None = None, steps: int | None = None
-    ) -> np.ndarray:
-        """Unrounded normalised commands (N, C); x0 normalised (N, C) for warm starts."""
+    def _checked_targets(self, targets: np.ndarray) -> np.ndarray:
         targets = np.atleast_2d(np.asarray(targets, dtype=np.float32))
-        if targets.shape[1] != 52:
-            raise ValueError(f'targets must have 52 blendshapes, got {targets.shape[1]}')
+        if targets.ndim != 2 or targets.shape[1] != 52:
+            raise ValueError(f'targets must have shape (N, 52), got {targets.shape}')
         if not np.isfinite(targets).all():
             raise ValueError('targets contain NaN or inf')
-        start = self.initial_guess(targets.shape[0]) if x0 is None else np.atleast_2d(x0)
+        return np.clip(targets, 0.0, 1.0)
+
+    def initial_guess(self, targets: np.ndarray | int, strategy: str | None = None) -> np.ndarray:
+        """Normalised start (N, C) for one strategy ('rest', 'mid' or 'nearest').
+
+        `targets` may be a count N for the target-independent 'rest' and 'mid' starts.
+        """
+        strategy = self.init if strategy is None else strategy
+        n = targets if isinstance(targets, (int, np.integer)) else np.atleast_2d(targets).shape[0]
+        c = self.robot.num_actuators
+        if strategy == 'rest':
+            return np.repeat(self.robot.normalise(self.robot.rest)[None, :], n, axis=0)
+        if strategy == 'mid':
+            return np.zeros((n, c))
+        if strategy == 'nearest':
+            if isinstance(targets, (int, np.integer)):
+                raise ValueError("the 'nearest' start needs the targets, not only their count")
+            train = self.bundle.extra_state.get('train_set')
+            if not train:
+                raise ValueError("this model file has no training set: use init 'rest' or 'mid'")
+            idx = nearest_neighbour_index(
+                train['y'].numpy(), self._checked_targets(targets), self.robot.blendshape_indices)
+            return train['x'].numpy()[idx].astype(np.float64)
+        raise ValueError(f"no single start for strategy {strategy!r}; use 'rest', 'mid' or 'nearest'")
+
+    def _adam(self, targets: np.ndarray, start: np.ndarray, steps: int) -> np.ndarray:
         with torch.enable_grad():
             x = adam_solve(
                 self.surrogate,
-                torch.as_tensor(np.clip(targets, 0.0, 1.0)),
+                torch.as_tensor(targets),
                 torch.as_tensor(start, dtype=torch.float32),
-                steps=self.steps if steps is None else steps,
+                steps=steps,
                 lr=self.lr,
                 projection=self.projection,
                 blendshape_mask=self._mask(),
             )
         return x.numpy().astype(np.float64)
 
+    def solve_normalised(
+        self, targets: np.ndarray, x0: np.ndarray | None = None, steps: int | None = None
+    ) -> np.ndarray:
+        """Unrounded normalised commands (N, C); x0 normalised (N, C) for warm starts."""
+        targets = self._checked_targets(targets)
+        steps = self.steps if steps is None else steps
+        if x0 is not None:
+            return self._adam(targets, np.atleast_2d(x0), steps)
+        if self.init != 'multi':
+            return self._adam(targets, self.initial_guess(targets), steps)
+        # Several starts, then per target the lowest surrogate distance (eq. 6).
+        starts = ['rest', 'mid'] + (['nearest'] if self.bundle.extra_state.get('train_set') else [])
+        candidates = [self._adam(targets, self.initial_guess(targets, s), steps) for s in starts]
+        dist = np.stack([
+            surrogate_distance(self.surrogate, x, targets, self.robot.blendshape_indices)
+            for x in candidates
+        ])
+        best = dist.argmin(axis=0)
+        return np.stack(candidates)[best, np.arange(targets.shape[0])]
+
     def to_commands(self, normalised: np.ndarray) -> np.ndarray:
         """Un-normalise, round, clip and apply the skin constraint: integer commands."""
         return self.robot.make_safe(self.robot.denormalise(normalised)).astype(np.int64)
 
     def solve(self, targets: np.ndarray, init: np.ndarray | None = None) -> np.ndarray:
-        """(N, 52) calibrated targets -> (N, C) integer commands, safe to send."""
+        """(N, 52) calibrated targets -> (N, C) integer commands, safe to send.
+
+        `init` (N, C) in actuator units is a warm start (e.g. the previous frame's commands).
+        """
         x0 = None if init is None else self.robot.normalise(np.atleast_2d(init))
         return self.to_commands(self.solve_normalised(targets, x0))
 
@@ -126,4 +218,15 @@ def load_retargeter(
     path: str | Path, robot: RobotDescription | None = None, device: str = 'cpu'
 ) -> Retargeter:
     """Load a model file into a Retargeter (refuses a model for another robot)."""
-    return Retargeter(load_model(path, robot=robot, device=device))
+    bundle = load_model(path, robot=robot, device=device)
+    settings = bundle.metadata.get('solver') or {}
+    try:
+        return Retargeter(
+            bundle,
+            steps=int(settings.get('steps', DEFAULT_STEPS)),
+            lr=float(settings.get('lr', DEFAULT_LR)),
+            projection=str(settings.get('projection', DEFAULT_PROJECTION)),
+            init=str(settings.get('init', 'rest')),
+        )
+    except (TypeError, ValueError) as exc:
+        raise ModelFileError(f'{path}: bad solver settings in the model file: {exc}') from None

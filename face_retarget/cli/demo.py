@@ -1,0 +1,155 @@
+"""`demo`: collect on the virtual face, train, evaluate (robot and human), write EVALUATION.md."""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+import torch
+from tqdm import tqdm
+
+from face_retarget.cli.common import CliError, add_face_arguments, face_from_args, robot_from_args
+from face_retarget.cli.evaluate import (
+    add_evaluation_arguments,
+    check_evaluation_arguments,
+    run_evaluation,
+)
+from face_retarget.cli.train import (
+    add_common_arguments,
+    add_training_arguments,
+    print_training_summary,
+    set_threads,
+    train_from_args,
+)
+from face_retarget.core.bagio import bag_custom_data
+from face_retarget.core.collection import collect
+from face_retarget.core.dataset import load_collections
+from face_retarget.core.evaluation import model_split
+from face_retarget.core.metrics import SIGMA_FLOOR_FRACTION
+from face_retarget.core.model import save_model
+from face_retarget.core.report import write_markdown
+from face_retarget.core.solver import load_retargeter
+
+REPO = Path(__file__).resolve().parents[2]
+DEFAULT_HUMAN_DIR = REPO.parent / 'shared' / 'data' / 'human-arkit'
+HUMAN_TAKES = ('alex_rom_3.csv', 'alex_rom_4.csv')
+
+
+def cpu_name() -> str:
+    try:
+        for line in Path('/proc/cpuinfo').read_text().splitlines():
+            if line.startswith('model name'):
+                return line.split(':', 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or 'unknown CPU'
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    check_evaluation_arguments(args)
+    threads = set_threads(args.threads)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    human_dir = Path(args.human_dir)
+    humans = [human_dir / name for name in HUMAN_TAKES]
+    missing = [h for h in humans if not h.is_file()]
+    if missing:
+        raise CliError(f'{missing[0]}: human take not found (pass --human-dir DIR)')
+    timings: dict[str, float] = {}
+
+    robot = robot_from_args(args)
+    bag = out / 'collection'
+    start = time.perf_counter()
+    resume = bag.exists()
+    if resume and bag_custom_data(bag).get('samples_requested') != str(args.samples):
+        raise CliError(f'{bag}: holds a collection of another size; remove it or use another --out')
+    backend = face_from_args(args, robot)
+    with tqdm(total=args.samples, desc='collect', unit='sample', file=sys.stderr,
+              disable=args.quiet) as bar:
+        collect(backend, robot, bag, args.samples, seed=args.collect_seed, resume=resume,
+                face_spec=args.face, progress=bar.update)
+    timings['collect'] = time.perf_counter() - start
+
+    start = time.perf_counter()
+    model_path = out / 'model.pt'
+    bundle = train_from_args(args, [str(bag)], quiet=args.quiet)
+    save_model(model_path, bundle)
+    timings['train'] = time.perf_counter() - start
+    print_training_summary(bundle, model_path)
+
+    start = time.perf_counter()
+    retargeter = load_retargeter(model_path, robot=robot)
+    split = model_split(retargeter, load_collections([bag]), seed=args.seed)
+    # A fresh face for the evaluation: same face, its own camera-noise sequence.
+    eval_backend = face_from_args(args, robot)
+    plots = Path(args.plots)
+    run = run_evaluation(args, retargeter, split, eval_backend, robot_split=True,
+                         humans=[str(h) for h in humans], plots_dir=plots, face_label=args.face)
+    timings['evaluate'] = time.perf_counter() - start
+
+    t = bundle.metadata['training']
+    solver = bundle.metadata['solver']
+    provenance = {
+        'command': 'face-retarget ' + ' '.join(sys.argv[1:]) if sys.argv[1:2] == ['demo']
+        else f'face-retarget demo --out {args.out}',
+        'date': datetime.datetime.now(datetime.UTC).strftime('%Y-%m-%d %H:%M UTC'),
+        'machine': f'{platform.node()} ({platform.machine()}), {cpu_name()}, '
+                   f'{os.cpu_count()} logical CPUs visible, {len(os.sched_getaffinity(0))} usable',
+        'torch': f'{torch.__version__}, {threads} thread(s), device {t["device"]}',
+        'robot': f'{robot.name} ({robot.num_actuators} actuators, {robot.fingerprint()}), '
+                 f'face {args.face!r} (face seed {args.face_seed})',
+        'data': f'{args.samples} samples (collection seed {args.collect_seed}), split '
+                f'{"/".join(map(str, t["split_sizes"]))} train/val/test (split seed {t["split_seed"]})',
+        'surrogate': f'{t["best"]["config"]["hidden"]} hidden x {t["best"]["config"]["depth"]} '
+                     f'residual layers, lr {t["best"]["config"]["lr"]:g}, batch '
+                     f'{t["best"]["config"]["batch"]} (grid {args.grid!r}, '
+                     f'{len(t["grid"])} configs), validation loss {t["best"]["val_loss"]:.6f}',
+        'solver default': f'start {solver["init"]!r}, {solver["steps"]} Adam steps, lr '
+                          f'{solver["lr"]}, projection {solver["projection"]!r}',
+        'wall time': ', '.join(f'{k} {v:.0f} s' for k, v in timings.items()),
+    }
+    notes = (
+        'BD: sum over the robot\'s blendshapes of |reading - target|, the reading being the '
+        'face\'s calibrated response to the method\'s commands (closed loop). wBD weights '
+        'blendshape i by mean(sigma) / sigma_i, sigma from the training targets, sigma_i '
+        f'floored at {SIGMA_FLOOR_FRACTION:g} x mean(sigma) so that shapes no actuator moves '
+        '(camera noise only) cannot dominate. ± is the 95% confidence interval 1.96 s / '
+        'sqrt(n). ms / target is the batch solve time divided by the number of targets on the '
+        'machine above (not a single-target latency). Human targets: each take calibrated on '
+        'its first second (10 frames at 0.1 s), targets = frames - neutral clipped to [0, 1], '
+        f'{args.human_samples} frames evenly subsampled after the calibration second.'
+    )
+    sections = [('How to read this', notes)] + run.sections()
+    if run.plots:
+        report_dir = Path(args.report).resolve().parent
+        links = '\n'.join(f'![{p.stem}]({os.path.relpath(p.resolve(), report_dir)})'
+                          for p in run.plots)
+        sections.append(('Plots', links))
+    write_markdown(args.report, 'Evaluation: face_retarget on the virtual face', provenance, sections)
+    print(f'\n{args.report}: report written ({", ".join(str(p) for p in run.plots)})')
+    print('wall time: ' + provenance['wall time'])
+    return 0
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        'demo', help='collect, train and evaluate on the virtual face; writes EVALUATION.md')
+    add_face_arguments(p)
+    p.add_argument('--out', required=True, metavar='DIR', help='folder for the bag and model')
+    p.add_argument('--samples', type=int, default=20000, help='samples to collect (default 20000)')
+    p.add_argument('--collect-seed', type=int, default=0, help='sampling seed of the collection')
+    p.add_argument('--human-dir', default=str(DEFAULT_HUMAN_DIR), metavar='DIR',
+                   help=f'folder with {" and ".join(HUMAN_TAKES)} (default {DEFAULT_HUMAN_DIR})')
+    p.add_argument('--report', default='EVALUATION.md', metavar='PATH',
+                   help='Markdown report to write (default EVALUATION.md)')
+    p.add_argument('--plots', default='evaluation', metavar='DIR',
+                   help='folder for the PNG plots (default evaluation/)')
+    add_training_arguments(p)
+    add_evaluation_arguments(p)
+    add_common_arguments(p)
+    p.set_defaults(func=cmd_demo, compare_solvers=True, steps_sweep=True)

@@ -1,0 +1,242 @@
+"""`evaluate`: closed-loop BD / wBD of every method on robot test splits and human takes."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from face_retarget.cli.common import CliError, add_face_arguments, face_from_args, register_user_error
+from face_retarget.cli.train import add_common_arguments, set_threads
+from face_retarget.core.backend import FaceBackend
+from face_retarget.core.calibration import CalibrationError
+from face_retarget.core.dataset import load_collections
+from face_retarget.core.evaluation import (
+    DEFAULT_HUMAN_SAMPLES,
+    DEFAULT_METHODS,
+    DEFAULT_STEP_SWEEP,
+    METHODS,
+    EvaluationResult,
+    RobotSplit,
+    best_solver,
+    build_methods,
+    compare_solvers,
+    evaluate_methods,
+    human_targets,
+    model_split,
+    steps_sweep,
+)
+from face_retarget.core.livelink import read_livelink_csv
+from face_retarget.core.model import ModelFileError
+from face_retarget.core.report import (
+    methods_table,
+    plot_methods,
+    plot_per_blendshape,
+    plot_steps,
+    solver_table,
+    steps_table,
+)
+from face_retarget.core.robot import load_robot
+from face_retarget.core.solver import Retargeter, load_retargeter
+
+register_user_error(ModelFileError, CalibrationError)
+
+
+@dataclass
+class EvaluationRun:
+    """Everything one `evaluate` (or `demo`) measured, for printing, JSON and Markdown."""
+
+    results: list[EvaluationResult] = field(default_factory=list)
+    solver_rows: list[dict[str, Any]] = field(default_factory=list)
+    solver_label: str = ''
+    step_rows: list[dict[str, Any]] = field(default_factory=list)
+    step_label: str = ''
+    plots: list[Path] = field(default_factory=list)
+
+    def to_json(self) -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        if self.results:
+            out['methods'] = self.results[0].to_json()['methods']
+            out['evaluations'] = [r.to_json() for r in self.results]
+        if self.solver_rows:
+            out['solver_comparison'] = {'targets': self.solver_label, 'rows': self.solver_rows}
+        if self.step_rows:
+            out['steps_sweep'] = {'targets': self.step_label, 'rows': self.step_rows}
+        return out
+
+    def sections(self) -> list[tuple[str, str]]:
+        out = [(r.label, f'{r.n_targets} targets.\n\n{methods_table(r)}') for r in self.results]
+        if self.solver_rows:
+            best = best_solver(self.solver_rows)
+            out.append(('Solver start and projection', (
+                f'{self.solver_label}. Each row is 200 Adam steps (or the model\'s steps) from '
+                f'the given start, then rounding, clipping and the skin constraint; BD / wBD in '
+                f'closed loop. Lowest BD: **{best["init"]} / {best["projection"]}**.\n\n'
+                + solver_table(self.solver_rows))))
+        if self.step_rows:
+            out.append(('Error and time against optimisation steps (Fig. 4)',
+                        f'{self.step_label}.\n\n{steps_table(self.step_rows)}'))
+        return out
+
+
+def print_result(result: EvaluationResult) -> None:
+    print(f'\n{result.label} ({result.n_targets} targets)')
+    print(methods_table(result))
+
+
+def load_model_and_data(args: argparse.Namespace) -> tuple[Retargeter, RobotSplit]:
+    robot = load_robot(args.robot) if args.robot else None
+    retargeter = load_retargeter(args.model, robot=robot, device='cpu')
+    training = retargeter.bundle.metadata.get('training') or {}
+    bags = [args.data] if args.data else training.get('sources') or []
+    if not bags:
+        raise CliError(f'{args.model}: the model records no training bag; pass --data BAG')
+    missing = [b for b in bags if not Path(b).exists()]
+    if missing:
+        raise CliError(f'training bag {missing[0]} not found (the model file names it); '
+                       'pass --data BAG')
+    data = load_collections(bags)
+    return retargeter, model_split(retargeter, data, seed=args.seed)
+
+
+def _subset(targets: np.ndarray, limit: int) -> np.ndarray:
+    return targets if limit <= 0 or limit >= targets.shape[0] else targets[:limit]
+
+
+def run_evaluation(
+    args: argparse.Namespace,
+    retargeter: Retargeter,
+    split: RobotSplit,
+    backend: FaceBackend,
+    *,
+    robot_split: bool,
+    humans: list[str],
+    plots_dir: Path | None,
+    face_label: str,
+) -> EvaluationRun:
+    """Shared by `evaluate` and `demo`: tables, solver comparison, steps sweep and plots."""
+    run = EvaluationRun()
+    methods = build_methods(split.context, args.methods)
+    robot = retargeter.robot
+    say = (lambda m: None) if args.quiet else (lambda m: print(f'  ... {m}', file=sys.stderr))
+    if robot_split:
+        n = args.test_limit
+        test = _subset(split.test_targets, n)
+        oracle = _subset(split.test_commands, n)
+        run.results.append(evaluate_methods(
+            methods, test, backend, robot, retargeter.robot_default, split.weights,
+            oracle_commands=oracle, label=f'Robot face ({face_label}): held-out test split',
+            progress=say))
+        print_result(run.results[-1])
+    for csv in humans:
+        targets = human_targets(read_livelink_csv(csv), samples=args.human_samples)
+        run.results.append(evaluate_methods(
+            methods, targets, backend, robot, retargeter.robot_default, split.weights,
+            label=f'Human take {Path(csv).name} on {face_label}', progress=say))
+        print_result(run.results[-1])
+    # Solver studies use the *validation* split: the default is chosen there, not on the test.
+    if args.compare_solvers:
+        val = _subset(split.val_targets, args.solver_samples)
+        run.solver_label = f'{val.shape[0]} validation targets of the robot collection'
+        run.solver_rows = compare_solvers(retargeter, val, backend, split.weights, progress=say)
+        print(f'\nSolver comparison ({run.solver_label})')
+        print(solver_table(run.solver_rows, retargeter.bundle.metadata.get('solver')))
+    if args.steps_sweep:
+        val = _subset(split.val_targets, args.solver_samples)
+        run.step_label = (f'{val.shape[0]} validation targets, start {retargeter.init!r}, '
+                          f'projection {retargeter.projection!r}')
+        run.step_rows = steps_sweep(retargeter, val, backend, split.weights, args.steps_list,
+                                    progress=say)
+        print(f'\nSteps sweep ({run.step_label})')
+        print(steps_table(run.step_rows))
+    if plots_dir is not None and run.results:
+        plots_dir.mkdir(parents=True, exist_ok=True)
+        run.plots.append(plot_methods(run.results, plots_dir / 'methods_bd_wbd.png'))
+        for k, result in enumerate(run.results):
+            shown = [m for m in ('nearest_neighbour', 'linear_regression', 'surrogate_adam', 'oracle')
+                     if m in result.methods]
+            run.plots.append(plot_per_blendshape(result, plots_dir / f'per_blendshape_{k}.png',
+                                                 shown))
+        if run.step_rows:
+            run.plots.append(plot_steps(run.step_rows, plots_dir / 'steps_fig4.png'))
+    return run
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    set_threads(args.threads)
+    retargeter, split = load_model_and_data(args)
+    backend = face_from_args(args, retargeter.robot)
+    run = run_evaluation(
+        args, retargeter, split, backend, robot_split=not args.human or args.robot_split,
+        humans=args.human or [], plots_dir=Path(args.plots) if args.plots else None,
+        face_label=args.face)
+    if args.json:
+        Path(args.json).write_text(json.dumps(run.to_json(), indent=2))
+        print(f'\n{args.json}: results as JSON')
+    if args.markdown:
+        from face_retarget.core.report import write_markdown
+
+        write_markdown(args.markdown, 'Evaluation', {
+            'command': 'face-retarget ' + ' '.join(sys.argv[1:]), 'model': args.model,
+        }, run.sections())
+        print(f'{args.markdown}: Markdown report')
+    return 0
+
+
+def add_evaluation_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument('--methods', nargs='+', default=list(DEFAULT_METHODS), metavar='NAME',
+                   help=f'methods to run (default: all of {", ".join(DEFAULT_METHODS)}); '
+                        f'registered: {", ".join(sorted(METHODS))}')
+    p.add_argument('--human-samples', type=int, default=DEFAULT_HUMAN_SAMPLES, metavar='N',
+                   help=f'frames per human take, evenly subsampled (default {DEFAULT_HUMAN_SAMPLES})')
+    p.add_argument('--test-limit', type=int, default=0, metavar='N',
+                   help='evaluate only the first N test targets (default 0: all)')
+    p.add_argument('--compare-solvers', action='store_true',
+                   help='also compare start strategies x projections on validation targets')
+    p.add_argument('--steps-sweep', action='store_true',
+                   help="also measure error and time against optimisation steps (Fig. 4)")
+    p.add_argument('--steps-list', type=int, nargs='+', default=list(DEFAULT_STEP_SWEEP),
+                   metavar='K', help='step counts of the sweep')
+    p.add_argument('--solver-samples', type=int, default=500, metavar='N',
+                   help='validation targets for the solver studies (default 500)')
+    p.add_argument('--seed', type=int, default=0, help='seed of the random baseline')
+
+
+def check_evaluation_arguments(args: argparse.Namespace) -> None:
+    if args.human_samples < 1 or args.solver_samples < 1:
+        raise CliError('--human-samples and --solver-samples must be at least 1')
+    if any(k < 0 for k in args.steps_list):
+        raise CliError('--steps-list values must be >= 0')
+    unknown = [m for m in args.methods if m not in METHODS]
+    if unknown:
+        raise CliError(f'unknown method {unknown[0]!r}; registered: {", ".join(sorted(METHODS))}')
+
+
+def _cmd(args: argparse.Namespace) -> int:
+    check_evaluation_arguments(args)
+    return cmd_evaluate(args)
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        'evaluate', help='closed-loop BD / wBD of the method and baselines (Tables I and II)')
+    p.add_argument('--model', required=True, metavar='MODEL', help='model file from `train`')
+    add_face_arguments(p)
+    p.add_argument('--data', metavar='BAG', default=None,
+                   help='collection bag the model was trained on (default: the one it records)')
+    p.add_argument('--human', action='append', metavar='CSV',
+                   help='a Live Link Face CSV take to retarget (repeatable); without it the '
+                        "model's robot test split is evaluated")
+    p.add_argument('--robot-split', action='store_true',
+                   help='evaluate the robot test split as well when --human is given')
+    add_evaluation_arguments(p)
+    add_common_arguments(p)
+    p.add_argument('--json', metavar='OUT', help='write results as JSON')
+    p.add_argument('--markdown', metavar='OUT', help='write a Markdown report')
+    p.add_argument('--plots', metavar='DIR', help='write PNG plots into DIR')
+    p.set_defaults(func=_cmd)

@@ -1,0 +1,144 @@
+"""`train`: fit the surrogate (grid search) and the inverse-network baseline into a model file."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import torch
+from tqdm import tqdm
+
+from face_retarget.cli.common import CliError, register_user_error
+from face_retarget.core.dataset import load_collections
+from face_retarget.core.model import ModelBundle, ModelFileError, save_model
+from face_retarget.core.solver import INIT_STRATEGIES, PROJECTIONS, default_solver_settings
+from face_retarget.core.training import GRIDS, TrainConfig, fit_model, grid_configs
+
+register_user_error(ModelFileError)
+
+
+def set_threads(threads: int) -> int:
+    """Torch intra-op threads: the given number, or all cores this process may use."""
+    import os
+
+    n = threads if threads > 0 else len(os.sched_getaffinity(0))
+    torch.set_num_threads(max(1, n))
+    return torch.get_num_threads()
+
+
+def resolve_device(device: str) -> str:
+    if device.startswith('cuda') and not torch.cuda.is_available():
+        raise CliError(f'--device {device}: CUDA is not available on this machine')
+    if device != 'cpu' and not device.startswith('cuda'):
+        raise CliError(f"--device {device!r}: expected 'cpu' or 'cuda[:N]'")
+    return device
+
+
+def add_common_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument('--threads', type=int, default=0,
+                   help='torch CPU threads (default: all cores available to this process)')
+    p.add_argument('--quiet', action='store_true', help='no progress bars or progress lines')
+
+
+def add_training_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument('--grid', default='small', choices=sorted(GRIDS),
+                   help='surrogate hyper-parameter grid (default small: 2 configs; wide: 36)')
+    p.add_argument('--inverse-grid', default='small', choices=sorted(GRIDS) + ['none'],
+                   help="grid for the inverse-network baseline ('none' skips it)")
+    p.add_argument('--max-epochs', type=int, default=TrainConfig.max_epochs,
+                   help=f'epochs per config at most (default {TrainConfig.max_epochs})')
+    p.add_argument('--split-seed', type=int, default=0, help='train/val/test split seed')
+    p.add_argument('--device', default='cpu', help="'cpu' (default) or 'cuda'")
+    p.add_argument('--solver-init', choices=INIT_STRATEGIES, default=None,
+                   help=f"start strategy recorded in the model (default {default_solver_settings()['init']})")
+    p.add_argument('--solver-projection', choices=PROJECTIONS, default=None,
+                   help='projection recorded in the model (default '
+                        f"{default_solver_settings()['projection']})")
+    p.add_argument('--solver-steps', type=int, default=None, help='Adam steps (default 200)')
+    p.add_argument('--solver-lr', type=float, default=None, help='Adam learning rate')
+
+
+def solver_from_args(args: argparse.Namespace) -> dict:
+    solver = default_solver_settings()
+    for key, value in (('init', args.solver_init), ('projection', args.solver_projection),
+                       ('steps', args.solver_steps), ('lr', args.solver_lr)):
+        if value is not None:
+            solver[key] = value
+    if solver['steps'] < 0 or solver['lr'] <= 0:
+        raise CliError('--solver-steps must be >= 0 and --solver-lr > 0')
+    return solver
+
+
+def train_from_args(args: argparse.Namespace, bags: list[str], quiet: bool = False) -> ModelBundle:
+    """Shared by `train` and `demo`: load bags, grid-search, return the bundle."""
+    if args.max_epochs < 1:
+        raise CliError('--max-epochs must be at least 1')
+    device = resolve_device(args.device)
+    data = load_collections(bags)
+    if len(data) < 30:
+        raise CliError(f'{len(data)} samples is too few to train on (need at least 30)')
+    base = replace(TrainConfig(), max_epochs=args.max_epochs)
+    configs = grid_configs(args.grid, base)
+    inverse = [] if args.inverse_grid == 'none' else grid_configs(args.inverse_grid, base, inverse=True)
+    total = (len(configs) + len(inverse)) * args.max_epochs
+    bar = tqdm(total=total, desc='train', unit='epoch', file=sys.stderr, disable=quiet)
+    wrapped_state = {'last': None}
+
+    def tracked(label: str, epoch: int, max_epochs: int, val: float) -> None:
+        # a new config starts at epoch 1: credit the skipped epochs of the previous one
+        if epoch == 1 and wrapped_state['last'] is not None:
+            bar.update(max_epochs - wrapped_state['last'])
+        wrapped_state['last'] = epoch
+        bar.update(1)
+        bar.set_postfix_str(f'{label} val {val:.5f}')
+
+    start = time.perf_counter()
+    bundle = fit_model(data, configs, inverse, seed=args.split_seed, device=device,
+                       solver=solver_from_args(args), progress=tracked)
+    bar.close()
+    bundle.metadata['training']['seconds'] = round(time.perf_counter() - start, 1)
+    bundle.metadata['training']['threads'] = torch.get_num_threads()
+    bundle.metadata['training']['device'] = device
+    return bundle
+
+
+def print_training_summary(bundle: ModelBundle, out: Path) -> None:
+    t = bundle.metadata['training']
+    print(f'{out}: surrogate for robot {bundle.robot.name!r}, {t["split_sizes"]} train/val/test, '
+          f'{t["seconds"]} s on {t["threads"]} thread(s)')
+    for row in t['grid']:
+        c = row['config']
+        mark = '*' if row['config'] == t['best']['config'] else ' '
+        print(f"  {mark} h{c['hidden']} d{c['depth']} lr{c['lr']:g} b{c['batch']}: val loss "
+              f"{row['val_loss']:.6f} (best epoch {row['best_epoch']}/{row['epochs']}, {row['seconds']} s)")
+    print(f"  surrogate validation MAE per blendshape: {t['val_mae']:.4f}")
+    if 'inverse_nn' in bundle.metadata:
+        inv = bundle.metadata['inverse_nn']
+        print(f"  inverse network: val loss {inv['val_loss']:.6f} ({inv['epochs']} epochs)")
+    print(f"  solver: {bundle.metadata['solver']}")
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    out = Path(args.out)
+    if out.exists() and not args.force:
+        raise CliError(f'{out}: already exists (use --force to replace it)')
+    if not out.parent.is_dir():
+        raise CliError(f'{out.parent}: no such folder')
+    set_threads(args.threads)
+    bundle = train_from_args(args, args.bags, quiet=args.quiet)
+    save_model(out, bundle)
+    print_training_summary(bundle, out)
+    return 0
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser('train', help='train the surrogate (and inverse baseline) from bags')
+    p.add_argument('bags', nargs='+', metavar='BAG', help='collection bag(s) of one robot')
+    p.add_argument('--out', required=True, metavar='MODEL', help='model file to write')
+    add_training_arguments(p)
+    add_common_arguments(p)
+    p.add_argument('--force', action='store_true', help='replace --out if it exists')
+    p.set_defaults(func=cmd_train)
