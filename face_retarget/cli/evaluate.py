@@ -11,7 +11,13 @@ from typing import Any
 
 import numpy as np
 
-from face_retarget.cli.common import CliError, add_face_arguments, face_from_args, register_user_error
+from face_retarget.cli.common import (
+    CliError,
+    add_face_arguments,
+    face_from_args,
+    register_user_error,
+    robot_from_args,
+)
 from face_retarget.cli.train import add_common_arguments, set_threads
 from face_retarget.core.backend import FaceBackend
 from face_retarget.core.calibration import CalibrationError
@@ -90,8 +96,9 @@ def print_result(result: EvaluationResult) -> None:
 
 
 def load_model_and_data(args: argparse.Namespace) -> tuple[Retargeter, RobotSplit]:
-    robot = load_robot(args.robot) if args.robot else None
-    retargeter = load_retargeter(args.model, robot=robot, device='cpu')
+    # The face is built from the description *file* (its `<stem>_sim.yaml` makes the virtual
+    # face); the model must be for that same robot.
+    retargeter = load_retargeter(args.model, robot=load_robot(args.robot), device='cpu')
     training = retargeter.bundle.metadata.get('training') or {}
     bags = [args.data] if args.data else training.get('sources') or []
     if not bags:
@@ -170,7 +177,7 @@ def run_evaluation(
 def cmd_evaluate(args: argparse.Namespace) -> int:
     set_threads(args.threads)
     retargeter, split = load_model_and_data(args)
-    backend = face_from_args(args, retargeter.robot)
+    backend = face_from_args(args, robot_from_args(args))
     run = run_evaluation(
         args, retargeter, split, backend, robot_split=not args.human or args.robot_split,
         humans=args.human or [], plots_dir=Path(args.plots) if args.plots else None,

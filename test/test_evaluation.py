@@ -1,0 +1,141 @@
+"""Closed-loop evaluation: method registry, measurement, human targets, the CLI end to end."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from face_retarget.cli import main
+from face_retarget.core.calibration import CalibrationError
+from face_retarget.core.dataset import load_collections
+from face_retarget.core.evaluation import (
+    DEFAULT_METHODS,
+    METHODS,
+    build_methods,
+    evaluate_methods,
+    human_targets,
+    measure,
+    model_split,
+    register_method,
+)
+from face_retarget.core.livelink import Recording, read_livelink_csv
+from face_retarget.core.robot import load_robot
+from face_retarget.core.sim import make_virtual_face
+from face_retarget.core.solver import load_retargeter
+
+REPO = Path(__file__).resolve().parents[1]
+SHARED = Path(__file__).resolve().parents[2] / 'shared'
+HUMAN = SHARED / 'data' / 'human-arkit' / 'alex_rom_3.csv'
+BAG = REPO / 'bags' / 'nikola_sim_300'
+
+
+@pytest.fixture(scope='module')
+def model(tmp_path_factory):
+    path = tmp_path_factory.mktemp('model') / 'model.pt'
+    rc = main(['train', str(BAG), '--out', str(path), '--grid', 'tiny', '--inverse-grid', 'tiny',
+               '--max-epochs', '20', '--quiet', '--threads', '1'])
+    assert rc == 0
+    return path
+
+
+@pytest.fixture(scope='module')
+def split(model):
+    r = load_retargeter(model)
+    return r, model_split(r, load_collections([BAG]))
+
+
+def test_registry_adds_and_refuses_methods(split):
+    r, s = split
+    assert set(DEFAULT_METHODS) <= set(METHODS)
+    register_method('rest_pose', lambda ctx: lambda t: np.repeat(ctx.robot.rest[None], len(t), 0))
+    try:
+        methods = build_methods(s.context, ['rest_pose', 'nearest_neighbour'])
+        assert list(methods) == ['rest_pose', 'nearest_neighbour']
+        with pytest.raises(ValueError, match='already registered'):
+            register_method('rest_pose', lambda ctx: None)
+    finally:
+        del METHODS['rest_pose']
+    with pytest.raises(ValueError, match='reserved'):
+        register_method('oracle', lambda ctx: None)
+    with pytest.raises(ValueError, match='unknown method'):
+        build_methods(s.context, ['telepathy'])
+
+
+def test_closed_loop_metrics_rank_oracle_far_below_random(split):
+    r, s = split
+    face = make_virtual_face(load_robot(), seed=4)   # the virtual Nikola (config/nikola_sim.yaml)
+    result = evaluate_methods(build_methods(s.context, ['random', 'nearest_neighbour']),
+                              s.test_targets, face, r.robot, r.robot_default, s.weights,
+                              oracle_commands=s.test_commands, label='t')
+    assert list(result.methods) == ['random', 'nearest_neighbour', 'oracle']
+    oracle, rand = result.methods['oracle'], result.methods['random']
+    assert oracle.bd.mean < 0.3 * rand.bd.mean
+    assert oracle.bd.mean + oracle.bd.ci < rand.bd.mean - rand.bd.ci
+    assert result.best('bd') != 'oracle'          # the oracle is a reference, not a contender
+    assert oracle.per_blendshape.shape == (52,)
+    json_row = result.to_json()['methods']['random']
+    assert set(json_row) == {'bd', 'bd_ci', 'wbd', 'wbd_ci', 'ms_per_target'}
+
+
+def test_unsafe_commands_are_refused(split):
+    r, s = split
+    face = make_virtual_face(load_robot(), seed=4)
+    i, j = r.robot.antagonistic_pairs[0]
+    bad = np.zeros((3, r.robot.num_actuators))
+    bad[:, i] = bad[:, j] = 100
+    with pytest.raises(ValueError, match='skin pair'):
+        measure(bad, np.zeros((3, 52)), face, r.robot, r.robot_default, s.weights, name='bad')
+    with pytest.raises(ValueError, match='shape'):
+        measure(bad[:2], np.zeros((3, 52)), face, r.robot, r.robot_default, s.weights)
+
+
+def test_model_split_refuses_another_bag(split, tmp_path):
+    r, s = split
+    assert s.test_targets.shape == (30, 52) and s.context.train_commands.shape[0] == 240
+    data = load_collections([BAG])
+    data.commands, data.observed = data.commands[:200], data.observed[:200]
+    with pytest.raises(ValueError, match='not the bag it was trained on'):
+        model_split(r, data)
+
+
+def test_human_targets_calibrate_on_the_first_second_and_subsample():
+    recording = read_livelink_csv(HUMAN)
+    targets = human_targets(recording, samples=50)
+    assert targets.shape == (50, 52)
+    assert targets.min() >= 0.0 and targets.max() <= 1.0
+    assert targets.max() > 0.3                    # a range-of-motion take moves a lot
+    moving = Recording(np.arange(100) / 60.0, np.random.default_rng(0).random((100, 52)), 'x')
+    with pytest.raises(CalibrationError, match='moved during calibration'):
+        human_targets(moving)
+
+
+def test_evaluate_cli_writes_the_json_the_issue_specifies(model, tmp_path):
+    out = tmp_path / 'eval.json'
+    rc = main(['evaluate', '--model', str(model), '--json', str(out), '--quiet', '--threads', '1',
+               '--plots', str(tmp_path / 'plots'), '--markdown', str(tmp_path / 'e.md')])
+    assert rc == 0
+    methods = json.loads(out.read_text())['methods']
+    assert set(methods) == set(DEFAULT_METHODS) | {'oracle'}
+    for row in methods.values():
+        assert row['bd'] > 0 and row['bd_ci'] >= 0 and row['wbd'] > 0
+    assert methods['oracle']['bd'] < 0.3 * methods['random']['bd']   # evaluated on the right face
+    assert (tmp_path / 'plots' / 'methods_bd_wbd.png').stat().st_size > 1000
+    assert 'Oracle' in (tmp_path / 'e.md').read_text()
+
+    rc = main(['evaluate', '--model', str(model), '--human', str(HUMAN), '--human-samples', '20',
+               '--methods', 'linear_regression', 'surrogate_adam', '--json', str(out), '--quiet',
+               '--threads', '1'])
+    assert rc == 0
+    methods = json.loads(out.read_text())['methods']
+    assert set(methods) == {'linear_regression', 'surrogate_adam'}   # no oracle for humans
+
+
+def test_evaluate_cli_user_errors_are_one_line(model, tmp_path, capsys):
+    assert main(['evaluate', '--model', str(tmp_path / 'nope.pt')]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count('\n') == 0 and 'no such model file' in err
+    assert main(['evaluate', '--model', str(model), '--methods', 'telepathy']) == 2
+    assert "unknown method 'telepathy'" in capsys.readouterr().err
+    assert main(['evaluate', '--model', str(model), '--data', str(tmp_path / 'nobag')]) == 2
+    assert 'not found' in capsys.readouterr().err

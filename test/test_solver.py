@@ -1,0 +1,119 @@
+"""The solver: Adam through the surrogate lowers the distance; start strategies; safe output."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import torch
+
+from face_retarget.core.collection import read_robot_default
+from face_retarget.core.dataset import CollectionData
+from face_retarget.core.robot import load_robot
+from face_retarget.core.sim import make_virtual_face
+from face_retarget.core.solver import (
+    INIT_STRATEGIES,
+    Retargeter,
+    adam_solve,
+    nearest_neighbour_index,
+    surrogate_distance,
+)
+from face_retarget.core.training import SplitData, TrainConfig, fit_model
+
+
+@pytest.fixture(scope='module')
+def setup():
+    robot = load_robot()
+    face = make_virtual_face(robot, seed=0)
+    commands = robot.sample_commands(np.random.default_rng(1), 600)
+    data = CollectionData(commands, face.observe(commands), read_robot_default(face, robot),
+                          robot, ('memory',), 1)
+    torch.manual_seed(0)
+    bundle = fit_model(data, [TrainConfig(hidden=48, depth=2, lr=3e-3, batch=64, max_epochs=25)])
+    split = SplitData.from_collection(data, 0)
+    return Retargeter(bundle, steps=60), split
+
+
+def test_adam_lowers_the_surrogate_distance_from_its_start(setup):
+    r, split = setup
+    targets = split.y[split.test][:40]
+    idx = r.robot.blendshape_indices
+    x0 = np.zeros((40, r.robot.num_actuators))
+    before = surrogate_distance(r.surrogate, x0, targets, idx)
+    x = r.solve_normalised(targets, x0=x0)
+    after = surrogate_distance(r.surrogate, x, targets, idx)
+    assert after.mean() < 0.6 * before.mean()
+    assert (after <= before + 1e-6).mean() > 0.9
+
+
+def test_adam_solve_is_deterministic_and_bounded(setup):
+    r, split = setup
+    targets = torch.as_tensor(split.y[split.test][:10], dtype=torch.float32)
+    x0 = torch.full((10, r.robot.num_actuators), 0.9)
+    for projection in ('final', 'step'):
+        a = adam_solve(r.surrogate, targets, x0, steps=30, lr=0.2, projection=projection)
+        b = adam_solve(r.surrogate, targets, x0, steps=30, lr=0.2, projection=projection)
+        assert torch.equal(a, b)
+        assert a.min() >= -1.0 and a.max() <= 1.0
+    with pytest.raises(ValueError, match='projection'):
+        adam_solve(r.surrogate, targets, x0, steps=1, projection='sometimes')
+
+
+def test_solve_returns_safe_integer_commands(setup):
+    r, split = setup
+    for init in INIT_STRATEGIES:
+        commands = replace(r, init=init, steps=10).solve(split.y[split.test][:25])
+        assert commands.dtype == np.int64 and commands.shape == (25, r.robot.num_actuators)
+        assert not r.robot.violations(commands).any()
+
+
+def test_start_strategies(setup):
+    r, split = setup
+    train_set = r.bundle.extra_state['train_set']
+    k = 7
+    target = train_set['y'][k:k + 1].numpy()
+    np.testing.assert_allclose(r.initial_guess(target, 'nearest'), train_set['x'][k:k + 1].numpy())
+    np.testing.assert_allclose(r.initial_guess(3, 'rest'),
+                               np.repeat(r.robot.normalise(r.robot.rest)[None], 3, axis=0))
+    assert not r.initial_guess(2, 'mid').any()
+    with pytest.raises(ValueError, match='needs the targets'):
+        r.initial_guess(3, 'nearest')
+    with pytest.raises(ValueError, match='no single start'):
+        r.initial_guess(3, 'multi')
+    with pytest.raises(ValueError, match='init must be one of'):
+        replace(r, init='sideways')
+
+
+def test_multi_start_is_at_least_as_good_as_every_single_start(setup):
+    r, split = setup
+    targets = split.y[split.test][:30]
+    idx = r.robot.blendshape_indices
+    multi = surrogate_distance(r.surrogate, replace(r, init='multi', steps=15)
+                               .solve_normalised(targets), targets, idx)
+    for init in ('rest', 'mid', 'nearest'):
+        single = surrogate_distance(r.surrogate, replace(r, init=init, steps=15)
+                                    .solve_normalised(targets), targets, idx)
+        assert (multi <= single + 1e-6).all()
+
+
+def test_warm_start_with_zero_steps_returns_the_start(setup):
+    r, _ = setup
+    x0 = np.linspace(-1.5, 1.5, r.robot.num_actuators)[None, :]
+    out = r.solve_normalised(np.zeros((1, 52)), x0=x0, steps=0)
+    np.testing.assert_allclose(out, np.clip(x0, -1, 1), atol=1e-6)
+
+
+def test_bad_targets_are_refused(setup):
+    r, _ = setup
+    with pytest.raises(ValueError, match=r'shape \(N, 52\)'):
+        r.solve(np.zeros((2, 51)))
+    bad = np.zeros((1, 52))
+    bad[0, 3] = np.nan
+    with pytest.raises(ValueError, match='NaN'):
+        r.solve(bad)
+
+
+def test_nearest_neighbour_index_uses_l1_over_selected_columns():
+    ref = np.array([[0.0, 0.0, 5.0], [1.0, 1.0, 0.0], [0.4, 0.4, 9.0]])
+    q = np.array([[0.45, 0.45, 0.0]])
+    assert nearest_neighbour_index(ref, q, np.array([0, 1]))[0] == 2
+    assert nearest_neighbour_index(ref, q)[0] == 1

@@ -1,0 +1,133 @@
+"""Surrogate training, grid search, the model file round trip and its refusal of other robots."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import torch
+
+from face_retarget.core.collection import read_robot_default
+from face_retarget.core.dataset import CollectionData
+from face_retarget.core.model import ModelFileError, SurrogateMLP, load_model, save_model
+from face_retarget.core.robot import load_robot, robot_from_dict
+from face_retarget.core.sim import make_virtual_face
+from face_retarget.core.solver import load_retargeter
+from face_retarget.core.training import (
+    SplitData,
+    TrainConfig,
+    fit_model,
+    grid_configs,
+    grid_search,
+    train_network,
+    train_surrogate,
+)
+
+FAST = TrainConfig(hidden=32, depth=2, lr=3e-3, batch=64, max_epochs=15)
+
+
+def small_collection(n=400, seed=0):
+    robot = load_robot()
+    face = make_virtual_face(robot, seed=seed)
+    default = read_robot_default(face, robot)
+    commands = robot.sample_commands(np.random.default_rng(seed), n)
+    return CollectionData(commands, face.observe(commands), default, robot, ('memory',), seed)
+
+
+def test_hard_sigmoid_keeps_predictions_in_unit_interval():
+    torch.manual_seed(0)
+    net = SurrogateMLP(5, 52, hidden=16, depth=2)
+    with torch.no_grad():
+        for layer in (net.input, net.output):
+            layer.weight.mul_(50.0)   # drive the logits far beyond +-3
+        out = net(torch.randn(256, 5) * 10.0)
+    assert out.min() >= 0.0 and out.max() <= 1.0
+    assert (out == 0.0).any() and (out == 1.0).any()   # saturates exactly, as eq. 2 says
+
+
+def test_training_lowers_the_validation_loss():
+    data = small_collection()
+    split = SplitData.from_collection(data, seed=0)
+    torch.manual_seed(0)
+    model = SurrogateMLP(data.robot.num_actuators, 52, FAST.hidden, FAST.depth)
+    xv, yv = split.x[split.val], split.y[split.val]
+    with torch.no_grad():
+        before = torch.nn.functional.smooth_l1_loss(
+            model(torch.as_tensor(xv, dtype=torch.float32)), torch.as_tensor(yv, dtype=torch.float32))
+    result = train_network(model, split.x[split.train], split.y[split.train], xv, yv, FAST)
+    assert result.val_loss < 0.5 * float(before)
+    assert result.history[-1][0] < result.history[0][0]      # training loss fell too
+    assert 1 <= result.best_epoch <= result.epochs <= FAST.max_epochs
+    assert result.val_loss == pytest.approx(min(v for _, v in result.history))
+
+
+def test_early_stopping_stops_before_max_epochs():
+    data = small_collection(200)
+    split = SplitData.from_collection(data, seed=0)
+    config = replace(FAST, lr=0.0, max_epochs=50, early_stop_patience=3, plateau_patience=1)
+    torch.manual_seed(0)
+    result = train_network(SurrogateMLP(data.robot.num_actuators, 52, 8, 1),
+                           split.x[split.train], split.y[split.train],
+                           split.x[split.val], split.y[split.val], config)
+    assert result.epochs == 4 and result.best_epoch == 1     # lr 0: never improves
+
+
+def test_grid_search_keeps_the_lowest_validation_loss():
+    data = small_collection()
+    split = SplitData.from_collection(data, seed=0)
+    configs = [replace(FAST, max_epochs=2, lr=1e-5), replace(FAST, max_epochs=8)]
+    best, results = train_surrogate(split, configs)
+    assert len(results) == 2
+    assert best is min(results, key=lambda r: r.val_loss)
+    assert best.config == configs[1]
+
+
+def test_grid_configs_names():
+    assert len(grid_configs('small')) >= 2
+    assert len(grid_configs('wide')) > len(grid_configs('small'))
+    assert all(c.max_epochs == 7 for c in grid_configs('small', TrainConfig(max_epochs=7)))
+    with pytest.raises(ValueError, match='unknown grid'):
+        grid_configs('huge')
+    with pytest.raises(ValueError, match='empty grid'):
+        grid_search([], lambda c: None, (np.zeros(1),) * 4)
+
+
+def test_model_file_round_trip_keeps_weights_metadata_and_solver(tmp_path):
+    data = small_collection()
+    bundle = fit_model(data, [FAST], [replace(FAST, max_epochs=3)], seed=5,
+                       solver={'init': 'mid', 'lr': 0.1, 'steps': 17, 'projection': 'step'})
+    path = tmp_path / 'model.pt'
+    save_model(path, bundle)
+    loaded = load_model(path, robot=data.robot)
+    x = torch.rand(7, data.robot.num_actuators) * 2 - 1
+    with torch.no_grad():
+        torch.testing.assert_close(loaded.surrogate(x), bundle.surrogate(x))
+    training = loaded.metadata['training']
+    assert training['split_seed'] == 5 and sum(training['split_sizes']) == 400
+    assert training['best']['config']['hidden'] == FAST.hidden
+    assert 'val_loss' in training['best'] and training['val_mae'] > 0
+    np.testing.assert_allclose(loaded.robot_default, data.robot_default)
+    assert loaded.extra_state['train_set']['x'].shape == (320, data.robot.num_actuators)
+    assert 'inverse_nn' in loaded.extra_state and 'inverse_nn' in loaded.metadata
+    r = load_retargeter(path)
+    assert (r.init, r.lr, r.steps, r.projection) == ('mid', 0.1, 17, 'step')
+
+
+def test_model_for_another_robot_is_refused(tmp_path):
+    data = small_collection(100)
+    path = tmp_path / 'model.pt'
+    save_model(path, fit_model(data, [replace(FAST, max_epochs=1)]))
+    other = robot_from_dict({'name': 'tiny', 'actuators': [{'name': 'a'}, {'name': 'b'}]})
+    with pytest.raises(ModelFileError, match="not 'tiny'"):
+        load_model(path, robot=other)
+    with pytest.raises(ModelFileError, match="not 'tiny'"):
+        load_retargeter(path, robot=other)
+
+
+def test_bad_solver_settings_in_a_model_file_are_refused(tmp_path):
+    data = small_collection(100)
+    bundle = fit_model(data, [replace(FAST, max_epochs=1)],
+                       solver={'init': 'sideways', 'lr': 0.05, 'steps': 10, 'projection': 'final'})
+    path = tmp_path / 'model.pt'
+    save_model(path, bundle)
+    with pytest.raises(ModelFileError, match='bad solver settings.*sideways'):
+        load_retargeter(path)
