@@ -95,6 +95,22 @@ def test_multi_start_is_at_least_as_good_as_every_single_start(setup):
         assert (multi <= single + 1e-6).all()
 
 
+def test_skin_refine_leaves_at_most_one_side_of_each_pair_active(setup):
+    r, split = setup
+    targets = split.y[split.test][:30]
+    plain = replace(r, init='mid', skin_refine=0.0).solve_normalised(targets)
+    refined = replace(r, init='mid', skin_refine=0.5).solve_normalised(targets)
+    both = [((plain[:, i] > -1) & (plain[:, j] > -1)).any() for i, j in r.robot.antagonistic_pairs]
+    assert any(both)          # unconstrained Adam does use both sides of some pairs
+    for i, j in r.robot.antagonistic_pairs:
+        assert not ((refined[:, i] > -1) & (refined[:, j] > -1)).any()
+    # so the skin constraint no longer changes what the optimiser found (beyond rounding)
+    commands = r.to_commands(refined)
+    np.testing.assert_array_equal(commands, r.robot.clip(np.rint(r.robot.denormalise(refined))))
+    with pytest.raises(ValueError, match='skin_refine'):
+        replace(r, skin_refine=1.5)
+
+
 def test_warm_start_with_zero_steps_returns_the_start(setup):
     r, _ = setup
     x0 = np.linspace(-1.5, 1.5, r.robot.num_actuators)[None, :]

@@ -59,16 +59,20 @@ def add_training_arguments(p: argparse.ArgumentParser) -> None:
                         f"{default_solver_settings()['projection']})")
     p.add_argument('--solver-steps', type=int, default=None, help='Adam steps (default 200)')
     p.add_argument('--solver-lr', type=float, default=None, help='Adam learning rate')
+    p.add_argument('--solver-skin-refine', type=float, default=None, metavar='F',
+                   help='fraction of the steps spent with each pair\'s smaller side held at min '
+                        f"(default {default_solver_settings()['skin_refine']})")
 
 
 def solver_from_args(args: argparse.Namespace) -> dict:
     solver = default_solver_settings()
     for key, value in (('init', args.solver_init), ('projection', args.solver_projection),
-                       ('steps', args.solver_steps), ('lr', args.solver_lr)):
+                       ('steps', args.solver_steps), ('lr', args.solver_lr),
+                       ('skin_refine', args.solver_skin_refine)):
         if value is not None:
             solver[key] = value
-    if solver['steps'] < 0 or solver['lr'] <= 0:
-        raise CliError('--solver-steps must be >= 0 and --solver-lr > 0')
+    if solver['steps'] < 0 or solver['lr'] <= 0 or not 0 <= solver['skin_refine'] <= 1:
+        raise CliError('--solver-steps must be >= 0, --solver-lr > 0, --solver-skin-refine in [0, 1]')
     return solver
 
 

@@ -40,7 +40,13 @@ from face_retarget.core.metrics import (
 )
 from face_retarget.core.model import ModelBundle
 from face_retarget.core.robot import RobotDescription
-from face_retarget.core.solver import INIT_STRATEGIES, PROJECTIONS, Retargeter, surrogate_distance
+from face_retarget.core.solver import (
+    DEFAULT_SKIN_REFINE,
+    INIT_STRATEGIES,
+    PROJECTIONS,
+    Retargeter,
+    surrogate_distance,
+)
 
 Method = Callable[[np.ndarray], np.ndarray]
 DEFAULT_HUMAN_SAMPLES = 300
@@ -255,29 +261,38 @@ def compare_solvers(
     *,
     inits: Sequence[str] = INIT_STRATEGIES,
     projections: Sequence[str] = PROJECTIONS,
+    skin_refines: Sequence[float] | None = None,
     progress: Callable[[str], None] | None = None,
 ) -> list[dict[str, Any]]:
-    """Start strategy x projection: closed-loop BD / wBD, surrogate distance and time."""
+    """Start x projection x skin refinement: closed-loop BD / wBD, surrogate distance, time.
+
+    The surrogate distance is that of the *sent* (rounded, skin-constrained) commands.
+    """
+    if skin_refines is None:
+        skin_refines = sorted({0.0, retargeter.skin_refine or DEFAULT_SKIN_REFINE})
     rows = []
     robot = retargeter.robot
     for init in inits:
         for projection in projections:
-            if progress:
-                progress(f'{init}/{projection}')
-            r = dataclasses.replace(retargeter, init=init, projection=projection)
-            start = time.perf_counter()
-            x = r.solve_normalised(targets)
-            commands = r.to_commands(x)
-            seconds = time.perf_counter() - start
-            m = measure(commands, targets, backend, robot, r.robot_default, weights, seconds,
-                        f'{init}/{projection}')
-            rows.append({
-                'init': init, 'projection': projection,
-                'bd': m.bd.mean, 'bd_ci': m.bd.ci, 'wbd': m.wbd.mean, 'wbd_ci': m.wbd.ci,
-                'surrogate_distance': float(surrogate_distance(
-                    r.surrogate, x, targets, robot.blendshape_indices).mean()),
-                'ms_per_target': m.ms_per_target,
-            })
+            for refine in skin_refines:
+                name = f'{init}/{projection}/refine {refine:g}'
+                if progress:
+                    progress(name)
+                r = dataclasses.replace(retargeter, init=init, projection=projection,
+                                        skin_refine=float(refine))
+                start = time.perf_counter()
+                commands = r.to_commands(r.solve_normalised(targets))
+                seconds = time.perf_counter() - start
+                m = measure(commands, targets, backend, robot, r.robot_default, weights, seconds,
+                            name)
+                rows.append({
+                    'init': init, 'projection': projection, 'skin_refine': float(refine),
+                    'bd': m.bd.mean, 'bd_ci': m.bd.ci, 'wbd': m.wbd.mean, 'wbd_ci': m.wbd.ci,
+                    'surrogate_distance': float(surrogate_distance(
+                        r.surrogate, robot.normalise(commands), targets,
+                        robot.blendshape_indices).mean()),
+                    'ms_per_target': m.ms_per_target,
+                })
     return rows
 
 

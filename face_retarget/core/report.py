@@ -41,13 +41,15 @@ def methods_table(result: EvaluationResult) -> str:
 
 
 def solver_table(rows: Sequence[Mapping[str, Any]], chosen: Mapping[str, Any] | None = None) -> str:
-    lines = ['| start | projection | BD ↓ | wBD ↓ | surrogate distance | ms / target |',
-             '| --- | --- | --- | --- | --- | --- |']
+    lines = ['| start | projection | skin refine | BD ↓ | wBD ↓ | surrogate distance | ms / target |',
+             '| --- | --- | --- | --- | --- | --- | --- |']
     for row in rows:
-        mark = ' (default)' if chosen and row['init'] == chosen.get('init') and \
-            row['projection'] == chosen.get('projection') else ''
+        mark = ' (default)' if chosen and all(
+            row[k] == chosen.get(k, 0.0 if k == 'skin_refine' else None)
+            for k in ('init', 'projection', 'skin_refine')) else ''
         lines.append(
-            f"| {row['init']}{mark} | {row['projection']} | {row['bd']:.3f} ± {row['bd_ci']:.3f} "
+            f"| {row['init']}{mark} | {row['projection']} | {row['skin_refine']:g} "
+            f"| {row['bd']:.3f} ± {row['bd_ci']:.3f} "
             f"| {row['wbd']:.3f} ± {row['wbd_ci']:.3f} | {row['surrogate_distance']:.4f} "
             f"| {row['ms_per_target']:.3f} |")
     return '\n'.join(lines)

@@ -61,15 +61,19 @@ def adam_solve(
 
 INIT_STRATEGIES = ('rest', 'mid', 'nearest', 'multi')
 # Chosen by measurement (`face-retarget evaluate --compare-solvers`, EVALUATION.md): on faces
-# with dead zones near rest a rest start sits where the surrogate's gradient is ~0.
-DEFAULT_INIT = 'nearest'
-DEFAULT_PROJECTION = 'final'
+# with dead zones near rest a rest start sits where the surrogate's gradient is ~0; mid-range
+# starts past every dead zone but is the rest pose of a bidirectional actuator, so the default
+# tries rest, mid-range and the nearest training sample (one batch) and keeps the best. Per-step
+# projection and the skin-aware second half (skin_refine) both lowered closed-loop BD.
+DEFAULT_INIT = 'multi'
+DEFAULT_PROJECTION = 'step'
+DEFAULT_SKIN_REFINE = 0.5
 
 
 def default_solver_settings() -> dict[str, object]:
     """What a new model file records in metadata['solver'] unless told otherwise."""
     return {'init': DEFAULT_INIT, 'lr': DEFAULT_LR, 'steps': DEFAULT_STEPS,
-            'projection': DEFAULT_PROJECTION}
+            'projection': DEFAULT_PROJECTION, 'skin_refine': DEFAULT_SKIN_REFINE}
 
 
 def surrogate_distance(
@@ -95,6 +99,18 @@ def nearest_neighbour_index(
     return torch.cat(out).numpy() if out else np.zeros(0, dtype=np.int64)
 
 
+class _HeldActuators(torch.nn.Module):
+    """The surrogate with, per target, some actuators held at their min (x~ = -1)."""
+
+    def __init__(self, surrogate: torch.nn.Module, keep: torch.Tensor) -> None:
+        super().__init__()
+        self.surrogate = surrogate
+        self.keep = keep
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.surrogate(torch.where(self.keep, x, torch.full_like(x, -1.0)))
+
+
 @dataclass
 class Retargeter:
     """Target blendshapes -> safe integer commands, for users embedding it without ROS.
@@ -102,7 +118,8 @@ class Retargeter:
     Solver settings default to the model file's metadata['solver'] (see load_retargeter).
     `init` picks the start point: 'rest' (the paper), 'mid' (mid-range, x~ = 0), 'nearest'
     (the commands of the L1-nearest training target) or 'multi' (all three, keeping per
-    target the result with the lowest surrogate distance).
+    target the result with the lowest surrogate distance). `skin_refine` is the fraction of
+    the steps spent after holding each antagonistic pair's smaller side at its min.
     """
 
     bundle: ModelBundle
@@ -110,8 +127,11 @@ class Retargeter:
     lr: float = DEFAULT_LR
     projection: str = DEFAULT_PROJECTION
     init: str = 'rest'
+    skin_refine: float = 0.0
 
     def __post_init__(self) -> None:
+        if not 0.0 <= self.skin_refine <= 1.0:
+            raise ValueError(f'skin_refine must be in [0, 1], got {self.skin_refine}')
         if self.init not in INIT_STRATEGIES:
             raise ValueError(f'init must be one of {INIT_STRATEGIES}, got {self.init!r}')
         if self.projection not in PROJECTIONS:
@@ -168,10 +188,11 @@ class Retargeter:
             return train['x'].numpy()[idx].astype(np.float64)
         raise ValueError(f"no single start for strategy {strategy!r}; use 'rest', 'mid' or 'nearest'")
 
-    def _adam(self, targets: np.ndarray, start: np.ndarray, steps: int) -> np.ndarray:
+    def _adam(self, surrogate: torch.nn.Module, targets: np.ndarray, start: np.ndarray,
+              steps: int) -> np.ndarray:
         with torch.enable_grad():
             x = adam_solve(
-                self.surrogate,
+                surrogate,
                 torch.as_tensor(targets),
                 torch.as_tensor(start, dtype=torch.float32),
                 steps=steps,
@@ -181,6 +202,27 @@ class Retargeter:
             )
         return x.numpy().astype(np.float64)
 
+    def _solve_from(self, targets: np.ndarray, start: np.ndarray, steps: int) -> np.ndarray:
+        """Adam from `start`, then (skin_refine) again with each pair's smaller side held at min.
+
+        Without the second phase the optimiser freely uses both sides of an antagonistic pair
+        (the surrogate never saw that), and the skin constraint applied afterwards then changes
+        the face it found. Holding the losing side at its min and re-optimising the rest lets
+        the winner and the other actuators compensate; the skin constraint is then a no-op.
+        """
+        refine = int(round(steps * self.skin_refine)) if self.robot.antagonistic_pairs else 0
+        x = self._adam(self.surrogate, targets, start, steps - refine)
+        if refine == 0:
+            return x
+        keep = np.ones_like(x, dtype=bool)
+        for i, j in self.robot.antagonistic_pairs:
+            i_loses = x[:, i] < x[:, j]
+            keep[:, i] &= ~i_loses
+            keep[:, j] &= i_loses
+        held = _HeldActuators(self.surrogate, torch.as_tensor(keep))
+        x = self._adam(held, targets, np.where(keep, x, -1.0), refine)
+        return np.where(keep, x, -1.0)
+
     def solve_normalised(
         self, targets: np.ndarray, x0: np.ndarray | None = None, steps: int | None = None
     ) -> np.ndarray:
@@ -188,18 +230,21 @@ class Retargeter:
         targets = self._checked_targets(targets)
         steps = self.steps if steps is None else steps
         if x0 is not None:
-            return self._adam(targets, np.atleast_2d(x0), steps)
+            return self._solve_from(targets, np.atleast_2d(x0), steps)
         if self.init != 'multi':
-            return self._adam(targets, self.initial_guess(targets), steps)
-        # Several starts, then per target the lowest surrogate distance (eq. 6).
+            return self._solve_from(targets, self.initial_guess(targets), steps)
+        # Several starts solved in one batch (rows are independent problems, so stacking them
+        # changes nothing but the batch size), then per target the lowest surrogate distance.
         starts = ['rest', 'mid'] + (['nearest'] if self.bundle.extra_state.get('train_set') else [])
-        candidates = [self._adam(targets, self.initial_guess(targets, s), steps) for s in starts]
-        dist = np.stack([
-            surrogate_distance(self.surrogate, x, targets, self.robot.blendshape_indices)
-            for x in candidates
-        ])
-        best = dist.argmin(axis=0)
-        return np.stack(candidates)[best, np.arange(targets.shape[0])]
+        n, k = targets.shape[0], len(starts)
+        x = self._solve_from(
+            np.tile(targets, (k, 1)),
+            np.concatenate([self.initial_guess(targets, s) for s in starts]),
+            steps,
+        )
+        dist = surrogate_distance(self.surrogate, x, np.tile(targets, (k, 1)),
+                                  self.robot.blendshape_indices).reshape(k, n)
+        return x.reshape(k, n, -1)[dist.argmin(axis=0), np.arange(n)]
 
     def to_commands(self, normalised: np.ndarray) -> np.ndarray:
         """Un-normalise, round, clip and apply the skin constraint: integer commands."""
@@ -227,6 +272,7 @@ def load_retargeter(
             lr=float(settings.get('lr', DEFAULT_LR)),
             projection=str(settings.get('projection', DEFAULT_PROJECTION)),
             init=str(settings.get('init', 'rest')),
+            skin_refine=float(settings.get('skin_refine', 0.0)),
         )
     except (TypeError, ValueError) as exc:
         raise ModelFileError(f'{path}: bad solver settings in the model file: {exc}') from None
