@@ -139,3 +139,21 @@ def test_evaluate_cli_user_errors_are_one_line(model, tmp_path, capsys):
     assert "unknown method 'telepathy'" in capsys.readouterr().err
     assert main(['evaluate', '--model', str(model), '--data', str(tmp_path / 'nobag')]) == 2
     assert 'not found' in capsys.readouterr().err
+
+
+def test_demo_writes_a_generated_report_with_plots(tmp_path):
+    report = tmp_path / 'EVALUATION.md'
+    rc = main(['demo', '--out', str(tmp_path / 'run'), '--samples', '200', '--grid', 'tiny',
+               '--inverse-grid', 'tiny', '--max-epochs', '3', '--human-samples', '8',
+               '--solver-samples', '8', '--steps-list', '0', '5', '--report', str(report),
+               '--plots', str(tmp_path / 'plots'), '--quiet', '--threads', '1'])
+    assert rc == 0
+    text = report.read_text()
+    assert 'do not edit by hand' in text and '**cpu**' in text and '**command**' in text
+    for heading in ('held-out test split', 'alex_rom_3.csv', 'alex_rom_4.csv',
+                    'Solver start and projection', 'Fig. 4', 'Acceptance checks'):
+        assert heading in text
+    for name in ('methods_bd_wbd', 'per_blendshape_robot', 'per_blendshape_alex_rom_4', 'steps_fig4'):
+        png = tmp_path / 'plots' / f'{name}.png'
+        assert png.read_bytes()[:4] == b'\x89PNG'
+        assert f'({Path("plots") / png.name})' in text

@@ -133,3 +133,14 @@ def test_nearest_neighbour_index_uses_l1_over_selected_columns():
     q = np.array([[0.45, 0.45, 0.0]])
     assert nearest_neighbour_index(ref, q, np.array([0, 1]))[0] == 2
     assert nearest_neighbour_index(ref, q)[0] == 1
+
+
+def test_settings_come_from_the_model_file_else_the_paper(setup):
+    r, _ = setup
+    recorded = r.bundle.metadata['solver']
+    fresh = Retargeter(r.bundle)
+    assert (fresh.init, fresh.projection, fresh.skin_refine, fresh.steps) == (
+        recorded['init'], recorded['projection'], recorded['skin_refine'], recorded['steps'])
+    bare = replace(r.bundle, metadata={k: v for k, v in r.bundle.metadata.items() if k != 'solver'})
+    paper = Retargeter(bare)
+    assert (paper.init, paper.projection, paper.skin_refine, paper.steps) == ('rest', 'final', 0.0, 200)

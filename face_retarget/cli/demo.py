@@ -3,9 +3,7 @@
 from __future__ import annotations
 
 import argparse
-import datetime
 import os
-import platform
 import sys
 import time
 from pathlib import Path
@@ -15,6 +13,7 @@ from tqdm import tqdm
 
 from face_retarget.cli.common import CliError, add_face_arguments, face_from_args, robot_from_args
 from face_retarget.cli.evaluate import (
+    acceptance_markdown,
     add_evaluation_arguments,
     check_evaluation_arguments,
     run_evaluation,
@@ -30,6 +29,7 @@ from face_retarget.core.bagio import bag_custom_data
 from face_retarget.core.collection import collect
 from face_retarget.core.dataset import load_collections
 from face_retarget.core.evaluation import model_split
+from face_retarget.core.machine import machine_info
 from face_retarget.core.metrics import SIGMA_FLOOR_FRACTION
 from face_retarget.core.model import save_model
 from face_retarget.core.report import write_markdown
@@ -38,16 +38,6 @@ from face_retarget.core.solver import load_retargeter
 REPO = Path(__file__).resolve().parents[2]
 DEFAULT_HUMAN_DIR = REPO.parent / 'shared' / 'data' / 'human-arkit'
 HUMAN_TAKES = ('alex_rom_3.csv', 'alex_rom_4.csv')
-
-
-def cpu_name() -> str:
-    try:
-        for line in Path('/proc/cpuinfo').read_text().splitlines():
-            if line.startswith('model name'):
-                return line.split(':', 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or 'unknown CPU'
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
@@ -95,11 +85,9 @@ def cmd_demo(args: argparse.Namespace) -> int:
     t = bundle.metadata['training']
     solver = bundle.metadata['solver']
     provenance = {
-        'command': 'face-retarget ' + ' '.join(sys.argv[1:]) if sys.argv[1:2] == ['demo']
+        'command': f'face-retarget {" ".join(sys.argv[1:])}' if sys.argv[1:2] == ['demo']
         else f'face-retarget demo --out {args.out}',
-        'date': datetime.datetime.now(datetime.UTC).strftime('%Y-%m-%d %H:%M UTC'),
-        'machine': f'{platform.node()} ({platform.machine()}), {cpu_name()}, '
-                   f'{os.cpu_count()} logical CPUs visible, {len(os.sched_getaffinity(0))} usable',
+        **machine_info(),
         'torch': f'{torch.__version__}, {threads} thread(s), device {t["device"]}',
         'robot': f'{robot.name} ({robot.num_actuators} actuators, {robot.fingerprint()}), '
                  f'face {args.face!r} (face seed {args.face_seed})',
@@ -110,7 +98,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
                      f'{t["best"]["config"]["batch"]} (grid {args.grid!r}, '
                      f'{len(t["grid"])} configs), validation loss {t["best"]["val_loss"]:.6f}',
         'solver default': f'start {solver["init"]!r}, {solver["steps"]} Adam steps, lr '
-                          f'{solver["lr"]}, projection {solver["projection"]!r}',
+                          f'{solver["lr"]}, projection {solver["projection"]!r}, skin refine '
+                          f'{solver.get("skin_refine", 0.0):g}',
         'wall time': ', '.join(f'{k} {v:.0f} s' for k, v in timings.items()),
     }
     notes = (
@@ -124,7 +113,25 @@ def cmd_demo(args: argparse.Namespace) -> int:
         'its first second (10 frames at 0.1 s), targets = frames - neutral clipped to [0, 1], '
         f'{args.human_samples} frames evenly subsampled after the calibration second.'
     )
-    sections = [('How to read this', notes)] + run.sections()
+    grid_rows = ['| config | validation loss | best epoch / epochs | seconds |',
+                 '| --- | --- | --- | --- |']
+    for row in t['grid']:
+        c = row['config']
+        grid_rows.append(f"| h{c['hidden']} d{c['depth']} lr{c['lr']:g} b{c['batch']} "
+                         f"| {row['val_loss']:.6f} | {row['best_epoch']} / {row['epochs']} "
+                         f"| {row['seconds']} |")
+    if 'inverse_nn' in bundle.metadata:
+        inv = bundle.metadata['inverse_nn']
+        c = inv['config']
+        grid_rows.append(f"| inverse NN h{c['hidden']} d{c['depth']} lr{c['lr']:g} b{c['batch']} "
+                         f"| {inv['val_loss']:.6f} | {inv['best_epoch']} / {inv['epochs']} "
+                         f"| {inv['seconds']} |")
+    training = (f'Smooth L1 (delta 1), Adam, lr x0.1 after 40 epochs without validation '
+                f'improvement, early stopping, at most {args.max_epochs} epochs; surrogate '
+                f'validation MAE per blendshape {t["val_mae"]:.4f}.\n\n' + '\n'.join(grid_rows))
+    sections = ([('How to read this', notes)] + run.sections()
+                + [('Acceptance checks (computed)', acceptance_markdown(run.results)),
+                   ('Training', training)])
     if run.plots:
         report_dir = Path(args.report).resolve().parent
         links = '\n'.join(f'![{p.stem}]({os.path.relpath(p.resolve(), report_dir)})'

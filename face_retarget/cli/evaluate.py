@@ -90,6 +90,32 @@ class EvaluationRun:
         return out
 
 
+def acceptance_markdown(results: list[EvaluationResult], method: str = 'surrogate_adam') -> str:
+    """The issue's done-when checks, computed from the results (not written by hand)."""
+    lines = []
+    for result in results:
+        if method not in result.methods:
+            continue
+        ours = result.methods[method]
+        others = {n: r for n, r in result.methods.items() if n not in (method, 'oracle')}
+        if not others:
+            continue
+        parts = []
+        for metric in ('bd', 'wbd'):
+            best = min(others, key=lambda n: getattr(others[n], metric).mean)
+            b, o = getattr(others[best], metric), getattr(ours, metric)
+            lowest = o.mean < b.mean
+            clear = o.mean + o.ci < b.mean - b.ci
+            parts.append(f'{metric.upper()} {o.mean:.3f} vs best baseline {best} {b.mean:.3f}: '
+                         f'{"lowest" if lowest else "NOT lowest"}, CIs '
+                         f'{"clear" if clear else "overlap"}')
+        if 'oracle' in result.methods:
+            ratio = ours.bd.mean / result.methods['oracle'].bd.mean
+            parts.append(f'BD / oracle BD = {ratio:.2f} ({"within" if ratio <= 1.6 else "above"} 1.6)')
+        lines.append(f'- {result.label}: ' + '; '.join(parts))
+    return '\n'.join(lines) or 'no results'
+
+
 def print_result(result: EvaluationResult) -> None:
     print(f'\n{result.label} ({result.n_targets} targets)')
     print(methods_table(result))
@@ -128,6 +154,7 @@ def run_evaluation(
 ) -> EvaluationRun:
     """Shared by `evaluate` and `demo`: tables, solver comparison, steps sweep and plots."""
     run = EvaluationRun()
+    keys: list[str] = []        # file-name part of each result's plot
     methods = build_methods(split.context, args.methods)
     robot = retargeter.robot
     say = (lambda m: None) if args.quiet else (lambda m: print(f'  ... {m}', file=sys.stderr))
@@ -139,12 +166,14 @@ def run_evaluation(
             methods, test, backend, robot, retargeter.robot_default, split.weights,
             oracle_commands=oracle, label=f'Robot face ({face_label}): held-out test split',
             progress=say))
+        keys.append('robot')
         print_result(run.results[-1])
     for csv in humans:
         targets = human_targets(read_livelink_csv(csv), samples=args.human_samples)
         run.results.append(evaluate_methods(
             methods, targets, backend, robot, retargeter.robot_default, split.weights,
             label=f'Human take {Path(csv).name} on {face_label}', progress=say))
+        keys.append(Path(csv).stem)
         print_result(run.results[-1])
     # Solver studies use the *validation* split: the default is chosen there, not on the test.
     if args.compare_solvers:
@@ -164,10 +193,10 @@ def run_evaluation(
     if plots_dir is not None and run.results:
         plots_dir.mkdir(parents=True, exist_ok=True)
         run.plots.append(plot_methods(run.results, plots_dir / 'methods_bd_wbd.png'))
-        for k, result in enumerate(run.results):
-            shown = [m for m in ('nearest_neighbour', 'linear_regression', 'surrogate_adam', 'oracle')
+        for key, result in zip(keys, run.results):
+            shown = [m for m in ('linear_regression', 'inverse_nn', 'surrogate_adam', 'oracle')
                      if m in result.methods]
-            run.plots.append(plot_per_blendshape(result, plots_dir / f'per_blendshape_{k}.png',
+            run.plots.append(plot_per_blendshape(result, plots_dir / f'per_blendshape_{key}.png',
                                                  shown))
         if run.step_rows:
             run.plots.append(plot_steps(run.step_rows, plots_dir / 'steps_fig4.png'))

@@ -115,7 +115,7 @@ class _HeldActuators(torch.nn.Module):
 class Retargeter:
     """Target blendshapes -> safe integer commands, for users embedding it without ROS.
 
-    Solver settings default to the model file's metadata['solver'] (see load_retargeter).
+    Settings left unset come from the model file's metadata['solver'].
     `init` picks the start point: 'rest' (the paper), 'mid' (mid-range, x~ = 0), 'nearest'
     (the commands of the L1-nearest training target) or 'multi' (all three, keeping per
     target the result with the lowest surrogate distance). `skin_refine` is the fraction of
@@ -123,13 +123,22 @@ class Retargeter:
     """
 
     bundle: ModelBundle
-    steps: int = DEFAULT_STEPS
-    lr: float = DEFAULT_LR
-    projection: str = DEFAULT_PROJECTION
-    init: str = 'rest'
-    skin_refine: float = 0.0
+    steps: int | None = None
+    lr: float | None = None
+    projection: str | None = None
+    init: str | None = None
+    skin_refine: float | None = None
 
     def __post_init__(self) -> None:
+        # Unset settings come from the model file; a file without them is solved the paper's
+        # way (rest start, 200 steps, clipping at the end, no skin refinement).
+        recorded = self.bundle.metadata.get('solver') or {}
+        paper = {'steps': DEFAULT_STEPS, 'lr': DEFAULT_LR, 'projection': 'final', 'init': 'rest',
+                 'skin_refine': 0.0}
+        for key, cast in (('steps', int), ('lr', float), ('projection', str), ('init', str),
+                          ('skin_refine', float)):
+            if getattr(self, key) is None:
+                setattr(self, key, cast(recorded.get(key, paper[key])))
         if not 0.0 <= self.skin_refine <= 1.0:
             raise ValueError(f'skin_refine must be in [0, 1], got {self.skin_refine}')
         if self.init not in INIT_STRATEGIES:
@@ -264,15 +273,7 @@ def load_retargeter(
 ) -> Retargeter:
     """Load a model file into a Retargeter (refuses a model for another robot)."""
     bundle = load_model(path, robot=robot, device=device)
-    settings = bundle.metadata.get('solver') or {}
     try:
-        return Retargeter(
-            bundle,
-            steps=int(settings.get('steps', DEFAULT_STEPS)),
-            lr=float(settings.get('lr', DEFAULT_LR)),
-            projection=str(settings.get('projection', DEFAULT_PROJECTION)),
-            init=str(settings.get('init', 'rest')),
-            skin_refine=float(settings.get('skin_refine', 0.0)),
-        )
+        return Retargeter(bundle)
     except (TypeError, ValueError) as exc:
         raise ModelFileError(f'{path}: bad solver settings in the model file: {exc}') from None
