@@ -21,11 +21,13 @@ register_user_error(ModelFileError)
 
 
 def set_threads(threads: int) -> int:
-    """Torch intra-op threads: the given number, or all cores this process may use."""
-    import os
+    """Torch intra-op threads (default 1).
 
-    n = threads if threads > 0 else len(os.sched_getaffinity(0))
-    torch.set_num_threads(max(1, n))
+    The surrogate's matrices are small (batches of a few hundred, 256 wide): on an idle 2-core
+    machine a second thread gained ~10% per training epoch (0.54 vs 0.60 s), while on a shared
+    machine a 2-thread training ran at 20-40 s per epoch, its threads waiting for each other.
+    """
+    torch.set_num_threads(max(1, threads))
     return torch.get_num_threads()
 
 
@@ -38,8 +40,9 @@ def resolve_device(device: str) -> str:
 
 
 def add_common_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument('--threads', type=int, default=0,
-                   help='torch CPU threads (default: all cores available to this process)')
+    p.add_argument('--threads', type=int, default=1,
+                   help='torch CPU threads (default 1: small matrices; more threads only help '
+                        'on an otherwise idle machine)')
     p.add_argument('--quiet', action='store_true', help='no progress bars or progress lines')
 
 
