@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import sys
 import time
@@ -138,7 +139,9 @@ def cmd_demo(args: argparse.Namespace) -> int:
                           for p in run.plots)
         sections.append(('Plots', links))
     write_markdown(args.report, 'Evaluation: face_retarget on the virtual face', provenance, sections)
-    print(f'\n{args.report}: report written ({", ".join(str(p) for p in run.plots)})')
+    (out / 'evaluation.json').write_text(json.dumps(run.to_json(), indent=2))
+    print(f'\n{args.report}: report written ({", ".join(str(p) for p in run.plots)}); '
+          f'results as JSON in {out / "evaluation.json"}')
     print('wall time: ' + provenance['wall time'])
     return 0
 
