@@ -44,7 +44,8 @@ def adam_solve(
     x = x0.detach().clone().requires_grad_(True)
     targets = targets.detach()
     if blendshape_mask is None:
-        weight = torch.full((targets.shape[1],), 1.0 / targets.shape[1], dtype=targets.dtype)
+        weight = torch.full((targets.shape[1],), 1.0 / targets.shape[1], dtype=targets.dtype,
+                            device=targets.device)
     else:
         weight = blendshape_mask.to(targets.dtype) / blendshape_mask.sum()
     optimiser = torch.optim.Adam([x], lr=lr)
@@ -80,8 +81,9 @@ def surrogate_distance(
     surrogate: torch.nn.Module, x: np.ndarray, targets: np.ndarray, indices: np.ndarray
 ) -> np.ndarray:
     """Per-target mean absolute distance (eq. 7) over the robot's blendshapes, (N,)."""
+    device = next(surrogate.parameters()).device
     with torch.no_grad():
-        pred = surrogate(torch.as_tensor(x, dtype=torch.float32)).numpy()
+        pred = surrogate(torch.as_tensor(x, dtype=torch.float32, device=device)).cpu().numpy()
     return np.abs(pred[:, indices] - np.asarray(targets)[:, indices]).mean(axis=1)
 
 
@@ -197,19 +199,24 @@ class Retargeter:
             return train['x'].numpy()[idx].astype(np.float64)
         raise ValueError(f"no single start for strategy {strategy!r}; use 'rest', 'mid' or 'nearest'")
 
+    @property
+    def device(self) -> torch.device:
+        return next(self.surrogate.parameters()).device
+
     def _adam(self, surrogate: torch.nn.Module, targets: np.ndarray, start: np.ndarray,
               steps: int) -> np.ndarray:
+        dev = self.device
         with torch.enable_grad():
             x = adam_solve(
                 surrogate,
-                torch.as_tensor(targets),
-                torch.as_tensor(start, dtype=torch.float32),
+                torch.as_tensor(targets, device=dev),
+                torch.as_tensor(start, dtype=torch.float32, device=dev),
                 steps=steps,
                 lr=self.lr,
                 projection=self.projection,
-                blendshape_mask=self._mask(),
+                blendshape_mask=self._mask().to(dev),
             )
-        return x.numpy().astype(np.float64)
+        return x.cpu().numpy().astype(np.float64)
 
     def _solve_from(self, targets: np.ndarray, start: np.ndarray, steps: int) -> np.ndarray:
         """Adam from `start`, then (skin_refine) again with each pair's smaller side held at min.
@@ -228,7 +235,7 @@ class Retargeter:
             i_loses = x[:, i] < x[:, j]
             keep[:, i] &= ~i_loses
             keep[:, j] &= i_loses
-        held = _HeldActuators(self.surrogate, torch.as_tensor(keep))
+        held = _HeldActuators(self.surrogate, torch.as_tensor(keep, device=self.device))
         x = self._adam(held, targets, np.where(keep, x, -1.0), refine)
         return np.where(keep, x, -1.0)
 
