@@ -60,6 +60,7 @@ class EvaluationRun:
     results: list[EvaluationResult] = field(default_factory=list)
     solver_rows: list[dict[str, Any]] = field(default_factory=list)
     solver_label: str = ''
+    solver_default: dict[str, Any] | None = None
     step_rows: list[dict[str, Any]] = field(default_factory=list)
     step_label: str = ''
     plots: list[Path] = field(default_factory=list)
@@ -79,11 +80,24 @@ class EvaluationRun:
         out = [(r.label, f'{r.n_targets} targets.\n\n{methods_table(r)}') for r in self.results]
         if self.solver_rows:
             best = best_solver(self.solver_rows)
+            name = f'{best["init"]} / {best["projection"]} / skin refine {best["skin_refine"]:g}'
+            default = self.solver_default or {}
+            is_default = all(best[k] == default.get(k, 0.0 if k == 'skin_refine' else None)
+                             for k in ('init', 'projection', 'skin_refine'))
+            verdict = ('the model\'s default (marked) is this configuration' if is_default else
+                       f'the model\'s default is {default.get("init")} / '
+                       f'{default.get("projection")} / skin refine {default.get("skin_refine", 0)}')
             out.append(('Solver start and projection', (
-                f'{self.solver_label}. Each row is 200 Adam steps (or the model\'s steps) from '
-                f'the given start, then rounding, clipping and the skin constraint; BD / wBD in '
-                f'closed loop. Lowest BD: **{best["init"]} / {best["projection"]}**.\n\n'
-                + solver_table(self.solver_rows))))
+                f'{self.solver_label}. Each row runs the model\'s {default.get("steps", 200)} Adam '
+                'steps from the given start (rest pose as in the paper; mid-range x~ = 0; the '
+                'commands of the L1-nearest training target; multi = all three in one batch, '
+                'keeping per target the lowest surrogate distance), clipping to the range at the '
+                'end (final, the paper) or after every step (step); with skin refine 0.5 the '
+                'second half of the steps holds each antagonistic pair\'s smaller side at its '
+                'min. Then rounding, clipping and the skin constraint; BD / wBD in closed loop; '
+                'surrogate distance = mean |surrogate(sent commands) - target| per blendshape. '
+                f'Lowest BD: **{name}**; {verdict}.\n\n'
+                + solver_table(self.solver_rows, default))))
         if self.step_rows:
             out.append(('Error and time against optimisation steps (Fig. 4)',
                         f'{self.step_label}.\n\n{steps_table(self.step_rows)}'))
@@ -180,8 +194,10 @@ def run_evaluation(
         val = _subset(split.val_targets, args.solver_samples)
         run.solver_label = f'{val.shape[0]} validation targets of the robot collection'
         run.solver_rows = compare_solvers(retargeter, val, backend, split.weights, progress=say)
+        run.solver_default = {'init': retargeter.init, 'projection': retargeter.projection,
+                              'skin_refine': retargeter.skin_refine, 'steps': retargeter.steps}
         print(f'\nSolver comparison ({run.solver_label})')
-        print(solver_table(run.solver_rows, retargeter.bundle.metadata.get('solver')))
+        print(solver_table(run.solver_rows, run.solver_default))
     if args.steps_sweep:
         val = _subset(split.val_targets, args.solver_samples)
         run.step_label = (f'{val.shape[0]} validation targets, start {retargeter.init!r}, '
