@@ -291,6 +291,8 @@ def fit_model(
     best, grid = train_surrogate(split, configs, seed=seed, device=device, progress=progress)
     inverse = None
     if inverse_configs:
+        tagged = None if progress is None else (
+            lambda label, *rest: progress(f'inverse {label}', *rest))
         inverse, _ = train_inverse(split, inverse_configs, seed=seed, device=device,
-                                   progress=progress)
+                                   progress=tagged)
     return build_bundle(data, split, best, grid, inverse, solver or default_solver_settings())
