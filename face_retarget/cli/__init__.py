@@ -15,6 +15,9 @@ from face_retarget.cli.common import run_guarded
 SUBCOMMAND_MODULES = (
     'face_retarget.cli.collect',
     'face_retarget.cli.reliability',
+    'face_retarget.cli.train',
+    'face_retarget.cli.evaluate',
+    'face_retarget.cli.demo',
     'face_retarget.cli.stream',
     'face_retarget.cli.amortized',
     'face_retarget.cli.bench',
