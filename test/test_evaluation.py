@@ -146,9 +146,11 @@ def test_demo_writes_a_generated_report_with_plots(tmp_path):
     rc = main(['demo', '--out', str(tmp_path / 'run'), '--samples', '200', '--grid', 'tiny',
                '--inverse-grid', 'tiny', '--max-epochs', '3', '--human-samples', '8',
                '--solver-samples', '8', '--steps-list', '0', '5', '--report', str(report),
-               '--plots', str(tmp_path / 'plots'), '--quiet', '--threads', '1'])
+               '--plots', str(tmp_path / 'plots'), '--quiet', '--threads', '1',
+               '--amortized-steps', '20'])
     assert rc == 0
     text = report.read_text()
+    assert 'Amortized (one network pass)' in text and 'Amortized + 10 Adam steps' in text
     assert 'do not edit by hand' in text and '**cpu**' in text and '**command**' in text
     for heading in ('held-out test split', 'alex_rom_3.csv', 'alex_rom_4.csv',
                     'Solver start and projection', 'Fig. 4', 'Acceptance checks'):

@@ -144,3 +144,16 @@ def test_settings_come_from_the_model_file_else_the_paper(setup):
     bare = replace(r.bundle, metadata={k: v for k, v in r.bundle.metadata.items() if k != 'solver'})
     paper = Retargeter(bare)
     assert (paper.init, paper.projection, paper.skin_refine, paper.steps) == ('rest', 'final', 0.0, 200)
+
+
+@pytest.mark.parametrize('init,skin_refine', [('rest', 0.0), ('multi', 0.5), ('nearest', 0.5)])
+def test_fast_kernel_gives_the_reference_loops_result(setup, init, skin_refine):
+    retargeter, split = setup
+    bundle, targets = retargeter.bundle, split.y[split.test][:6]
+    fast = Retargeter(bundle, init=init, skin_refine=skin_refine, projection='step', steps=80)
+    plain = Retargeter(bundle, init=init, skin_refine=skin_refine, projection='step', steps=80,
+                       kernel='torch')
+    x_fast, x_plain = fast.solve_normalised(targets), plain.solve_normalised(targets)
+    np.testing.assert_allclose(x_fast, x_plain, atol=2e-3)
+    with pytest.raises(ValueError, match='kernel must be one of'):
+        Retargeter(bundle, kernel='jax')

@@ -10,7 +10,7 @@ import numpy as np
 import torch
 
 from face_retarget.cli.common import CliError
-from face_retarget.core.amortized import attach_amortized, has_amortized, train_amortized
+from face_retarget.core.amortized import amortize_collection, has_amortized
 from face_retarget.core.dataset import load_collections, split_indices
 from face_retarget.core.fast_solver import surrogate_distance
 from face_retarget.core.model import load_model, save_model
@@ -23,16 +23,8 @@ def cmd_train_amortized(args: argparse.Namespace) -> int:
     if has_amortized(bundle) and not args.replace:
         raise CliError(f'{args.model}: already has an amortized network (pass --replace to retrain it)')
     data = load_collections(args.bags)
-    if data.robot.fingerprint() != bundle.robot.fingerprint():
-        raise CliError(
-            f'{data.sources[0]}: collected on robot {data.robot.name!r} '
-            f'({data.robot.fingerprint()}), the model is for {bundle.robot.name!r} '
-            f'({bundle.robot.fingerprint()})'
-        )
     split_seed = args.split_seed if args.split_seed is not None else int(
         bundle.metadata.get('split_seed', 0))
-    train, val, _ = split_indices(len(data), split_seed)
-    targets = data.targets
     if args.threads:
         torch.set_num_threads(args.threads)
 
@@ -40,15 +32,14 @@ def cmd_train_amortized(args: argparse.Namespace) -> int:
         if not args.quiet:
             print(f'  step {step}/{args.steps}: train distance {loss:.4f}', file=sys.stderr)
 
-    result = train_amortized(
-        bundle, targets[train], val_targets=targets[val], steps=args.steps, batch=args.batch,
+    result = amortize_collection(
+        bundle, data, split_seed, steps=args.steps, batch=args.batch,
         lr=args.lr, hidden=args.hidden, depth=args.depth, activation=args.activation,
         synthetic_fraction=args.synthetic_fraction, seed=args.seed,
         eval_every=max(1, args.steps // 10), progress=progress,
     )
-    result.info['bags'] = [str(p) for p in data.sources]
-    result.info['split_seed'] = split_seed
-    attach_amortized(bundle, result)
+    train, val, _ = split_indices(len(data), split_seed)
+    targets = data.targets
     out = Path(args.out) if args.out else Path(args.model)
     save_model(out, bundle)
     with torch.no_grad():

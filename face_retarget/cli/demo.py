@@ -26,6 +26,7 @@ from face_retarget.cli.train import (
     set_threads,
     train_from_args,
 )
+from face_retarget.core.amortized import amortize_collection
 from face_retarget.core.bagio import bag_custom_data
 from face_retarget.core.collection import collect
 from face_retarget.core.dataset import load_collections
@@ -72,6 +73,13 @@ def cmd_demo(args: argparse.Namespace) -> int:
     save_model(model_path, bundle)
     timings['train'] = time.perf_counter() - start
     print_training_summary(bundle, model_path)
+    if args.amortized_steps > 0:
+        # The one-pass network (paper, V-B's wish), trained through the frozen surrogate.
+        start = time.perf_counter()
+        amortize_collection(bundle, load_collections([bag]), int(bundle.metadata.get('split_seed', 0)),
+                            steps=args.amortized_steps, seed=args.collect_seed)
+        save_model(model_path, bundle)
+        timings['train amortized'] = time.perf_counter() - start
 
     start = time.perf_counter()
     retargeter = load_retargeter(model_path, robot=robot)
@@ -153,6 +161,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument('--out', required=True, metavar='DIR', help='folder for the bag and model')
     p.add_argument('--samples', type=int, default=20000, help='samples to collect (default 20000)')
     p.add_argument('--collect-seed', type=int, default=0, help='sampling seed of the collection')
+    p.add_argument('--amortized-steps', type=int, default=3000,
+                   help='training steps of the one-pass amortized network (0: none; default 3000)')
     p.add_argument('--human-dir', default=str(DEFAULT_HUMAN_DIR), metavar='DIR',
                    help=f'folder with {" and ".join(HUMAN_TAKES)} (default {DEFAULT_HUMAN_DIR})')
     p.add_argument('--report', default='EVALUATION.md', metavar='PATH',

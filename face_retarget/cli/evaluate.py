@@ -23,6 +23,7 @@ from face_retarget.core.backend import FaceBackend
 from face_retarget.core.calibration import CalibrationError
 from face_retarget.core.dataset import load_collections
 from face_retarget.core.evaluation import (
+    BASELINES,
     DEFAULT_HUMAN_SAMPLES,
     DEFAULT_METHODS,
     DEFAULT_STEP_SWEEP,
@@ -32,6 +33,7 @@ from face_retarget.core.evaluation import (
     best_solver,
     build_methods,
     compare_solvers,
+    default_methods,
     evaluate_methods,
     human_targets,
     model_split,
@@ -111,7 +113,7 @@ def acceptance_markdown(results: list[EvaluationResult], method: str = 'surrogat
         if method not in result.methods:
             continue
         ours = result.methods[method]
-        others = {n: r for n, r in result.methods.items() if n not in (method, 'oracle')}
+        others = {n: r for n, r in result.methods.items() if n in BASELINES}
         if not others:
             continue
         parts = []
@@ -169,7 +171,7 @@ def run_evaluation(
     """Shared by `evaluate` and `demo`: tables, solver comparison, steps sweep and plots."""
     run = EvaluationRun()
     keys: list[str] = []        # file-name part of each result's plot
-    methods = build_methods(split.context, args.methods)
+    methods = build_methods(split.context, args.methods or default_methods(retargeter.bundle))
     robot = retargeter.robot
     say = (lambda m: None) if args.quiet else (lambda m: print(f'  ... {m}', file=sys.stderr))
     if robot_split:
@@ -241,8 +243,9 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 
 def add_evaluation_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument('--methods', nargs='+', default=list(DEFAULT_METHODS), metavar='NAME',
-                   help=f'methods to run (default: all of {", ".join(DEFAULT_METHODS)}); '
+    p.add_argument('--methods', nargs='+', default=None, metavar='NAME',
+                   help=f'methods to run (default: all of {", ".join(DEFAULT_METHODS)}, and '
+                        'amortized, amortized_refine when the model has that network); '
                         f'registered: {", ".join(sorted(METHODS))}')
     p.add_argument('--human-samples', type=int, default=DEFAULT_HUMAN_SAMPLES, metavar='N',
                    help=f'frames per human take, evenly subsampled (default {DEFAULT_HUMAN_SAMPLES})')
@@ -264,7 +267,7 @@ def check_evaluation_arguments(args: argparse.Namespace) -> None:
         raise CliError('--human-samples and --solver-samples must be at least 1')
     if any(k < 0 for k in args.steps_list):
         raise CliError('--steps-list values must be >= 0')
-    unknown = [m for m in args.methods if m not in METHODS]
+    unknown = [m for m in args.methods or () if m not in METHODS]
     if unknown:
         raise CliError(f'unknown method {unknown[0]!r}; registered: {", ".join(sorted(METHODS))}')
 

@@ -37,6 +37,7 @@ import torch
 from torch import nn
 
 from face_retarget.core import arkit
+from face_retarget.core.dataset import CollectionData, split_indices
 from face_retarget.core.fast_solver import solve_normalised_np, surrogate_weights
 from face_retarget.core.model import ModelBundle, ModelFileError, SurrogateMLP
 from face_retarget.core.robot import RobotDescription
@@ -238,6 +239,26 @@ def train_amortized(
     if val is not None:
         info['best_val_distance'] = best_val
     return AmortizedTraining(net, info)
+
+
+def amortize_collection(
+    bundle: ModelBundle, data: CollectionData, split_seed: int, **train_kwargs: Any
+) -> AmortizedTraining:
+    """Train the network on a collection's training split (validated on its validation split)
+    and attach it to the bundle; the collection must be of the bundle's robot."""
+    if data.robot.fingerprint() != bundle.robot.fingerprint():
+        raise ValueError(
+            f'{data.sources[0]}: collected on robot {data.robot.name!r} '
+            f'({data.robot.fingerprint()}), the model is for {bundle.robot.name!r} '
+            f'({bundle.robot.fingerprint()})'
+        )
+    train, val, _ = split_indices(len(data), split_seed)
+    targets = data.targets
+    result = train_amortized(bundle, targets[train], val_targets=targets[val], **train_kwargs)
+    result.info['bags'] = [str(p) for p in data.sources]
+    result.info['split_seed'] = split_seed
+    attach_amortized(bundle, result)
+    return result
 
 
 def attach_amortized(bundle: ModelBundle, training: AmortizedTraining) -> None:

@@ -101,6 +101,30 @@ register_method('inverse_nn', _inverse_nn)
 register_method('surrogate_adam', lambda ctx: ctx.retargeter.solve)
 DEFAULT_METHODS = ('random', 'nearest_neighbour', 'linear_regression', 'inverse_nn',
                    'surrogate_adam')
+BASELINES = ('random', 'nearest_neighbour', 'linear_regression', 'inverse_nn')
+AMORTIZED_METHODS = ('amortized', 'amortized_refine')
+
+
+def _amortized(name: str) -> MethodFactory:
+    def factory(ctx: EvaluationContext) -> Method:
+        from face_retarget.core.amortized import amortized_methods, has_amortized
+
+        if not has_amortized(ctx.bundle):
+            raise ValueError(f'{name}: the model file has no amortized network '
+                             '(add one with face-retarget train-amortized)')
+        return amortized_methods(ctx.bundle)[name]
+    return factory
+
+
+for _name in AMORTIZED_METHODS:
+    register_method(_name, _amortized(_name))
+
+
+def default_methods(bundle: ModelBundle) -> tuple[str, ...]:
+    """The paper's methods, plus the amortized ones when the model file carries the network."""
+    from face_retarget.core.amortized import has_amortized
+
+    return DEFAULT_METHODS + (AMORTIZED_METHODS if has_amortized(bundle) else ())
 
 
 def build_methods(context: EvaluationContext, names: Iterable[str] | None = None) -> dict[str, Method]:

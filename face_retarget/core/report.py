@@ -17,6 +17,8 @@ METHOD_TITLES = {
     'linear_regression': 'Linear regression',
     'inverse_nn': 'NN for blendshape to command',
     'surrogate_adam': 'Ours (surrogate + Adam)',
+    'amortized': 'Amortized (one network pass)',
+    'amortized_refine': 'Amortized + 10 Adam steps',
     'oracle': 'Oracle (ground-truth commands)',
 }
 

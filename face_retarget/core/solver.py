@@ -21,6 +21,7 @@ from face_retarget.core.robot import RobotDescription
 DEFAULT_STEPS = 200
 DEFAULT_LR = 0.05
 PROJECTIONS = ('final', 'step')
+KERNELS = ('fast', 'torch')   # core.fast_solver, or the plain adam_solve reference loop
 
 
 def adam_solve(
@@ -121,7 +122,8 @@ class Retargeter:
     `init` picks the start point: 'rest' (the paper), 'mid' (mid-range, x~ = 0), 'nearest'
     (the commands of the L1-nearest training target) or 'multi' (all three, keeping per
     target the result with the lowest surrogate distance). `skin_refine` is the fraction of
-    the steps spent after holding each antagonistic pair's smaller side at its min.
+    the steps spent after holding each antagonistic pair's smaller side at its min. `kernel`
+    'fast' (default) uses core.fast_solver, 'torch' the plain reference loop: same result.
     """
 
     bundle: ModelBundle
@@ -130,6 +132,7 @@ class Retargeter:
     projection: str | None = None
     init: str | None = None
     skin_refine: float | None = None
+    kernel: str = 'fast'
 
     def __post_init__(self) -> None:
         # Unset settings come from the model file; a file without them is solved the paper's
@@ -149,6 +152,8 @@ class Retargeter:
             raise ValueError(f'projection must be one of {PROJECTIONS}, got {self.projection!r}')
         if self.steps < 0:
             raise ValueError(f'steps must be >= 0, got {self.steps}')
+        if self.kernel not in KERNELS:
+            raise ValueError(f'kernel must be one of {KERNELS}, got {self.kernel!r}')
 
     @property
     def robot(self) -> RobotDescription:
@@ -203,19 +208,28 @@ class Retargeter:
     def device(self) -> torch.device:
         return next(self.surrogate.parameters()).device
 
-    def _adam(self, surrogate: torch.nn.Module, targets: np.ndarray, start: np.ndarray,
-              steps: int) -> np.ndarray:
+    def _adam(self, targets: np.ndarray, start: np.ndarray, steps: int,
+              keep: np.ndarray | None = None) -> np.ndarray:
+        """Adam from `start`; where `keep` is False the actuator is held at its min (x~ = -1).
+
+        `kernel='fast'` runs core.fast_solver (the same update rules without per-step
+        framework overhead); `'torch'` runs the plain `adam_solve` reference loop.
+        """
         dev = self.device
-        with torch.enable_grad():
-            x = adam_solve(
-                surrogate,
-                torch.as_tensor(targets, device=dev),
-                torch.as_tensor(start, dtype=torch.float32, device=dev),
-                steps=steps,
-                lr=self.lr,
-                projection=self.projection,
-                blendshape_mask=self._mask().to(dev),
-            )
+        args = dict(steps=steps, lr=self.lr, projection=self.projection,
+                    blendshape_mask=self._mask().to(dev))
+        targets_t = torch.as_tensor(targets, device=dev)
+        start_t = torch.as_tensor(start, dtype=torch.float32, device=dev)
+        if self.kernel == 'fast':
+            from face_retarget.core.fast_solver import fast_adam_solve  # lazy: it imports us
+
+            keep_t = None if keep is None else torch.as_tensor(keep)
+            x = fast_adam_solve(self.surrogate, targets_t, start_t, keep=keep_t, **args)
+        else:
+            surrogate = self.surrogate if keep is None else _HeldActuators(
+                self.surrogate, torch.as_tensor(keep, device=dev))
+            with torch.enable_grad():
+                x = adam_solve(surrogate, targets_t, start_t, **args)
         return x.cpu().numpy().astype(np.float64)
 
     def _solve_from(self, targets: np.ndarray, start: np.ndarray, steps: int) -> np.ndarray:
@@ -227,7 +241,7 @@ class Retargeter:
         the winner and the other actuators compensate; the skin constraint is then a no-op.
         """
         refine = int(round(steps * self.skin_refine)) if self.robot.antagonistic_pairs else 0
-        x = self._adam(self.surrogate, targets, start, steps - refine)
+        x = self._adam(targets, start, steps - refine)
         if refine == 0:
             return x
         keep = np.ones_like(x, dtype=bool)
@@ -235,8 +249,7 @@ class Retargeter:
             i_loses = x[:, i] < x[:, j]
             keep[:, i] &= ~i_loses
             keep[:, j] &= i_loses
-        held = _HeldActuators(self.surrogate, torch.as_tensor(keep, device=self.device))
-        x = self._adam(held, targets, np.where(keep, x, -1.0), refine)
+        x = self._adam(targets, np.where(keep, x, -1.0), refine, keep=keep)
         return np.where(keep, x, -1.0)
 
     def solve_normalised(
