@@ -8,7 +8,7 @@ RUNS := runs
 PYTEST_WORKERS ?= 2
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 
-.PHONY: venv test lint demo clean
+.PHONY: venv test lint demo bench reliability clean
 
 venv: $(STAMP)
 
@@ -26,6 +26,15 @@ test: $(STAMP) lint
 
 demo: $(STAMP)
 	$(VENV)/bin/face-retarget demo --out $(RUNS)/demo
+
+# Needs the model `make demo` trained; writes BENCHMARKS.md.
+bench: $(STAMP)
+	$(VENV)/bin/face-retarget bench --model $(RUNS)/demo/model.pt \
+	  --human ../shared/data/human-arkit/alex_rom_3.csv ../shared/data/human-arkit/alex_rom_4.csv
+
+# Fault injection into real processes; writes RELIABILITY.md.
+reliability: $(STAMP)
+	$(VENV)/bin/face-retarget reliability
 
 clean:
 	rm -rf $(VENV) $(RUNS) build *.egg-info
