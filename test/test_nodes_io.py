@@ -160,6 +160,19 @@ def test_optimiser_refuses_a_model_for_another_robot(ros_domain, trained_model, 
 
 
 @pytest.mark.parametrize('params, message', [
+    ({'method': 'amortized'}, 'has no amortized network'),
+    ({'method': 'guess'}, "method 'guess' is not 'adam' or one of"),
+])
+def test_optimiser_refuses_a_method_the_model_cannot_do(ros_domain, trained_model, tmp_path,
+                                                        params, message):
+    proc = NodeProcess('optimiser', ros_domain, {'model': str(trained_model), **params},
+                       log_dir=tmp_path)
+    proc.proc.wait(60)
+    out = proc.output()
+    assert proc.proc.returncode == 1 and message in out and 'Traceback' not in out
+
+
+@pytest.mark.parametrize('params, message', [
     ({'protocol': 'carrier_pigeon'}, "protocol 'carrier_pigeon' is not one of"),
     ({'port': 70000}, 'Parameter port out of range. Min: 0, Max: 65535'),
 ])

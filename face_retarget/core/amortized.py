@@ -241,6 +241,9 @@ def train_amortized(
     return AmortizedTraining(net, info)
 
 
+AMORTIZED_METHODS = ('amortized', 'amortized_refine')   # names of the evaluation methods
+
+
 def amortize_collection(
     bundle: ModelBundle, data: CollectionData, split_seed: int, **train_kwargs: Any
 ) -> AmortizedTraining:

@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from face_retarget.core.amortized import AMORTIZED_METHODS
 from face_retarget.core.backend import FaceBackend, observe_checked
 from face_retarget.core.baselines import (
     InverseNetworkBaseline,
@@ -102,7 +103,6 @@ register_method('surrogate_adam', lambda ctx: ctx.retargeter.solve)
 DEFAULT_METHODS = ('random', 'nearest_neighbour', 'linear_regression', 'inverse_nn',
                    'surrogate_adam')
 BASELINES = ('random', 'nearest_neighbour', 'linear_regression', 'inverse_nn')
-AMORTIZED_METHODS = ('amortized', 'amortized_refine')
 
 
 def _amortized(name: str) -> MethodFactory:

@@ -4,7 +4,10 @@ Targets arrive at up to 60 Hz and a solve takes longer than a frame, so the subs
 keeps the newest target and a worker thread solves whatever is newest when it is free: no
 backlog ever builds up. Warm start: when the new target is close to the last solved one (mean
 absolute difference under `warm_threshold`), the solve starts from the previous solution with
-`warm_steps` steps; otherwise from rest with `steps` (a distant start would only slow it down).
+`warm_steps` steps; otherwise from the model's default start with `steps` (a distant start
+would only slow it down). `method` amortized / amortized_refine replaces the optimisation by
+one pass of the network trained through the surrogate (plus a few steps), for frame rate on a
+plain CPU.
 """
 
 from __future__ import annotations
@@ -19,7 +22,8 @@ from rclpy.node import Node
 from std_msgs.msg import Float32MultiArray
 
 from face_retarget import load_retargeter
-from face_retarget.core import arkit
+from face_retarget.core import arkit, fast_solver
+from face_retarget.core.amortized import AMORTIZED_METHODS, amortized_methods, has_amortized
 from face_retarget.core.model import ModelFileError
 from face_retarget.core.robot import RobotDescriptionError, load_robot
 from face_retarget.nodes.common import (
@@ -42,7 +46,11 @@ class OptimiserNode(Node):
         robot_path = declare(self, 'robot', '',
                              "robot description YAML the model must fit (default: package's nikola)",
                              read_only=True)
-        self.steps = declare(self, 'steps', 200, 'Adam steps from rest', lo=1, hi=10000, integer=True)
+        self.method = declare(self, 'method', 'adam',
+                              f'adam (optimise through the surrogate) or one of {AMORTIZED_METHODS} '
+                              '(one network pass, needs face-retarget train-amortized)', read_only=True)
+        self.steps = declare(self, 'steps', 200, "Adam steps from the model's default start",
+                             lo=1, hi=10000, integer=True)
         self.warm_steps = declare(self, 'warm_steps', 50, 'Adam steps from the previous solution',
                                   lo=1, hi=10000, integer=True)
         self.warm_threshold = declare(self, 'warm_threshold', 0.05,
@@ -60,6 +68,15 @@ class OptimiserNode(Node):
             self.retargeter = load_retargeter(model, robot=robot)
         except (ModelFileError, RobotDescriptionError) as exc:
             raise StartupError(str(exc)) from None
+        if self.method not in ('adam', *AMORTIZED_METHODS):
+            raise StartupError(f"method {self.method!r} is not 'adam' or one of {AMORTIZED_METHODS}")
+        self._one_pass = None
+        if self.method != 'adam':
+            if not has_amortized(self.retargeter.bundle):
+                raise StartupError(f'method {self.method}: {model} has no amortized network '
+                                   '(add one with face-retarget train-amortized)')
+            self._one_pass = amortized_methods(self.retargeter.bundle)[self.method]
+        fast_solver.warm_up()  # compile the solver kernel now, not at the first frame
         self.robot = robot
         self.warnings = ThrottledWarnings(self)
         self.publisher = self.create_publisher(Float32MultiArray, 'commands/solved', COMMAND_QOS)
@@ -92,6 +109,13 @@ class OptimiserNode(Node):
                 if self._stop:
                     return
                 target, self._newest = self._newest, None
+            if self._one_pass is not None:
+                commands = self._one_pass(target[None, :])[0]
+                if self._stop:
+                    return
+                self.publisher.publish(to_msg(commands, ACTUATORS))
+                self.solved += 1
+                continue
             x0, steps = None, self.steps
             if self._previous is not None:
                 last_target, last_x = self._previous
