@@ -10,12 +10,12 @@ import time
 
 import numpy as np
 import torch
-from conftest import BAGS, NodeProcess, assert_clean_exit, node_processes
+from conftest import BAGS, VENV_BIN, NodeProcess, assert_clean_exit, node_processes
 
 from face_retarget.core.bagio import bag_custom_data, read_multiarray_topic
 from face_retarget.core.collection import COMMANDS_TOPIC, RAW_TOPIC, sample_commands_at
 from face_retarget.core.dataset import load_collection_bag, split_indices
-from face_retarget.core.model import SurrogateMLP
+from face_retarget.core.model import load_model
 from face_retarget.core.sim import make_virtual_face
 
 COLLECTION_BAG = BAGS / 'collection_virtual_nikola_400'
@@ -60,29 +60,27 @@ def test_collector_resumes_after_a_crash(ros_domain, robot, tmp_path):
     assert np.abs(data.robot_default - face.expected(robot.rest[None])[0]).max() < 0.03
 
 
-def test_committed_collection_bag_trains_a_surrogate(robot):
+def test_committed_collection_bag_trains_a_surrogate(robot, tmp_path):
+    """The bag recorded through collector + virtual_face trains with `face-retarget train`."""
     data = load_collection_bag(COLLECTION_BAG)
     assert len(data) >= 300 and data.robot.fingerprint() == robot.fingerprint()
     assert bag_custom_data(COLLECTION_BAG)['face'] == 'ros'
     assert not robot.violations(data.commands).any()
+    out = tmp_path / 'model.pt'
+    proc = subprocess.run(
+        [str(VENV_BIN / 'face-retarget'), 'train', str(COLLECTION_BAG), '--out', str(out),
+         '--grid', 'tiny', '--inverse-grid', 'none', '--max-epochs', '60', '--quiet'],
+        capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    bundle = load_model(out, robot=robot)
+    assert bundle.metadata['training']['sources'] == [str(COLLECTION_BAG.resolve())]
+    # Better than predicting the training mean on the held-out validation split.
     train, val, _ = split_indices(len(data), seed=0)
-    torch.manual_seed(0)
-    torch.set_num_threads(1)  # small batches on shared cores: threads only contend
-    x = torch.as_tensor(robot.normalise(data.commands), dtype=torch.float32)
-    y = torch.as_tensor(data.targets, dtype=torch.float32)
-    model = SurrogateMLP(robot.num_actuators, hidden=64, depth=2)
-    opt = torch.optim.Adam(model.parameters(), lr=3e-3)
-
-    def val_loss() -> float:
-        with torch.no_grad():
-            return float((model(x[val]) - y[val]).abs().mean())
-
-    before = val_loss()
-    for _ in range(150):
-        opt.zero_grad()
-        torch.nn.functional.smooth_l1_loss(model(x[train]), y[train]).backward()
-        opt.step()
-    assert val_loss() < 0.6 * before, (before, val_loss())
+    x = torch.as_tensor(robot.normalise(data.commands[val]), dtype=torch.float32)
+    with torch.no_grad():
+        model_mae = float(np.abs(bundle.surrogate(x).numpy() - data.targets[val]).mean())
+    mean_mae = float(np.abs(data.targets[train].mean(axis=0) - data.targets[val]).mean())
+    assert model_mae < 0.6 * mean_mae, (model_mae, mean_mae)
 
 
 def test_bag_replay_and_record_round_trip(ros_domain, tmp_path):
