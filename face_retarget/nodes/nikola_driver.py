@@ -1,8 +1,10 @@
 """`nikola_driver`: commands/safe -> the face, at the control rate; publishes commands/applied.
 
-Each new command is smoothed (`core.smoothing.CommandSmoother`: EMA, then linear steps, the
-paper's 4 steps at 20 Hz) and every tick's setpoint is made safe again (an average of two safe
-commands can have both sides of a pair active). commands/direct sets a setpoint exactly, with
+Each new command is validated and made safe by `core.safety` on its own (defence in depth:
+the driver trusts no upstream filter), smoothed (`core.safety.SafeSetpoints`: EMA, then linear
+steps, the paper's 4 steps at 20 Hz) and every tick's setpoint is made safe and checked again
+(an average of two safe commands can have both sides of a pair active); the integers sent to
+the controller are checked once more after rounding. commands/direct sets a setpoint exactly, with
 no smoothing: data collection must apply the sampled command itself. Watchdog: with no command
 for `watchdog_timeout` seconds, the face eases to rest at `rest_speed` units per second.
 
@@ -33,7 +35,13 @@ from rclpy.node import Node
 from std_msgs.msg import Float32MultiArray
 
 from face_retarget.core.robot import RobotDescription, RobotDescriptionError, load_robot
-from face_retarget.core.smoothing import CommandSmoother
+from face_retarget.core.safety import (
+    SafeSetpoints,
+    SkinSafetyFilter,
+    UnsafeCommandError,
+    UnsafeInputError,
+    integer_ranges,
+)
 from face_retarget.nodes.common import (
     ACTUATORS,
     COMMAND_QOS,
@@ -41,7 +49,6 @@ from face_retarget.nodes.common import (
     ThrottledWarnings,
     create_or_exit,
     declare,
-    from_msg,
     to_msg,
 )
 
@@ -57,6 +64,7 @@ class TcpRobotLink:
         self.host, self.port, self.robot = host, port, robot
         self.reconnect_min, self.reconnect_max, self.timeout = reconnect_min, reconnect_max, timeout
         self.log = log or (lambda level, text: None)
+        self.safety = SkinSafetyFilter(robot)
         self.connected = False
         self.sent = 0
         self.dropped = 0
@@ -69,10 +77,13 @@ class TcpRobotLink:
         self._thread.start()
 
     def send(self, commands: np.ndarray) -> None:
-        """Queue one frame; never blocks. An unsent older frame is replaced (and counted)."""
+        """Queue one frame; never blocks. An unsent older frame is replaced (and counted).
+
+        UnsafeCommandError (nothing queued) if the rounded integers break a range or a pair.
+        """
+        wire = self.safety.to_wire(commands)
         self._seq += 1
-        line = json.dumps({'seq': self._seq, 't': time.time(),
-                           'commands': [int(c) for c in np.rint(commands)]}) + '\n'
+        line = json.dumps({'seq': self._seq, 't': time.time(), 'commands': wire}) + '\n'
         with self._cond:
             if self._pending is not None:
                 self.dropped += 1
@@ -162,8 +173,11 @@ class NikolaDriverNode(Node):
             self.robot = load_robot(robot_path or None)
         except RobotDescriptionError as exc:
             raise StartupError(str(exc)) from None
+        if backend == 'tcp' and not integer_ranges(self.robot):
+            raise StartupError('backend tcp sends integer commands: every actuator min and max '
+                               f'in {self.robot.source} must be an integer')
         self.rest_step = rest_speed / rate
-        self.smoother = CommandSmoother(self.robot.rest, alpha=alpha, steps=steps)
+        self.setpoints = SafeSetpoints(self.robot, alpha=alpha, steps=steps)
         self.warnings = ThrottledWarnings(self)
         self._last_command = None  # monotonic time of the last accepted command
         self._resting_logged = True
@@ -182,38 +196,36 @@ class NikolaDriverNode(Node):
         else:
             self.warnings.warn('link', text)
 
-    def _accept(self, msg: Float32MultiArray, topic: str) -> np.ndarray | None:
+    def _accept(self, msg: Float32MultiArray, topic: str, apply) -> None:
         try:
-            commands = from_msg(msg, self.robot.num_actuators, topic)
-        except ValueError as exc:
+            apply(msg.data, topic)
+        except UnsafeInputError as exc:
             self.warnings.warn('bad_commands', f'dropped commands: {exc}')
-            return None
+            return
         self._last_command = time.monotonic()
         self._resting_logged = False
-        return self.robot.make_safe(commands)
 
     def _on_safe(self, msg: Float32MultiArray) -> None:
-        commands = self._accept(msg, 'commands/safe')
-        if commands is not None:
-            self.smoother.push(commands)
+        self._accept(msg, 'commands/safe', self.setpoints.push)
 
     def _on_direct(self, msg: Float32MultiArray) -> None:
-        commands = self._accept(msg, 'commands/direct')
-        if commands is not None:
-            self.smoother.hold(commands)
+        self._accept(msg, 'commands/direct', self.setpoints.hold)
 
     def _tick(self) -> None:
         idle = self._last_command is None or time.monotonic() - self._last_command > self.watchdog
-        if idle and self._last_command is not None:
-            setpoint = self.smoother.ease_to_rest(self.rest_step)
-            if self.smoother.at_rest and not self._resting_logged:
-                self.get_logger().info('watchdog: no commands, face at rest')
-                self._resting_logged = True
-        else:
-            setpoint = self.smoother.tick()
-        applied = self.robot.make_safe(setpoint)
-        if self.link is not None:
-            self.link.send(applied)
+        try:
+            if idle and self._last_command is not None:
+                applied = self.setpoints.ease_to_rest(self.rest_step)
+                if self.setpoints.at_rest and not self._resting_logged:
+                    self.get_logger().info('watchdog: no commands, face at rest')
+                    self._resting_logged = True
+            else:
+                applied = self.setpoints.tick()
+            if self.link is not None:
+                self.link.send(applied)
+        except UnsafeCommandError as exc:  # a bug upstream of the wire: send nothing this tick
+            self.get_logger().error(str(exc))
+            return
         self.publisher.publish(to_msg(applied, ACTUATORS))
 
     def destroy_node(self) -> None:

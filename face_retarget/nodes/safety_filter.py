@@ -1,24 +1,23 @@
 """`safety_filter`: commands/solved -> commands/safe, the last line of defence for the skin.
 
-It trusts nothing: wrong sizes and NaN/inf are dropped with a warning; everything else is
-rounded, clipped to the actuator ranges and put through the skin constraint
-(`RobotDescription.make_safe`). With `max_step` > 0 each actuator moves at most that much per
-message; the rate-limited vector is made safe again, because stepping from one safe command
-toward another can pass through states with both sides of a pair active.
+It trusts nothing; the logic is `core.safety.SkinSafetyFilter`: wrong sizes and NaN/inf are
+dropped with a warning (nothing published); everything else is rounded, clipped to the actuator
+ranges and put through the skin constraint. With `max_step` > 0 each actuator moves at most
+that much per message; the rate-limited vector is made safe again, because stepping from one
+safe command toward another can pass through states with both sides of a pair active.
 """
 
 from __future__ import annotations
 
 import sys
 
-import numpy as np
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from std_msgs.msg import Float32MultiArray
 
 from face_retarget.core.robot import RobotDescriptionError, load_robot
-from face_retarget.core.smoothing import rate_limit
+from face_retarget.core.safety import SkinSafetyFilter, UnsafeCommandError, UnsafeInputError
 from face_retarget.nodes.common import (
     ACTUATORS,
     COMMAND_QOS,
@@ -26,7 +25,6 @@ from face_retarget.nodes.common import (
     ThrottledWarnings,
     create_or_exit,
     declare,
-    from_msg,
     to_msg,
 )
 
@@ -43,25 +41,21 @@ class SafetyFilterNode(Node):
             self.robot = load_robot(robot_path or None)
         except RobotDescriptionError as exc:
             raise StartupError(str(exc)) from None
+        self.safety = SkinSafetyFilter(self.robot, self.max_step)
         self.warnings = ThrottledWarnings(self)
-        self._last: np.ndarray | None = None
         self.publisher = self.create_publisher(Float32MultiArray, 'commands/safe', COMMAND_QOS)
         self.create_subscription(Float32MultiArray, 'commands/solved', self._on_solved, COMMAND_QOS)
 
-    def filter(self, commands: np.ndarray) -> np.ndarray:
-        safe = self.robot.make_safe(commands)
-        if self.max_step > 0 and self._last is not None:
-            safe = self.robot.make_safe(rate_limit(self._last, safe, self.max_step))
-        self._last = safe
-        return safe
-
     def _on_solved(self, msg: Float32MultiArray) -> None:
         try:
-            commands = from_msg(msg, self.robot.num_actuators, 'commands/solved')
-        except ValueError as exc:
+            commands = self.safety.validate(msg.data, 'commands/solved')
+            safe = self.safety.filter(commands, 'commands/solved')
+        except UnsafeInputError as exc:
             self.warnings.warn('bad_commands', f'dropped commands: {exc}')
             return
-        safe = self.filter(commands)
+        except UnsafeCommandError as exc:  # cannot happen unless make_safe is broken: send nothing
+            self.get_logger().error(str(exc))
+            return
         if self.robot.violations(commands).any():
             self.warnings.warn('unsafe_input', 'input broke a range or the skin rule; corrected')
         self.publisher.publish(to_msg(safe, ACTUATORS))
