@@ -9,6 +9,12 @@ tcp_json answers: after publishing a frame the connection waits up to `answer_wa
 the first commands/safe message that arrives after it: in the paper's paced loop (the app sends
 its next frame only once answered) that is the answer computed for this very frame. If none
 comes in time, the latest commands seen are sent (or null with a "note" before any arrived).
+
+Limits against hostile clients (all parameters): `max_frame_bytes` per line (a longer one is
+refused and skipped, never buffered), `max_clients` simultaneous TCP connections (more are
+closed at once), and `client_timeout`: a TCP client that completes no line for that long (a
+slow client that never finishes one, or an idle one) is disconnected, so such clients cannot
+hold every slot.
 """
 
 from __future__ import annotations
@@ -27,6 +33,7 @@ from std_msgs.msg import Float32MultiArray
 
 from face_retarget.core.ingest import (
     MAX_FRAME_BYTES,
+    NOT_JSON,
     ClientFilter,
     IngestError,
     LineSplitter,
@@ -68,6 +75,10 @@ class BlendshapeIngestNode(Node):
                                    lo=0.0, hi=1.0)
         self.max_clients = declare(self, 'max_clients', 8, 'tcp_json: simultaneous connections',
                                    lo=1, hi=64, integer=True)
+        self.client_timeout = declare(
+            self, 'client_timeout', 5.0,
+            'tcp_json: seconds a client may go without completing a line before it is dropped',
+            lo=0.1, hi=3600.0)
         self.client_filter = ClientFilter(allowed)
         self.warnings = ThrottledWarnings(self)
         self.publisher = self.create_publisher(Float32MultiArray, 'blendshapes/raw', SENSOR_QOS)
@@ -158,8 +169,13 @@ class BlendshapeIngestNode(Node):
     def _serve_client(self, conn: socket.socket, client: str) -> None:
         splitter = LineSplitter(self.max_bytes)
         conn.settimeout(_POLL)
+        last_line = time.monotonic()  # a trickle of bytes without a newline does not count
         with conn:
             while not self._stop.is_set():
+                if time.monotonic() - last_line > self.client_timeout:
+                    self.warnings.warn('client_timeout', f'dropped {client}: no complete line for '
+                                       f'{self.client_timeout:g} s')
+                    return
                 try:
                     data = conn.recv(65536)
                 except TimeoutError:
@@ -168,7 +184,10 @@ class BlendshapeIngestNode(Node):
                     return
                 if not data:
                     return  # client closed
-                for item in splitter.feed(data):
+                items = splitter.feed(data)
+                if items:
+                    last_line = time.monotonic()
+                for item in items:
                     if isinstance(item, IngestError):
                         self._refuse(client, item)
                         answer = encode_answer(None, None, error=str(item))
@@ -181,7 +200,7 @@ class BlendshapeIngestNode(Node):
 
     def _handle_line(self, line: bytes, client: str) -> bytes:
         try:
-            frame = decode_json_frame(line, self.max_bytes)
+            frame = _decode(line, self.max_bytes)
         except IngestError as exc:
             self._refuse(client, exc)
             return encode_answer(_frame_time(line), None, error=str(exc))
@@ -217,11 +236,25 @@ class BlendshapeIngestNode(Node):
         super().destroy_node()
 
 
+def _decode(line: bytes, max_bytes: int):
+    """decode_json_frame, with the json module's other failures refused like any bad frame.
+
+    Found by fuzzing: deep nesting raises RecursionError and integers over 4300 digits a plain
+    ValueError, neither of which decode_json_frame turns into an IngestError.
+    """
+    try:
+        return decode_json_frame(line, max_bytes)
+    except IngestError:
+        raise
+    except (ValueError, RecursionError) as exc:
+        raise IngestError(NOT_JSON, f'not JSON: {str(exc)[:100]}') from None
+
+
 def _frame_time(line: bytes) -> float | None:
     """The "t" of a refused frame, if it has a readable one (so the client can match it)."""
     try:
         t = json.loads(line).get('t')
-    except (ValueError, AttributeError):
+    except (ValueError, AttributeError, RecursionError):
         return None
     if isinstance(t, bool) or not isinstance(t, (int, float)) or not math.isfinite(t):
         return None
