@@ -72,4 +72,4 @@ def render_report(results: list[CheckResult], header: str) -> str:
 
 def load_checks() -> None:
     """Import the modules that register checks."""
-    from face_retarget.reliability import collection, collector, ingest_fuzz  # noqa: F401
+    from face_retarget.reliability import collection, collector, ingest_fuzz, links  # noqa: F401
