@@ -320,9 +320,9 @@ def check_watchdog_rest(quick: bool, workdir: Path) -> CheckResult:
             for k in range(trials):
                 # Hold the face far from rest for a while, then stop sending.
                 for _ in range(10):
-                    direct.publish(to_msg(far, 'actuators'))
                     time.sleep(0.05)
-                last = time.monotonic()
+                    direct.publish(to_msg(far, 'actuators'))
+                last = time.monotonic()  # the moment of the last command
                 if not wait_until(lambda s=last: any(np.array_equal(m, robot.rest)
                                                      for m in applied.since(s)), bound + 5):
                     notes.append(f'trial {k}: not at rest within {bound + 5:.1f} s')
@@ -353,7 +353,7 @@ def check_watchdog_rest(quick: bool, workdir: Path) -> CheckResult:
             f'driver defaults: control_rate {rate:g} Hz, watchdog_timeout {timeout:g} s, '
             f'rest_speed {rest_speed:g} units/s; largest distance to rest '
             f'{np.abs(far - robot.rest).max():g} units',
-            f'documented bound: watchdog_timeout + distance / rest_speed + 3 ticks = {bound:.2f} s',
+            f'documented bound: watchdog_timeout + distance / rest_speed + 3 ticks = {bound:.3f} s',
             f'measured, last command to the face at rest: '
             f'{", ".join(f"{t:.2f}" for t in times)} s (max {max(times, default=0):.2f} s)',
             'every commands/applied message while easing to rest was safe',
