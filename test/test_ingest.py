@@ -238,3 +238,11 @@ def test_neutral_tracker_ignores_frames_too_close_or_after_gaps():
     assert not tracker.update(5.1, np.zeros(52))
     assert tracker.update(5.2, np.zeros(52))
     np.testing.assert_allclose(tracker.neutral, 0.0)
+
+
+@pytest.mark.parametrize('line', [b'[' * 100000 + b']' * 100000, b'{"t": ' + b'9' * 5000 + b'}'])
+def test_json_parser_failures_are_refused_as_not_json(line):
+    # Found by fuzzing the node: deep nesting (RecursionError) and huge integers (ValueError).
+    with pytest.raises(ing.IngestError) as err:
+        ing.decode_json_frame(line, max_bytes=len(line) + 1)
+    assert err.value.reason == 'not_json'

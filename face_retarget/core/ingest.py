@@ -80,8 +80,10 @@ def decode_json_frame(line: bytes | str, max_bytes: int = MAX_FRAME_BYTES) -> Fr
     try:
         text = line.decode('utf-8') if isinstance(line, bytes) else line
         data = json.loads(text)
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise IngestError(NOT_JSON, f'not JSON: {exc}') from None
+    except (ValueError, RecursionError) as exc:
+        # Besides JSONDecodeError and UnicodeDecodeError (both ValueErrors), found by fuzzing:
+        # deep nesting raises RecursionError and integers over 4300 digits a plain ValueError.
+        raise IngestError(NOT_JSON, f'not JSON: {str(exc)[:100]}') from None
     if not isinstance(data, dict):
         raise IngestError(BAD_FRAME, f'expected a JSON object, got {type(data).__name__}')
     t = data.get('t')
