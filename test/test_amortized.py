@@ -184,3 +184,17 @@ def test_train_amortized_command_adds_the_network_to_the_model(small, tmp_path, 
     assert main(['train-amortized', '--model', str(tmp_path / 'missing.pt'),
                  '--bags', str(small['bag']), '--quiet']) == 2
     assert 'no such model file' in capsys.readouterr().err
+
+
+def test_differentiable_skin_constraint_matches_the_robots():
+    from face_retarget.core.amortized import skin_constraint_normalised
+    from face_retarget.core.robot import load_robot
+
+    robot = load_robot()
+    rng = np.random.default_rng(0)
+    commands = rng.uniform(robot.lower, robot.upper, size=(200, robot.num_actuators))
+    expected = robot.skin_constraint(commands)
+    got = skin_constraint_normalised(
+        torch.as_tensor(robot.normalise(commands)), robot.antagonistic_pairs).numpy()
+    np.testing.assert_allclose(robot.denormalise(got), expected, atol=1e-6)
+    assert not robot.violations(robot.denormalise(got)).any()

@@ -65,7 +65,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument('--robot', metavar='PATH', default=None,
                    help='robot description the model must be for (default: the one in the model)')
     p.add_argument('--replace', action='store_true', help='retrain an existing amortized network')
-    p.add_argument('--steps', type=int, default=3000, help='training steps (default 3000)')
+    p.add_argument('--steps', type=int, default=20000, help='training steps (default 20000)')
     p.add_argument('--batch', type=int, default=256, help='targets per step (default 256)')
     p.add_argument('--lr', type=float, default=2e-3, help='Adam learning rate (default 0.002)')
     p.add_argument('--hidden', type=int, default=256, help='width (default 256)')

@@ -161,8 +161,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument('--out', required=True, metavar='DIR', help='folder for the bag and model')
     p.add_argument('--samples', type=int, default=20000, help='samples to collect (default 20000)')
     p.add_argument('--collect-seed', type=int, default=0, help='sampling seed of the collection')
-    p.add_argument('--amortized-steps', type=int, default=3000,
-                   help='training steps of the one-pass amortized network (0: none; default 3000)')
+    p.add_argument('--amortized-steps', type=int, default=20000,
+                   help='training steps of the one-pass amortized network (0: none; default 20000)')
     p.add_argument('--human-dir', default=str(DEFAULT_HUMAN_DIR), metavar='DIR',
                    help=f'folder with {" and ".join(HUMAN_TAKES)} (default {DEFAULT_HUMAN_DIR})')
     p.add_argument('--report', default='EVALUATION.md', metavar='PATH',

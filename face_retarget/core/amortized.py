@@ -38,9 +38,9 @@ from torch import nn
 
 from face_retarget.core import arkit
 from face_retarget.core.dataset import CollectionData, split_indices
-from face_retarget.core.fast_solver import solve_normalised_np, surrogate_weights
 from face_retarget.core.model import ModelBundle, ModelFileError, SurrogateMLP
 from face_retarget.core.robot import RobotDescription
+from face_retarget.core.solver import Retargeter
 
 AMORTIZED_KEY = 'amortized'
 DEFAULT_REFINE_STEPS = 10
@@ -138,10 +138,31 @@ class AmortizedTraining:
     info: dict[str, Any] = field(default_factory=dict)
 
 
+def skin_constraint_normalised(x: torch.Tensor, pairs: tuple[tuple[int, int], ...]) -> torch.Tensor:
+    """`RobotDescription.skin_constraint` on normalised commands, differentiable.
+
+    The activation above min is x~ + 1; for each pair the smaller is subtracted from the larger
+    and the smaller side set to min, in the same order as the numpy version.
+    """
+    if not pairs:
+        return x
+    cols = list((x + 1.0).unbind(dim=1))
+    for i, j in pairs:
+        cols[i], cols[j] = torch.relu(cols[i] - cols[j]), torch.relu(cols[j] - cols[i])
+    return torch.stack(cols, dim=1) - 1.0
+
+
 def _surrogate_distance(surrogate: nn.Module, net: nn.Module, targets: torch.Tensor,
-                        weight: torch.Tensor) -> torch.Tensor:
-    """Per-target solver objective of the network's commands (N,)."""
-    return ((surrogate(net(targets)) - targets).abs() * weight).sum(dim=1)
+                        weight: torch.Tensor,
+                        pairs: tuple[tuple[int, int], ...] = ()) -> torch.Tensor:
+    """Per-target solver objective of the network's commands after the skin constraint (N,).
+
+    The constraint is inside the objective because it is applied to every command sent: a
+    network trained without it learns to use both sides of a pair, and the constraint then
+    changes the face it found.
+    """
+    x = skin_constraint_normalised(net(targets), pairs)
+    return ((surrogate(x) - targets).abs() * weight).sum(dim=1)
 
 
 def train_amortized(
@@ -186,6 +207,7 @@ def train_amortized(
     net = InverseMLP(bundle.robot.num_actuators, hidden=hidden, depth=depth,
                      activation=activation).to(device)
     weight = torch.as_tensor(blendshape_weights(bundle), device=device)
+    pairs = bundle.robot.antagonistic_pairs
     val = None if val_targets is None else torch.as_tensor(
         np.clip(np.asarray(val_targets, dtype=np.float32), 0, 1), device=device)
     optimiser = torch.optim.Adam(net.parameters(), lr=lr)
@@ -204,7 +226,7 @@ def train_amortized(
             if n_syn:
                 rows = np.concatenate([rows, human_like_targets(train_targets, n_syn, rng)])
             t = torch.as_tensor(rows, dtype=torch.float32, device=device)
-            loss = _surrogate_distance(surrogate, net, t, weight).mean()
+            loss = _surrogate_distance(surrogate, net, t, weight, pairs).mean()
             optimiser.zero_grad(set_to_none=True)
             loss.backward()
             optimiser.step()
@@ -214,7 +236,8 @@ def train_amortized(
                 if val is not None:
                     net.eval()
                     with torch.no_grad():
-                        entry['val_distance'] = float(_surrogate_distance(surrogate, net, val, weight).mean())
+                        entry['val_distance'] = float(
+                            _surrogate_distance(surrogate, net, val, weight, pairs).mean())
                     net.train()
                     if entry['val_distance'] < best_val:
                         best_val = entry['val_distance']
@@ -233,7 +256,7 @@ def train_amortized(
         'steps': steps, 'batch': batch, 'lr': lr, 'seed': seed,
         'synthetic_fraction': synthetic_fraction,
         'train_targets': int(train_targets.shape[0]),
-        'objective': 'weighted mean |surrogate(net(t)) - t| over the robot blendshapes',
+        'objective': 'weighted mean |surrogate(skin(net(t))) - t| over the robot blendshapes',
         'history': history,
     }
     if val is not None:
@@ -332,7 +355,8 @@ def _net_pass(bundle: ModelBundle, targets: np.ndarray) -> np.ndarray:
     else:
         net, device = _load_amortized(bundle, state)
     with torch.inference_mode():
-        x = net(torch.from_numpy(targets).to(device))
+        x = skin_constraint_normalised(net(torch.from_numpy(targets).to(device)),
+                                       bundle.robot.antagonistic_pairs)
     return x.cpu().numpy()
 
 
@@ -343,15 +367,13 @@ def amortized_solve(bundle: ModelBundle, targets: np.ndarray) -> np.ndarray:
 
 def amortized_refine_solve(
     bundle: ModelBundle, targets: np.ndarray, steps: int = DEFAULT_REFINE_STEPS,
-    lr: float = DEFAULT_REFINE_LR, kernel: str = 'auto',
+    lr: float = DEFAULT_REFINE_LR, kernel: str = 'fast',
 ) -> np.ndarray:
-    """The network's commands refined by `steps` fast-solver Adam steps (the solver objective)."""
+    """The network's commands refined by `steps` steps of the Retargeter's own solver (its
+    skin-aware phase included), warm-started from the network: normalised (N, C)."""
     targets = _checked_targets(targets)
-    x = solve_normalised_np(
-        surrogate_weights(bundle.surrogate), targets, _net_pass(bundle, targets), steps=steps,
-        lr=lr, projection='final', blendshape_mask=blendshape_weights(bundle), kernel=kernel,
-    )
-    return x.astype(np.float64)
+    retargeter = Retargeter(bundle, steps=steps, lr=lr, kernel=kernel)
+    return retargeter.solve_normalised(targets, _net_pass(bundle, targets), steps=steps)
 
 
 def amortized_methods(
