@@ -10,6 +10,7 @@
     max_frame_bytes: 16384
     answer_wait: 0.05           # tcp_json: wait this long for the commands of a frame
     max_clients: 8
+    client_timeout: 5.0         # tcp_json: drop a client that completes no line for this long
 
 /**/calibration:
   ros__parameters:

@@ -101,3 +101,6 @@ def create_or_exit(factory, name: str):
         print(f'{name}: cannot start: {exc}', file=sys.stderr)
         rclpy.try_shutdown()
         raise SystemExit(1) from None
+    except KeyboardInterrupt:  # SIGINT while starting (a model still loading): a clean stop
+        rclpy.try_shutdown()
+        raise SystemExit(0) from None

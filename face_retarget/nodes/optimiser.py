@@ -76,7 +76,6 @@ class OptimiserNode(Node):
                 raise StartupError(f'method {self.method}: {model} has no amortized network '
                                    '(add one with face-retarget train-amortized)')
             self._one_pass = amortized_methods(self.retargeter.bundle)[self.method]
-        fast_solver.warm_up()  # compile the solver kernel now, not at the first frame
         self.robot = robot
         self.warnings = ThrottledWarnings(self)
         self.publisher = self.create_publisher(Float32MultiArray, 'commands/solved', COMMAND_QOS)
@@ -102,6 +101,9 @@ class OptimiserNode(Node):
             self._cond.notify()
 
     def _solve_loop(self) -> None:
+        # Compile the solver kernel here, before the first frame, not in the constructor:
+        # a first compile takes seconds and the node must stay responsive to SIGINT.
+        fast_solver.warm_up()
         while True:
             with self._cond:
                 while self._newest is None and not self._stop:
