@@ -140,9 +140,9 @@ def load_model(
         surrogate.load_state_dict(payload['surrogate'])
         default = np.asarray(meta['robot_default'], dtype=np.float64)
     except (KeyError, TypeError, ValueError, RuntimeError, RobotDescriptionError) as exc:
-        # torch's shape-mismatch messages span lines; the first says what and where.
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise ModelFileError(f'{path}: malformed model file: {first}') from None
+        # torch's shape-mismatch messages span lines: joined, so the error stays one line.
+        text = ' '.join(line.strip() for line in str(exc).splitlines() if line.strip())
+        raise ModelFileError(f'{path}: malformed model file: {text or type(exc).__name__}') from None
     if surrogate.config['num_actuators'] != model_robot.num_actuators or default.shape != (52,):
         raise ModelFileError(f'{path}: shapes do not match its own robot description')
     if robot is not None and robot.fingerprint() != model_robot.fingerprint():
