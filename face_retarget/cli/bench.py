@@ -38,7 +38,7 @@ from face_retarget.core.machine import machine_markdown
 from face_retarget.core.model import ModelBundle, load_model
 from face_retarget.core.robot import RobotDescription, load_robot
 from face_retarget.core.sim import make_virtual_face
-from face_retarget.core.solver import DEFAULT_LR, DEFAULT_STEPS, adam_solve
+from face_retarget.core.solver import DEFAULT_LR, DEFAULT_STEPS, Retargeter, adam_solve
 
 
 @dataclass
@@ -207,8 +207,11 @@ def bench_amortized(bundle: ModelBundle, face_robot: RobotDescription, sets: dic
                     sizes: BenchSizes, face_seed: int) -> dict[str, Any]:
     """Latency at batch 1 and closed-loop BD of surrogate_adam, amortized, amortized_refine."""
     rows: dict[str, dict[str, Any]] = {}
+    # surrogate_adam is the method as shipped: the Retargeter's defaults from the model file
+    # (start strategy, projection, skin-aware phase) on the fast kernel, not a bare loop.
+    retargeter = Retargeter(bundle, steps=sizes.steps)
     methods: dict[str, Callable[[np.ndarray], np.ndarray]] = {
-        'surrogate_adam': lambda t: fast_solve(bundle, t, sizes.steps),
+        'surrogate_adam': retargeter.solve_normalised,
     }
     if amz.has_amortized(bundle):
         methods['amortized'] = lambda t: amz.amortized_solve(bundle, t)
@@ -239,15 +242,15 @@ def bench_amortized(bundle: ModelBundle, face_robot: RobotDescription, sets: dic
 
 def bench_sequence(bundle: ModelBundle, face_robot: RobotDescription, frames: np.ndarray,
                    sizes: BenchSizes, face_seed: int) -> dict[str, Any]:
-    """A live stream, frame by frame at batch 1: cold starts from the rest pose against temporal
-    warm starts from the previous frame's solution, and the amortized methods."""
-    rest = _start(bundle, 1)
+    """A live stream, frame by frame at batch 1: cold starts (the Retargeter's default start)
+    against temporal warm starts from the previous frame's solution, and the amortized methods."""
+    retargeter = Retargeter(bundle, steps=sizes.steps)
 
     def cold(t, prev):
-        return fast_solve(bundle, t, sizes.steps)
+        return retargeter.solve_normalised(t)
 
     def warm(steps):
-        return lambda t, prev: fast_solve(bundle, t, steps, x0=rest if prev is None else prev)
+        return lambda t, prev: retargeter.solve_normalised(t, x0=prev, steps=steps)
 
     methods: dict[str, Callable] = {
         f'surrogate_adam, cold start ({sizes.steps} steps)': cold,
@@ -339,9 +342,11 @@ def render(results: dict[str, Any]) -> str:
         f'- **load average** (1/5/15 min) before: {_load(load[0])}, after: {_load(load[1])} '
         '(the machine is shared: absolute times drift with its load, read the ratios)',
         f'- **model**: `{results["model"]}`, surrogate {results["architecture"]}; {results["provenance"]}',
-        f'- **solver**: {results["steps"]} Adam steps, lr {DEFAULT_LR}, projection final, from the '
-        'rest pose; baseline = `core.solver.adam_solve` (the plain torch.optim.Adam loop), same '
-        'process, model, targets and thread count, samples interleaved',
+        f'- **solver kernels** (section Solver): {results["steps"]} Adam steps, lr {DEFAULT_LR}, '
+        'projection final, from the rest pose; baseline = `core.solver.adam_solve` (the plain '
+        'torch.optim.Adam loop), same process, model, targets and thread count, samples '
+        'interleaved. Elsewhere surrogate_adam is the method as shipped: the Retargeter with '
+        "the model file's solver defaults (start, projection, skin-aware phase) on the fast kernel",
         '',
         '## Solver',
         '',
@@ -398,7 +403,8 @@ def render(results: dict[str, Any]) -> str:
             '',
             f'{results["sequence_source"]}, solved one frame at a time as the optimiser node does. '
             'Warm start: Adam starts from the previous frame\'s (unrounded) solution instead of the '
-            'rest pose. Jitter: mean |change| of the safe commands between frames, actuator units.',
+            'Retargeter\'s default start. Jitter: mean |change| of the safe commands between '
+            'frames, actuator units.',
             '',
             '| method | latency median / p99 ms | BD | jitter |',
             '| --- | --- | --- | --- |',
