@@ -28,6 +28,8 @@ import numpy as np
 from face_retarget.core.ingest import encode_json_frame
 from face_retarget.process_graph import DomainLock, node_processes, ros_context, spin_until
 
+WARM_UP_FRAMES = 120   # two seconds of the take, sent once before measuring
+
 
 def _stats_ms(seconds: list[float]) -> dict[str, float]:
     ms = np.asarray(seconds, dtype=np.float64) * 1000.0
@@ -104,23 +106,25 @@ def _calibrate(port: int, neutral: np.ndarray, node, executor) -> str:
         holder.join(5)
 
 
-def _warm_up(port: int, frame: np.ndarray, timeout: float = 60.0) -> None:
-    """Send one frame at a time until answers carry commands: the first solve loads and
-    compiles (torch, numba), which is start-up, not response time."""
+def _warm_up(port: int, frames: np.ndarray, timeout: float = 60.0) -> None:
+    """Start-up, not response time: wait until answers carry commands (the first solve loads
+    the model and compiles the kernel), then run varied frames through once, so that every
+    code path (cold and warm starts, the skin-aware phase) has been compiled, and let the
+    graph settle."""
     conn = _Connection(port)
     deadline = time.monotonic() + timeout
     try:
-        while time.monotonic() < deadline:
-            conn.send(0.0, frame)
+        while True:
+            if time.monotonic() > deadline:
+                raise RuntimeError(f'no commands came back within {timeout:.0f} s of calibration')
+            conn.send(0.0, frames[0])
             if conn.read_answer().get('commands') is not None:
-                for k in range(20):
-                    conn.send(0.1 * k, frame)
-                    conn.read_answer()
-                return
+                break
             time.sleep(0.05)
     finally:
         conn.close()
-    raise RuntimeError(f'no commands came back within {timeout:.0f} s of calibration')
+    _paced(port, frames)
+    time.sleep(0.5)
 
 
 def _paced(port: int, frames: np.ndarray) -> tuple[list[float], int]:
@@ -183,8 +187,11 @@ def measure_end_to_end(
 ) -> dict[str, Any]:
     """Start the graph on a private domain, calibrate, then time paced and 60 Hz frames.
 
-    `neutral` is a raw neutral face (52,), `frames` raw frames (N, 52) sent in order.
+    `neutral` is a raw neutral face (52,), `frames` raw frames (N, 52) sent in order: the
+    first WARM_UP_FRAMES warm the graph up, the rest are measured (half paced, half streamed).
     """
+    if len(frames) < WARM_UP_FRAMES + 4:
+        raise ValueError(f'need at least {WARM_UP_FRAMES + 4} frames, got {len(frames)}')
     lock = DomainLock()
     log_dir = Path(log_dir or tempfile.mkdtemp(prefix='face_retarget_e2e_'))
     params = {'model': str(model), 'torch_threads': 1} | dict(optimiser_params or {})
@@ -204,7 +211,7 @@ def measure_end_to_end(
             port = int(re.search(r'listening for tcp_json on [\d.]+:(\d+)', ingest.output()).group(1))
             _calibrate(port, neutral, node, executor)
             half = len(frames) // 2
-            _warm_up(port, frames[0])
+            _warm_up(port, frames)
             paced, paced_none = _paced(port, frames[:half])
             stream, stream_none, stream_sent = _stream(port, frames[half:])
     finally:

@@ -292,7 +292,7 @@ def bench_end_to_end(args: argparse.Namespace) -> dict[str, Any]:
     rec = read_livelink_csv(args.human[0])
     neutral = rec.blendshapes[calibration_frame_indices(rec.times)].mean(axis=0)
     first = int(np.searchsorted(rec.times, 2.0))
-    count = 120 if args.quick else 1200
+    count = 240 if args.quick else 1320   # the first 120 warm the graph up
     frames = rec.blendshapes[first:first + count]
     result = measure_end_to_end(args.model, neutral, frames)
     paced, stream = result['paced'], result['stream']

@@ -5,11 +5,13 @@ never stalls the executor or the other clients. Every frame is validated by
 `core.ingest` before anything is published; a refused frame gets a rate-limited warning that
 says why (and, over TCP, an answer line with the error).
 
-tcp_json answers: after publishing a frame the connection waits up to `answer_wait` seconds for
-the first commands/safe message that arrives after it: in the paper's paced loop (the app sends
-its next frame only once answered) that is the answer computed for this very frame. If none
-comes in time, the latest commands seen are sent; before any commands ever arrived (calibration
-pending) it answers at once with null and a "note", since nothing is being solved yet.
+tcp_json answers: each frame is answered, in order, with the first commands/safe message that
+arrives after it was published: in the paper's paced loop (the app sends its next frame only
+once answered) that is the answer computed for this very frame. If none comes within
+`answer_wait`, the latest commands seen are sent; before any commands ever arrived (calibration
+pending) it answers at once with null and a "note", since nothing is being solved yet. Reading
+never waits for answers (a second thread per connection sends them), so a client streaming at
+60 Hz builds no backlog.
 
 Limits against hostile clients (all parameters): `max_frame_bytes` per line (a longer one is
 refused and skipped, never buffered), `max_clients` simultaneous TCP connections (more are
@@ -20,6 +22,7 @@ hold every slot.
 
 from __future__ import annotations
 
+import collections
 import json
 import math
 import socket
@@ -54,6 +57,7 @@ from face_retarget.nodes.common import (
 
 PROTOCOLS = ('tcp_json', 'livelink_udp')
 _POLL = 0.2  # seconds: how often blocking socket calls look up to see if we are stopping
+MAX_PENDING_ANSWERS = 256  # tcp_json frames read but not yet answered, per connection
 
 
 class BlendshapeIngestNode(Node):
@@ -121,20 +125,21 @@ class BlendshapeIngestNode(Node):
             self._seq += 1
             self._commands_lock.notify_all()
 
-    def _answer_for(self, t: float, seq_before: int) -> bytes:
-        deadline = time.monotonic() + self.answer_wait
-        with self._commands_lock:
-            # No commands ever (calibration pending): nothing will come, answer at once.
-            while (self._commands is not None and self._seq == seq_before
-                   and not self._stop.is_set()):
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    break
-                self._commands_lock.wait(left)
-            commands = self._commands
-        if commands is None:
+    def _answer_if_ready(self, entry: tuple) -> bytes | None:
+        """The answer line of a pending frame once it can be given, else None (call locked).
+
+        Ready when commands arrived after the frame was published, when its `answer_wait` ran
+        out (the latest commands then), or at once when no commands ever arrived (calibration
+        pending: nothing is being solved, so nothing will come).
+        """
+        t, seq_before, deadline, ready = entry
+        if ready is not None:
+            return ready
+        if self._commands is None:
             return encode_answer(t, None, note='frame accepted; no safe commands yet')
-        return encode_answer(t, commands)
+        if self._seq != seq_before or time.monotonic() >= deadline:
+            return encode_answer(t, self._commands)
+        return None
 
     # ---- publishing ---------------------------------------------------------------------
     def _publish(self, blendshapes) -> int | None:
@@ -174,11 +179,22 @@ class BlendshapeIngestNode(Node):
             self._spawn(self._serve_client, conn, client)
 
     def _serve_client(self, conn: socket.socket, client: str) -> None:
+        """Read frames and publish them as they come; a second thread answers them in order.
+
+        Reading never waits for an answer, so a client streaming at 60 Hz is not held back by
+        the solver: each frame is answered by the first commands that follow it (or, after
+        `answer_wait`, the latest ones), and the pending queue is bounded (back-pressure).
+        """
         splitter = LineSplitter(self.max_bytes)
         conn.settimeout(_POLL)
+        pending: collections.deque = collections.deque()
+        done = threading.Event()
+        answerer = threading.Thread(target=self._answer_loop, args=(conn, pending, done),
+                                    daemon=True)
+        answerer.start()
         last_line = time.monotonic()  # a trickle of bytes without a newline does not count
-        with conn:
-            while not self._stop.is_set():
+        try:
+            while not self._stop.is_set() and answerer.is_alive():
                 if time.monotonic() - last_line > self.client_timeout:
                     self.warnings.warn('client_timeout', f'dropped {client}: no complete line for '
                                        f'{self.client_timeout:g} s')
@@ -197,24 +213,51 @@ class BlendshapeIngestNode(Node):
                 for item in items:
                     if isinstance(item, IngestError):
                         self._refuse(client, item)
-                        answer = encode_answer(None, None, error=str(item))
+                        entry = (None, 0, 0.0, encode_answer(None, None, error=str(item)))
                     else:
-                        answer = self._handle_line(item, client)
-                    try:
-                        conn.sendall(answer)
-                    except OSError:
-                        return
+                        entry = self._handle_line(item, client)
+                    with self._commands_lock:
+                        while len(pending) >= MAX_PENDING_ANSWERS and not self._stop.is_set():
+                            self._commands_lock.wait(_POLL)
+                        pending.append(entry)
+                        self._commands_lock.notify_all()
+        finally:
+            done.set()
+            with self._commands_lock:
+                self._commands_lock.notify_all()
+            answerer.join(timeout=2 * _POLL + self.answer_wait)
+            conn.close()
 
-    def _handle_line(self, line: bytes, client: str) -> bytes:
+    def _answer_loop(self, conn: socket.socket, pending: collections.deque,
+                     done: threading.Event) -> None:
+        while True:
+            with self._commands_lock:
+                while True:
+                    if self._stop.is_set() or (done.is_set() and not pending):
+                        return
+                    answer = self._answer_if_ready(pending[0]) if pending else None
+                    if answer is not None:
+                        pending.popleft()
+                        self._commands_lock.notify_all()  # room for the reader
+                        break
+                    wait = pending[0][2] - time.monotonic() if pending else _POLL
+                    self._commands_lock.wait(max(1e-3, min(wait, _POLL)))
+            try:
+                conn.sendall(answer)
+            except OSError:
+                return
+
+    def _handle_line(self, line: bytes, client: str) -> tuple:
+        """Decode and publish one line; the pending-answer entry (t, seq, deadline, ready)."""
         try:
             frame = decode_json_frame(line, self.max_bytes)
         except IngestError as exc:
             self._refuse(client, exc)
-            return encode_answer(_frame_time(line), None, error=str(exc))
+            return (None, 0, 0.0, encode_answer(_frame_time(line), None, error=str(exc)))
         seq = self._publish(frame.blendshapes)
         if seq is None:
-            return encode_answer(frame.t, None, error='ingest is shutting down')
-        return self._answer_for(frame.t, seq)
+            return (frame.t, 0, 0.0, encode_answer(frame.t, None, error='ingest is shutting down'))
+        return (frame.t, seq, time.monotonic() + self.answer_wait, None)
 
     # ---- livelink_udp -------------------------------------------------------------------
     def _udp_loop(self) -> None:
