@@ -280,9 +280,22 @@ def bench_sequence(bundle: ModelBundle, face_robot: RobotDescription, frames: np
     return rows
 
 
-def bench_end_to_end(args: argparse.Namespace) -> dict[str, Any]:
+def _e2e_status(result: dict[str, Any]) -> str:
+    paced, stream = result['paced'], result['stream']
+    return (
+        f'paced (answer before next frame): median {paced["median_ms"]:.1f} ms, p99 '
+        f'{paced["p99_ms"]:.1f} ms over {paced["n"]} frames; 60 Hz stream: median '
+        f'{stream["median_ms"]:.1f} ms, p99 {stream["p99_ms"]:.1f} ms over {stream["n"]} of '
+        f'{stream["sent"]} frames (first third median {result["stream_first_third"]["median_ms"]:.1f}'
+        f' ms, last third {result["stream_last_third"]["median_ms"]:.1f} ms)'
+    )
+
+
+def bench_end_to_end(args: argparse.Namespace, bundle: ModelBundle) -> dict[str, Any]:
     """Response time through the real ROS graph (face_retarget.end_to_end), driven by the
-    first human take: its calibration frame as the neutral, then its frames in order."""
+    first human take: its calibration frame as the neutral, then its frames in order. Once
+    per optimiser method: `adam` (the paper's optimisation) and, when the model has the
+    network, `amortized_refine` (one pass plus a few steps, the frame-rate configuration)."""
     if args.no_end_to_end:
         return {'status': 'not measured (--no-end-to-end)'}
     if not args.human:
@@ -294,15 +307,14 @@ def bench_end_to_end(args: argparse.Namespace) -> dict[str, Any]:
     first = int(np.searchsorted(rec.times, 2.0))
     count = 240 if args.quick else 1320   # the first 120 warm the graph up
     frames = rec.blendshapes[first:first + count]
-    result = measure_end_to_end(args.model, neutral, frames)
-    paced, stream = result['paced'], result['stream']
-    result['status'] = (
-        f'paced (answer before next frame): median {paced["median_ms"]:.1f} ms, p99 '
-        f'{paced["p99_ms"]:.1f} ms over {paced["n"]} frames; 60 Hz stream: median '
-        f'{stream["median_ms"]:.1f} ms, p99 {stream["p99_ms"]:.1f} ms over {stream["n"]} of '
-        f'{stream["sent"]} frames (first third median {result["stream_first_third"]["median_ms"]:.1f}'
-        f' ms, last third {result["stream_last_third"]["median_ms"]:.1f} ms)'
-    )
+    methods = ['adam'] + (['amortized_refine'] if amz.has_amortized(bundle) else [])
+    runs = {m: measure_end_to_end(args.model, neutral, frames, optimiser_params={'method': m})
+            for m in methods}
+    best = min(runs, key=lambda m: runs[m]['stream']['median_ms'])
+    result = dict(runs[best])
+    result['method'] = best
+    result['runs'] = runs
+    result['status'] = ' | '.join(f'optimiser method {m}: {_e2e_status(r)}' for m, r in runs.items())
     return result
 
 
@@ -412,7 +424,15 @@ def render(results: dict[str, Any]) -> str:
         for name, row in results['sequence'].items():
             lines.append(f'| {name} | {_ms(row["latency"])} | {row["bd"]:.4f} | {row["jitter"]:.2f} |')
     e2e = results['end_to_end']
-    lines += ['', '## End-to-end response (ROS graph, separate processes)', '', f'- {e2e["status"]}', '']
+    lines += ['', '## End-to-end response (ROS graph, separate processes)', '',
+              'A client sends frames of the first human take to blendshape_ingest over tcp_json and '
+              'times each acknowledgement carrying the safe commands (ingest -> calibration -> '
+              'optimiser -> safety_filter -> ingest, DDS between processes; driver and virtual face '
+              'running too). 120 frames warm the graph up first.', '']
+    for method, run in (e2e.get('runs') or {'': e2e}).items():
+        label = f'optimiser method `{method}`: ' if method else ''
+        lines.append(f'- {label}{_e2e_status(run) if "paced" in run else run["status"]}')
+    lines.append('')
     lines += ['## Goals of issue 5, checked on the numbers above', ''] + [f'- {g}' for g in goals(results)]
     lines.append('')
     return '\n'.join(lines)
@@ -453,7 +473,8 @@ def goals(results: dict[str, Any]) -> list[str]:
         med, p99 = e2e['paced']['median_ms'], e2e['paced']['p99_ms']
         smed, sp99 = e2e['stream']['median_ms'], e2e['stream']['p99_ms']
         ok = max(med, smed) < 10 and max(p99, sp99) < 25
-        out.append(f'end-to-end median < 10 ms, p99 < 25 ms: paced {med:.1f} / {p99:.1f} ms, '
+        out.append(f'end-to-end median < 10 ms, p99 < 25 ms (optimiser method {e2e["method"]}): '
+                   f'paced {med:.1f} / {p99:.1f} ms, '
                    f'60 Hz stream {smed:.1f} / {sp99:.1f} ms, {verdict(ok)}')
     else:
         out.append(f'end-to-end median < 10 ms, p99 < 25 ms: {e2e["status"]}')
@@ -521,7 +542,7 @@ def run_bench(args: argparse.Namespace, argv: list[str]) -> dict[str, Any]:
         'sequence_source': (f'{sizes.sequence_frames} consecutive frames of {Path(args.human[0]).name} '
                             'from 2 s on') if args.human else None,
         'target_sets': set_notes,
-        'end_to_end': bench_end_to_end(args),
+        'end_to_end': bench_end_to_end(args, bundle),
     }
 
 
