@@ -65,7 +65,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
               disable=args.quiet) as bar:
         collect(backend, robot, bag, args.samples, seed=args.collect_seed, resume=resume,
                 face_spec=args.face, progress=bar.update)
-    timings['collect'] = time.perf_counter() - start
+    # A reused bag (an earlier demo's, resumed) took no collection time here: say so.
+    timings['collect (bag reused)' if resume else 'collect'] = time.perf_counter() - start
 
     start = time.perf_counter()
     model_path = out / 'model.pt'
