@@ -1,55 +1,20 @@
 """Real node processes for the checks: a private ROS domain, start/stop, RSS, an observer.
 
-Domain ids are taken with an fcntl lock on /tmp/face_retarget_domain_<id>.lock, the scheme the
-test suite uses (ids 101..232), so a check never shares a graph with a test run or another
-check. Discovery stays on loopback.
+Domain ids come from face_retarget.process_graph (fcntl locks, the scheme the test suite uses),
+so a check never shares a graph with a test run or another check. Discovery stays on loopback.
 """
 
 from __future__ import annotations
 
-import fcntl
-import os
 import signal
 import subprocess
-import sys
 import threading
 import time
 from contextlib import contextmanager
 from pathlib import Path
 
-VENV_BIN = Path(sys.executable).parent
-DOMAIN_IDS = range(101, 233)
-
-
-class DomainLock:
-    """Hold a free ROS domain id until `release`."""
-
-    def __init__(self) -> None:
-        self.fh = None
-        self.domain_id = -1
-        for candidate in DOMAIN_IDS:
-            fh = open(f'/tmp/face_retarget_domain_{candidate}.lock', 'a')
-            try:
-                fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except BlockingIOError:
-                fh.close()
-                continue
-            self.fh, self.domain_id = fh, candidate
-            return
-        raise RuntimeError(f'no free ROS domain id in {DOMAIN_IDS}')
-
-    def release(self) -> None:
-        if self.fh is not None:
-            fcntl.flock(self.fh, fcntl.LOCK_UN)
-            self.fh.close()
-            self.fh = None
-
-
-def ros_env(domain_id: int) -> dict[str, str]:
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
-               PYTHONUNBUFFERED='1', RCUTILS_COLORIZED_OUTPUT='0')
-    env.pop('ROS_LOCALHOST_ONLY', None)
-    return env
+# One domain-id allocator and environment for tests, bench and checks alike.
+from face_retarget.process_graph import VENV_BIN, DomainLock, ros_env
 
 
 def _param(value) -> str:
