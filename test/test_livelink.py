@@ -122,3 +122,18 @@ def test_nan_and_oversized_packets_are_refused():
         parse_livelink_packet(encode_livelink_packet(values, frame=1))
     with pytest.raises(LiveLinkFormatError, match='oversized'):
         parse_livelink_packet(b'\x06' + b'\x00' * 5000)
+
+
+def test_take_neutral_is_the_checked_mean_of_the_first_second():
+    from face_retarget.core.calibration import (
+        CalibrationError,
+        calibration_frame_indices,
+        take_neutral,
+    )
+
+    rec = read_livelink_csv(TAKE)
+    idx = calibration_frame_indices(rec.times)
+    np.testing.assert_allclose(take_neutral(rec.times, rec.blendshapes),
+                               rec.blendshapes[idx].mean(axis=0))
+    with pytest.raises(CalibrationError, match='face moved'):
+        take_neutral(rec.times, rec.blendshapes, start=30.0)   # mid range-of-motion

@@ -26,7 +26,8 @@ import torch
 
 from face_retarget.cli.common import CliError
 from face_retarget.core import amortized as amz
-from face_retarget.core.calibration import calibrate, calibration_frame_indices, neutral_from_frames
+from face_retarget.core.calibration import calibrate, take_neutral
+from face_retarget.core.evaluation import closed_loop
 from face_retarget.core.fast_solver import (
     numba_available,
     solve_normalised_np,
@@ -35,6 +36,7 @@ from face_retarget.core.fast_solver import (
 )
 from face_retarget.core.livelink import read_livelink_csv
 from face_retarget.core.machine import machine_markdown
+from face_retarget.core.metrics import blendshape_distance
 from face_retarget.core.model import ModelBundle, load_model
 from face_retarget.core.robot import RobotDescription, load_robot
 from face_retarget.core.sim import make_virtual_face
@@ -96,7 +98,7 @@ def human_targets(paths: list[str], n: int) -> np.ndarray:
     frames = []
     for path in paths:
         rec = read_livelink_csv(path)
-        neutral = neutral_from_frames(rec.blendshapes[calibration_frame_indices(rec.times)])
+        neutral = take_neutral(rec.times, rec.blendshapes)
         frames.append(calibrate(rec.blendshapes, neutral))
     allf = np.concatenate(frames)
     return allf[np.linspace(0, len(allf) - 1, min(n, len(allf))).astype(int)]
@@ -105,7 +107,7 @@ def human_targets(paths: list[str], n: int) -> np.ndarray:
 def human_sequence(path: str, n: int, start: float = 2.0) -> np.ndarray:
     """n consecutive calibrated frames of a take from `start` seconds (after its calibration)."""
     rec = read_livelink_csv(path)
-    neutral = neutral_from_frames(rec.blendshapes[calibration_frame_indices(rec.times)])
+    neutral = take_neutral(rec.times, rec.blendshapes)
     first = int(np.searchsorted(rec.times, start))
     frames = calibrate(rec.blendshapes[first:first + n], neutral)
     if len(frames) < 2:
@@ -115,15 +117,11 @@ def human_sequence(path: str, n: int, start: float = 2.0) -> np.ndarray:
 
 def closed_loop_bd(bundle: ModelBundle, face_robot: RobotDescription, normalised: np.ndarray,
                    targets: np.ndarray, face_seed: int) -> float:
-    """Mean BD of normalised commands on a fresh virtual face (same seed: same camera noise).
-
-    A stand-in for the closed-loop metric of core/metrics.py (issue 3) until that lands.
-    """
+    """Mean BD of normalised commands on a fresh virtual face (same seed: same camera noise)."""
     commands = bundle.robot.make_safe(bundle.robot.denormalise(normalised))
-    face = make_virtual_face(face_robot, seed=face_seed)
-    observed = calibrate(face.observe(commands), bundle.robot_default)
-    idx = bundle.robot.blendshape_indices
-    return float(np.abs(observed[:, idx] - np.asarray(targets)[:, idx]).sum(axis=1).mean())
+    observed = closed_loop(make_virtual_face(face_robot, seed=face_seed), commands,
+                           bundle.robot_default)
+    return float(blendshape_distance(observed, targets, bundle.robot.blendshape_indices).mean())
 
 
 def _start(bundle: ModelBundle, n: int) -> np.ndarray:
@@ -303,7 +301,7 @@ def bench_end_to_end(args: argparse.Namespace, bundle: ModelBundle) -> dict[str,
     from face_retarget.end_to_end import measure_end_to_end
 
     rec = read_livelink_csv(args.human[0])
-    neutral = rec.blendshapes[calibration_frame_indices(rec.times)].mean(axis=0)
+    neutral = take_neutral(rec.times, rec.blendshapes)
     first = int(np.searchsorted(rec.times, 2.0))
     count = 240 if args.quick else 1320   # the first 120 warm the graph up
     frames = rec.blendshapes[first:first + count]

@@ -44,6 +44,14 @@ def neutral_from_frames(
     return frames.mean(axis=0)
 
 
+def take_neutral(
+    times: np.ndarray, frames: np.ndarray, start: float = 0.0,
+    max_variance: float = MAX_NEUTRAL_VARIANCE,
+) -> np.ndarray:
+    """A recorded take's neutral: its calibration frames from `start` (10 at 0.1 s), checked."""
+    return neutral_from_frames(frames[calibration_frame_indices(times, start=start)], max_variance)
+
+
 def calibration_frame_indices(
     times: np.ndarray,
     start: float = 0.0,
