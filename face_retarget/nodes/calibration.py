@@ -2,7 +2,9 @@
 
 Service `calibrate` (std_srvs/Trigger) samples the newest raw frame every 0.1 s, 10 times
 (the paper, III-D), and refuses with a reason when no frame has arrived, frames stop coming,
-or the face moved. The neutral is published latched on calibration/neutral. With
+or the face moved. The service is a coroutine that awaits one-shot timers, so the node runs
+on the single-threaded executor and the 60 Hz subscription is never held up by it (rclpy's
+multi-threaded executor dropped about a third of a 60 Hz stream on two cores). The neutral is published latched on calibration/neutral. With
 `auto_neutral`, `core.calibration.NeutralTracker` follows the neutral without a button.
 Targets are published only once a neutral exists: uncalibrated targets would be wrong.
 """
@@ -10,14 +12,14 @@ Targets are published only once a neutral exists: uncalibrated targets would be 
 from __future__ import annotations
 
 import sys
-import threading
 import time
 
 import numpy as np
 import rclpy
-from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from rclpy.task import Future
 from std_msgs.msg import Float32MultiArray
 from std_srvs.srv import Trigger
 
@@ -59,13 +61,13 @@ class CalibrationNode(Node):
                                     'track the neutral automatically (no button needed)')
         self.tracker = NeutralTracker(self.frames, self.interval, self.max_variance)
         self.warnings = ThrottledWarnings(self)
-        self._lock = threading.Lock()
         self._latest: tuple[float, np.ndarray] | None = None  # (arrival monotonic, raw)
         self.neutral: np.ndarray | None = None
         self.target_pub = self.create_publisher(Float32MultiArray, 'blendshapes/target', SENSOR_QOS)
         self.neutral_pub = self.create_publisher(Float32MultiArray, 'calibration/neutral', LATCHED_QOS)
-        # The service waits ~1 s for frames, so it runs in its own group on a multi-threaded
-        # executor while the subscription keeps receiving.
+        # A coroutine callback holds its group until it returns (about 1 s here), so the
+        # subscription and the service's wake-up timers each need a group of their own.
+        self._timer_group = ReentrantCallbackGroup()
         self.create_subscription(Float32MultiArray, 'blendshapes/raw', self._on_raw, SENSOR_QOS,
                                  callback_group=MutuallyExclusiveCallbackGroup())
         self.create_service(Trigger, 'calibrate', self._on_calibrate,
@@ -78,8 +80,7 @@ class CalibrationNode(Node):
             self.warnings.warn('bad_raw', f'dropped frame: {exc}')
             return
         now = time.monotonic()
-        with self._lock:
-            self._latest = (now, raw)
+        self._latest = (now, raw)
         if self.auto_neutral and self.tracker.update(now, raw):
             self._set_neutral(self.tracker.neutral, announce=False)
         neutral = self.neutral
@@ -95,9 +96,9 @@ class CalibrationNode(Node):
         if announce:
             self.get_logger().info(f'neutral set (mean {self.neutral.mean():.3f})')
 
-    def _on_calibrate(self, request, response):
+    async def _on_calibrate(self, request, response):
         try:
-            neutral = neutral_from_frames(self._sample_frames(), self.max_variance)
+            neutral = neutral_from_frames(await self._sample_frames(), self.max_variance)
         except CalibrationError as exc:
             response.success, response.message = False, str(exc)
             self.get_logger().warning(f'calibration refused: {exc}')
@@ -110,19 +111,16 @@ class CalibrationNode(Node):
                             f'{(self.frames - 1) * self.interval:.1f} s')
         return response
 
-    def _sample_frames(self) -> np.ndarray:
+    async def _sample_frames(self) -> np.ndarray:
         """The newest frame at each of `frames` instants `interval` apart."""
-        with self._lock:
-            latest = self._latest
-        if latest is None:
+        if self._latest is None:
             raise CalibrationError('no blendshape frames received yet on blendshapes/raw: '
                                    'is the phone streaming?')
         start = time.monotonic()
         frames = []
         for k in range(self.frames):
-            time.sleep(max(0.0, start + k * self.interval - time.monotonic()))
-            with self._lock:
-                arrived, raw = self._latest
+            await self._sleep(start + k * self.interval - time.monotonic())
+            arrived, raw = self._latest
             age = time.monotonic() - arrived
             if age > self.frame_timeout:
                 raise CalibrationError(
@@ -130,18 +128,31 @@ class CalibrationNode(Node):
             frames.append(raw)
         return np.stack(frames)
 
+    async def _sleep(self, seconds: float) -> None:
+        """Yield to the executor for `seconds` without blocking it (a one-shot timer)."""
+        if seconds <= 0.0:
+            return
+        woken = Future()
+
+        def wake() -> None:
+            timer.cancel()
+            woken.set_result(None)
+
+        timer = self.create_timer(seconds, wake, callback_group=self._timer_group)
+        try:
+            await woken
+        finally:
+            self.destroy_timer(timer)
+
 
 def main(args=None) -> int:
     rclpy.init(args=args)
     node = create_or_exit(CalibrationNode, 'calibration')
-    executor = MultiThreadedExecutor(num_threads=2)
-    executor.add_node(node)
     try:
-        executor.spin()
+        rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown()
     return 0
