@@ -4,8 +4,9 @@ Service `calibrate` (std_srvs/Trigger) samples the newest raw frame every 0.1 s,
 (the paper, III-D), and refuses with a reason when no frame has arrived, frames stop coming,
 or the face moved. The service is a coroutine that awaits one-shot timers, so the node runs
 on the single-threaded executor and the 60 Hz subscription is never held up by it (rclpy's
-multi-threaded executor dropped about a third of a 60 Hz stream on two cores). The neutral is published latched on calibration/neutral. With
-`auto_neutral`, `core.calibration.NeutralTracker` follows the neutral without a button.
+multi-threaded executor dropped about a third of a 60 Hz stream on two cores).
+The neutral is published latched on calibration/neutral. With `auto_neutral`,
+`core.calibration.NeutralTracker` follows the neutral without a button.
 Targets are published only once a neutral exists: uncalibrated targets would be wrong.
 """
 
