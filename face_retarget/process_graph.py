@@ -47,6 +47,15 @@ class DomainLock:
             self.fh = None
 
 
+def ros_param_value(value) -> str:
+    """A Python value as a `--ros-args -p name:=value` literal."""
+    if isinstance(value, bool):
+        return 'true' if value else 'false'
+    if isinstance(value, list):
+        return '[' + ','.join(f"'{v}'" if isinstance(v, str) else str(v) for v in value) + ']'
+    return str(value)
+
+
 def ros_env(domain_id: int, **extra: str) -> dict[str, str]:
     env = dict(os.environ)
     env.update(ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
@@ -57,7 +66,11 @@ def ros_env(domain_id: int, **extra: str) -> dict[str, str]:
 
 
 class NodeProcess:
-    """A node started as its own process (console script), stopped with SIGINT."""
+    """A node started as its own process (console script), stopped with SIGINT.
+
+    The one process wrapper for tests, the bench and the reliability checks; output goes to a
+    log file in `log_dir`, which stays readable after the process ends.
+    """
 
     def __init__(self, executable: str | Path, domain_id: int, params: dict | None = None,
                  namespace: str = '/face', log_dir: Path | None = None, env: dict | None = None,
@@ -67,11 +80,7 @@ class NodeProcess:
         # Parameter files first: a later -p overrides them.
         cmd += list(args or []) + ['--ros-args', '-r', f'__ns:={namespace}'] + list(extra_ros_args or [])
         for key, value in (params or {}).items():
-            if isinstance(value, bool):
-                value = 'true' if value else 'false'
-            elif isinstance(value, list):
-                value = '[' + ','.join(f"'{v}'" if isinstance(v, str) else str(v) for v in value) + ']'
-            cmd += ['-p', f'{key}:={value}']
+            cmd += ['-p', f'{key}:={ros_param_value(value)}']
         self.cmd = cmd
         self.log_path = (log_dir or Path('/tmp')) / f'{self.name}.{os.getpid()}.{time.time_ns()}.log'
         self.log = open(self.log_path, 'w+')
@@ -79,18 +88,34 @@ class NodeProcess:
                                      env=env or ros_env(domain_id), start_new_session=True)
 
     def output(self) -> str:
-        self.log.flush()
-        return self.log_path.read_text()
+        if not self.log.closed:
+            self.log.flush()
+        return self.log_path.read_text(errors='replace')
 
-    def wait_for_output(self, text: str, timeout: float = 20.0) -> None:
+    def wait_for_output(self, text: str, timeout: float = 20.0) -> str:
+        """The output once it contains `text`; RuntimeError if it does not in time or exits."""
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
-            if text in self.output():
-                return
+            out = self.output()
+            if text in out:
+                return out
             if self.proc.poll() is not None:
                 break
             time.sleep(0.05)
-        raise AssertionError(f'{self.name}: {text!r} not in its output:\n{self.output()}')
+        raise RuntimeError(f'{self.name}: {text!r} not in its output:\n{self.output()[-4000:]}')
+
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    def rss_kib(self) -> int:
+        """Resident set size from /proc (0 once the process is gone)."""
+        try:
+            for line in Path(f'/proc/{self.proc.pid}/status').read_text().splitlines():
+                if line.startswith('VmRSS:'):
+                    return int(line.split()[1])
+        except OSError:
+            pass
+        return 0
 
     def stop(self, timeout: float = 15.0) -> tuple[int, str]:
         """SIGINT, wait; returns (exit status, output). Killed (-9) if it does not stop."""
@@ -106,9 +131,11 @@ class NodeProcess:
         return self.proc.returncode, out
 
     def kill(self) -> None:
+        """SIGKILL at once (a crash, as the reliability checks need it); idempotent."""
         if self.proc.poll() is None:
             self.proc.kill()
             self.proc.wait()
+        self.log.close()
 
 
 def assert_clean_exit(name: str, code: int, output: str) -> None:

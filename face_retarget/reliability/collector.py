@@ -9,7 +9,6 @@ metadata lists (equal to the first samples of an uninterrupted draw) and have me
 
 from __future__ import annotations
 
-import signal
 import time
 from pathlib import Path
 
@@ -19,8 +18,9 @@ from face_retarget.core.bagio import BagError, bag_custom_data, iter_messages, r
 from face_retarget.core.collection import COMMANDS_TOPIC, sample_commands_at
 from face_retarget.core.dataset import load_collection_bag
 from face_retarget.core.robot import load_robot
+from face_retarget.process_graph import NodeProcess
 from face_retarget.reliability import CheckResult, register
-from face_retarget.reliability.procs import Node, domain, wait_until
+from face_retarget.reliability.procs import domain, wait_until
 
 FACE = [('nikola_driver', {'control_rate': 100.0, 'watchdog_timeout': 5.0}),
         ('virtual_face', {'camera_rate': 100.0})]
@@ -72,18 +72,16 @@ def kill_and_resume_trial(workdir: Path, trial: int, rng: np.random.Generator, s
     lost = landed = 0
     notes: list[str] = []
     with domain() as domain_id:
-        face = [Node(name, domain_id, p, workdir) for name, p in FACE]
+        face = [NodeProcess(name, domain_id, p, log_dir=workdir) for name, p in FACE]
         try:
             for k in range(kills + 1):
-                collector = Node('collector', domain_id, params, workdir)
+                collector = NodeProcess('collector', domain_id, params, log_dir=workdir)
                 if k < kills:
                     # Wait for the first checkpoint of this run, then a random moment more.
                     start = committed(bag)
                     wait_until(lambda s=start, c=collector: committed(bag) > s or not c.alive(), 60)
                     time.sleep(float(rng.uniform(0.0, 0.5)))
                     before = committed(bag)
-                    collector.proc.send_signal(signal.SIGKILL)
-                    collector.proc.wait()
                     collector.kill()
                     after = committed(bag)
                     landed += int(after < samples)
@@ -105,7 +103,6 @@ def kill_and_resume_trial(workdir: Path, trial: int, rng: np.random.Generator, s
         finally:
             for node in face:
                 node.stop()
-                node.kill()
     data = load_collection_bag(bag)
     stamps = [s for _, s, _ in iter_messages(bag, [COMMANDS_TOPIC])]
     duplicated = len(stamps) - len(set(stamps)) + max(0, len(data.commands) - samples)

@@ -25,8 +25,9 @@ import numpy as np
 from face_retarget.core import arkit
 from face_retarget.core.ingest import encode_json_frame
 from face_retarget.core.livelink import MAX_PACKET_BYTES, encode_livelink_packet
+from face_retarget.process_graph import NodeProcess
 from face_retarget.reliability import CheckResult, register
-from face_retarget.reliability.procs import Node, Observer, domain, wait_until
+from face_retarget.reliability.procs import Observer, domain, wait_until
 
 MAX_FRAME_BYTES = 8192     # the node's max_frame_bytes here: room for 4300-digit integers
 MAX_CLIENTS = 4
@@ -212,8 +213,8 @@ class _Published:
         return bad
 
 
-def _port(node: Node, protocol: str) -> int:
-    out = node.wait_for_output(f'listening for {protocol}')
+def _port(node: NodeProcess, protocol: str) -> int:
+    out = node.wait_for_output(f'listening for {protocol}', timeout=30)
     return int(re.search(r'on [\d.]+:(\d+)', out).group(1))
 
 
@@ -257,7 +258,8 @@ def _serve_valid(port: int, published: _Published, rng, stats: FuzzStats, sock=N
         stats.notes.append(f'valid frame not served: answer {answer}')
 
 
-def _tcp_attacks(port: int, n: int, published: _Published, rng, stats: FuzzStats, ingest: Node) -> None:
+def _tcp_attacks(port: int, n: int, published: _Published, rng, stats: FuzzStats,
+                 ingest: NodeProcess) -> None:
     sock, reader = _connect(port)
     for k in range(n):
         kind, line = malformed_json_line(rng)
@@ -360,7 +362,8 @@ def _tcp_attacks(port: int, n: int, published: _Published, rng, stats: FuzzStats
     _serve_valid(port, published, rng, stats)
 
 
-def _udp_attacks(port: int, n: int, published: _Published, rng, stats: FuzzStats, ingest: Node) -> None:
+def _udp_attacks(port: int, n: int, published: _Published, rng, stats: FuzzStats,
+                 ingest: NodeProcess) -> None:
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     for k in range(n):
         kind, data = malformed_datagram(rng)
@@ -391,7 +394,7 @@ def fuzz_ingest(protocol: str, n: int, workdir: Path, seed: int = 0) -> FuzzStat
               'max_frame_bytes': MAX_FRAME_BYTES, 'max_clients': MAX_CLIENTS,
               'client_timeout': CLIENT_TIMEOUT}
     with domain() as domain_id:
-        ingest = Node('blendshape_ingest', domain_id, params, workdir)
+        ingest = NodeProcess('blendshape_ingest', domain_id, params, log_dir=workdir)
         observer = None
         try:
             port = _port(ingest, protocol)
@@ -415,9 +418,7 @@ def fuzz_ingest(protocol: str, n: int, workdir: Path, seed: int = 0) -> FuzzStat
         finally:
             if observer is not None:
                 observer.close()
-            stats.exit_code = ingest.stop()
-            log = ingest.output()
-            ingest.kill()
+            stats.exit_code, log = ingest.stop()
     stats.traceback = 'Traceback' in log
     if stats.traceback:
         stats.notes.append('traceback in the node log: ' + log[log.index('Traceback'):][:300])

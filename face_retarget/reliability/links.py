@@ -19,8 +19,9 @@ from pathlib import Path
 import numpy as np
 
 from face_retarget.core.robot import load_robot
+from face_retarget.process_graph import NodeProcess
 from face_retarget.reliability import CheckResult, register
-from face_retarget.reliability.procs import Node, Observer, domain, wait_until
+from face_retarget.reliability.procs import Observer, domain, wait_until
 
 
 class _Applied:
@@ -108,9 +109,9 @@ def check_robot_link_restart(quick: bool, workdir: Path) -> CheckResult:
     notes: list[str] = []
     with domain() as domain_id:
         controller.start()
-        driver = Node('nikola_driver', domain_id,
+        driver = NodeProcess('nikola_driver', domain_id,
                       {'backend': 'tcp', 'port': controller.port, 'control_rate': 50.0,
-                       'reconnect_max': 0.5, 'watchdog_timeout': 30.0}, workdir)
+                       'reconnect_max': 0.5, 'watchdog_timeout': 30.0}, log_dir=workdir)
         observer = Observer(domain_id)
         try:
             applied = _Applied(observer)
@@ -150,9 +151,7 @@ def check_robot_link_restart(quick: bool, workdir: Path) -> CheckResult:
             feeder.join()
         finally:
             observer.close()
-            code = driver.stop()
-            log = driver.output()
-            driver.kill()
+            code, log = driver.stop()
             controller.kill()
     frames = [x for x in controller.lines() if 'seq' in x]
     sent = np.array([f['commands'] for f in frames], dtype=np.float64)
@@ -223,8 +222,8 @@ def check_optimiser_restart(quick: bool, workdir: Path) -> CheckResult:
     recover: list[float] = []
     notes: list[str] = []
     with domain() as domain_id:
-        safety = Node('safety_filter', domain_id, {}, workdir)
-        optimiser = Node('optimiser', domain_id, params, workdir)
+        safety = NodeProcess('safety_filter', domain_id, {}, log_dir=workdir)
+        optimiser = NodeProcess('optimiser', domain_id, params, log_dir=workdir)
         observer = Observer(domain_id)
         try:
             from face_retarget.nodes.common import SENSOR_QOS, to_msg
@@ -244,12 +243,10 @@ def check_optimiser_restart(quick: bool, workdir: Path) -> CheckResult:
             if not wait_until(lambda: len(out.since(0)) > 5, 60):
                 raise RuntimeError('no commands/safe before any fault: ' + optimiser.output()[-500:])
             for k in range(restarts):
-                optimiser.proc.send_signal(signal.SIGKILL)
-                optimiser.proc.wait()
                 optimiser.kill()
                 time.sleep(0.5)
                 started = time.monotonic()
-                optimiser = Node('optimiser', domain_id, params, workdir)
+                optimiser = NodeProcess('optimiser', domain_id, params, log_dir=workdir)
                 if wait_until(lambda s=started: len(out.since(s)) > 3, 60):
                     recover.append(time.monotonic() - started)
                 else:
@@ -260,10 +257,9 @@ def check_optimiser_restart(quick: bool, workdir: Path) -> CheckResult:
                 notes.append('safety_filter died')
         finally:
             observer.close()
-            codes = [safety.stop(), optimiser.stop()]
-            logs = safety.output() + optimiser.output()
-            safety.kill()
-            optimiser.kill()
+            stopped = [safety.stop(), optimiser.stop()]
+            codes = [code for code, _ in stopped]
+            logs = ''.join(out for _, out in stopped)
     commands = out.all()
     if len(commands) and robot.violations(commands).any():
         notes.append('unsafe commands/safe')
@@ -306,7 +302,7 @@ def check_watchdog_rest(quick: bool, workdir: Path) -> CheckResult:
     times: list[float] = []
     notes: list[str] = []
     with domain() as domain_id:
-        driver = Node('nikola_driver', domain_id, {}, workdir)
+        driver = NodeProcess('nikola_driver', domain_id, {}, log_dir=workdir)
         observer = Observer(domain_id)
         try:
             from face_retarget.nodes.common import to_msg
@@ -333,9 +329,7 @@ def check_watchdog_rest(quick: bool, workdir: Path) -> CheckResult:
                 times.append(at_rest - last)
         finally:
             observer.close()
-            code = driver.stop()
-            log = driver.output()
-            driver.kill()
+            code, log = driver.stop()
     commands = applied.all()
     if len(commands) and robot.violations(commands).any():
         notes.append('unsafe command while easing to rest')
