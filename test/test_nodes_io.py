@@ -258,3 +258,42 @@ def test_tcp_ingest_closes_clients_not_allowed_and_serves_the_others(ros_domain,
         assert answer['commands'] is None and 'no safe commands yet' in answer['note']
         log = ingest.output()
     assert 'refused connection from 127.0.0.1:' in log and 'not in allowed_clients' in log
+
+
+def test_tcp_ingest_max_clients_and_a_dropped_clients_slot_is_free_at_once(ros_domain, tmp_path):
+    from face_retarget.core.ingest import encode_json_frame
+
+    def answered(sock: socket.socket, t: float) -> bool:
+        try:
+            sock.sendall(encode_json_frame(t, np.full(52, 0.4)))
+            line = sock.makefile().readline()
+        except (ConnectionResetError, BrokenPipeError):
+            return False
+        return bool(line) and json.loads(line)['ack'] == t
+
+    with node_processes(ros_domain, [
+        ('blendshape_ingest', {'protocol': 'tcp_json', 'port': 0, 'max_clients': 2,
+                               'client_timeout': 0.3, 'answer_wait': 0.0}),
+    ], tmp_path) as procs:
+        ingest = procs['blendshape_ingest']
+        ingest.wait_for_output('listening for tcp_json')
+        port = int(re.search(r'on [\d.]+:(\d+)', ingest.output()).group(1))
+        first, second, third = (socket.create_connection(('127.0.0.1', port), timeout=5)
+                                for _ in range(3))
+        assert answered(first, 1.0) and answered(second, 2.0)
+        assert not answered(third, 3.0), 'a third client is refused at max_clients 2'
+        third.close()
+        clients = [first, second]
+        for k in range(5):
+            # Both go quiet mid-line: dropped after client_timeout. The moment a client sees
+            # the close, its slot must be free for the next one.
+            for sock in clients:
+                sock.sendall(b'{"t": ')
+            for sock in clients:
+                assert sock.recv(100) == b''
+                sock.close()
+            clients = [socket.create_connection(('127.0.0.1', port), timeout=5) for _ in range(2)]
+            assert all(answered(sock, 10.0 * k + i) for i, sock in enumerate(clients)), \
+                f'round {k}: a freed slot was refused'
+        for sock in clients:
+            sock.close()

@@ -95,6 +95,11 @@ class BlendshapeIngestNode(Node):
         self.accepted = 0
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
+        # Open tcp_json connections (not `_clients`: rclpy.Node uses that name). A slot is
+        # given back before its socket closes, so a client that has seen the close can
+        # reconnect at once (counting live threads raced with that).
+        self._open_connections = 0
+        self._connections_lock = threading.Lock()
         kind = socket.SOCK_STREAM if self.protocol == 'tcp_json' else socket.SOCK_DGRAM
         self.sock = socket.socket(socket.AF_INET6 if ':' in host else socket.AF_INET, kind)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
@@ -172,7 +177,10 @@ class BlendshapeIngestNode(Node):
                                    'not in allowed_clients')
                 conn.close()
                 continue
-            if sum(t.is_alive() for t in self._threads) > self.max_clients:
+            with self._connections_lock:
+                full = self._open_connections >= self.max_clients
+                self._open_connections += not full
+            if full:
                 self.warnings.warn('too_many_clients', f'refused {client}: max_clients reached')
                 conn.close()
                 continue
@@ -226,6 +234,8 @@ class BlendshapeIngestNode(Node):
             with self._commands_lock:
                 self._commands_lock.notify_all()
             answerer.join(timeout=2 * _POLL + self.answer_wait)
+            with self._connections_lock:
+                self._open_connections -= 1
             conn.close()
 
     def _answer_loop(self, conn: socket.socket, pending: collections.deque,
