@@ -10,14 +10,14 @@ import pytest
 import torch
 from speed_helpers import quick_model
 
-from face_retarget.cli import main
-from face_retarget.cli.bench import (
+from face_retarget.benchmarks.solver import (
     closed_loop_bd,
     fast_solve,
     plain_solve,
     robot_like_targets,
     timing_stats,
 )
+from face_retarget.cli import main
 from face_retarget.core.model import load_model
 from face_retarget.core.robot import load_robot
 
@@ -77,7 +77,10 @@ def test_bench_writes_a_complete_consistent_report(models, tmp_path, capsys):
                    'load average', '## Solver', 'throughput, batch 40 on cpu', '## Amortized',
                    '| amortized |', '| amortized_refine (3 steps) |', 'BD human', '## End-to-end',
                    'alex_rom_3.csv', '## A live stream', 'warm start (3 steps)', '## Goals of issue 5',
-                   'fast solver >= 15x the plain loop at batch 1:', 'amortized under 0.5 ms'):
+                   'fast solver >= 15x the plain loop at batch 1:', 'amortized under 0.5 ms',
+                   # every optimiser method measured end to end is held to the goal
+                   'end-to-end median < 10 ms, p99 < 25 ms (optimiser method adam):',
+                   'end-to-end median < 10 ms, p99 < 25 ms (optimiser method amortized_refine):'):
         assert needle in text, needle
     plain_med, _, fast_med, _, ratio = _number(
         r'latency, batch 1, 1 thread: median / p99 ms \| ([\d.e+-]+) / ([\d.e+-]+) \| '

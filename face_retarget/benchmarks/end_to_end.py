@@ -226,3 +226,33 @@ def measure_end_to_end(
         'stream_first_third': _stats_ms(stream[:third]),
         'stream_last_third': _stats_ms(stream[-third:]),
     }
+
+
+def describe(result: dict[str, Any]) -> str:
+    """One line for a measure_end_to_end result."""
+    paced, stream = result['paced'], result['stream']
+    return (
+        f'paced (answer before next frame): median {paced["median_ms"]:.1f} ms, p99 '
+        f'{paced["p99_ms"]:.1f} ms over {paced["n"]} frames; 60 Hz stream: median '
+        f'{stream["median_ms"]:.1f} ms, p99 {stream["p99_ms"]:.1f} ms over {stream["n"]} of '
+        f'{stream["sent"]} frames (first third median {result["stream_first_third"]["median_ms"]:.1f}'
+        f' ms, last third {result["stream_last_third"]["median_ms"]:.1f} ms)'
+    )
+
+
+def bench_end_to_end(model: str | Path, human_csv: str | Path, methods: list[str],
+                     quick: bool = False) -> dict[str, Any]:
+    """measure_end_to_end once per optimiser method, driven by a Live Link Face take: its
+    calibration frames give the neutral, then its frames from 2 s on are sent in order."""
+    from face_retarget.core.calibration import take_neutral
+    from face_retarget.core.livelink import read_livelink_csv
+
+    rec = read_livelink_csv(human_csv)
+    neutral = take_neutral(rec.times, rec.blendshapes)
+    first = int(np.searchsorted(rec.times, 2.0))
+    count = WARM_UP_FRAMES + (120 if quick else 1200)
+    frames = rec.blendshapes[first:first + count]
+    runs = {m: measure_end_to_end(model, neutral, frames, optimiser_params={'method': m})
+            for m in methods}
+    return {'status': ' | '.join(f'optimiser method {m}: {describe(r)}' for m, r in runs.items()),
+            'runs': runs}

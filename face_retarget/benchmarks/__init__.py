@@ -1,0 +1,7 @@
+"""The measurements behind `face-retarget bench` (BENCHMARKS.md).
+
+- `solver`: batch-1 latency and throughput of the fast solver against the plain loop, the
+  amortized methods, temporal warm starts on a human take (one process, one model);
+- `end_to_end`: response time through the real ROS graph, nodes in separate processes;
+- `report`: the Markdown report; `run`: all of it as one results dict.
+"""
