@@ -98,7 +98,7 @@ class BlendshapeIngestNode(Node):
         # Open tcp_json connections (not `_clients`: rclpy.Node uses that name). A slot is
         # given back before its socket closes, so a client that has seen the close can
         # reconnect at once (counting live threads raced with that).
-        self._open_connections = 0
+        self._open_connections: dict[str, float] = {}  # client -> connected at (monotonic)
         self._connections_lock = threading.Lock()
         kind = socket.SOCK_STREAM if self.protocol == 'tcp_json' else socket.SOCK_DGRAM
         self.sock = socket.socket(socket.AF_INET6 if ':' in host else socket.AF_INET, kind)
@@ -111,7 +111,9 @@ class BlendshapeIngestNode(Node):
         self.sock.settimeout(_POLL)
         self.port = self.sock.getsockname()[1]
         if self.protocol == 'tcp_json':
-            self.sock.listen(self.max_clients)
+            # The system's default backlog, not max_clients: a client over the limit is then
+            # accepted and closed at once instead of waiting in SYN retries (a second or more).
+            self.sock.listen()
             self._spawn(self._accept_loop)
         else:
             self._spawn(self._udp_loop)
@@ -178,10 +180,14 @@ class BlendshapeIngestNode(Node):
                 conn.close()
                 continue
             with self._connections_lock:
-                full = self._open_connections >= self.max_clients
-                self._open_connections += not full
-            if full:
-                self.warnings.warn('too_many_clients', f'refused {client}: max_clients reached')
+                now = time.monotonic()
+                held = {c: now - t for c, t in self._open_connections.items()}
+                if len(held) < self.max_clients:
+                    self._open_connections[client] = now
+            if len(held) >= self.max_clients:
+                self.warnings.warn('too_many_clients', f'refused {client}: max_clients '
+                                   f'({self.max_clients}) connections open: ' + ', '.join(
+                                       f'{c} for {age:.1f} s' for c, age in held.items()))
                 conn.close()
                 continue
             self._spawn(self._serve_client, conn, client)
@@ -235,7 +241,7 @@ class BlendshapeIngestNode(Node):
                 self._commands_lock.notify_all()
             answerer.join(timeout=2 * _POLL + self.answer_wait)
             with self._connections_lock:
-                self._open_connections -= 1
+                self._open_connections.pop(client, None)
             conn.close()
 
     def _answer_loop(self, conn: socket.socket, pending: collections.deque,
