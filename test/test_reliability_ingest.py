@@ -28,9 +28,9 @@ def test_tcp_json_ingest_survives_malformed_input_slow_clients_and_floods(tmp_pa
     # Every malformed line got its own error answer (the megabyte line included).
     assert stats.answered_with_error == 300 + stats.inputs['megabyte_line']
     assert {'deep_nesting', 'huge_integer', 'non_finite', 'oversized'} <= set(stats.inputs)
-    # max_clients 4 of 12 simultaneous: at least 8 refused at once (more while the threads of
-    # earlier connections are still ending); slow clients dropped after ~1 s.
-    assert stats.flood_refused >= 8
+    # max_clients 4 of 12 simultaneous: exactly 8 refused (_check: no notes, so 4 served);
+    # slow clients dropped after ~1 s.
+    assert stats.flood_refused == 8
     assert 0.9 <= stats.slow_dropped_after < 5.0
 
 

@@ -235,6 +235,13 @@ def _connect(port: int) -> tuple[socket.socket, object]:
     return sock, sock.makefile('rb')
 
 
+def _close(sock: socket.socket, reader) -> None:
+    """Close both: while its makefile reader is open, sock.close() leaves the connection up,
+    and it would go on holding one of the node's max_clients slots."""
+    reader.close()
+    sock.close()
+
+
 def _serve_valid(port: int, published: _Published, rng, stats: FuzzStats, sock=None,
                  reader=None) -> None:
     """A valid frame must be answered without error and published."""
@@ -250,7 +257,7 @@ def _serve_valid(port: int, published: _Published, rng, stats: FuzzStats, sock=N
         answer = _read_answer(reader, 'valid frame', stats)
     finally:
         if own:
-            sock.close()
+            _close(sock, reader)
     if answer is not None and answer.get('ack') == t and 'error' not in answer \
             and wait_until(lambda: published.seen(key), 5.0):
         stats.valid_served += 1
@@ -268,11 +275,12 @@ def _tcp_attacks(port: int, n: int, published: _Published, rng, stats: FuzzStats
             sock.sendall(line + b'\n')
         except OSError as exc:
             stats.unanswered.append(f'{kind}: send failed ({exc})')
+            _close(sock, reader)
             sock, reader = _connect(port)
             continue
         answer = _read_answer(reader, kind, stats)
         if answer is None:
-            sock.close()
+            _close(sock, reader)
             sock, reader = _connect(port)
         elif answer.get('commands') is None and answer.get('error'):
             stats.answered_with_error += 1
@@ -281,7 +289,7 @@ def _tcp_attacks(port: int, n: int, published: _Published, rng, stats: FuzzStats
         if (k + 1) % BATCH == 0:
             _serve_valid(port, published, rng, stats, sock, reader)
             stats.rss_peak_kib = max(stats.rss_peak_kib, ingest.rss_kib())
-    sock.close()
+    _close(sock, reader)
 
     # A megabyte without a newline, in pieces: refused once, never buffered, then served.
     rounds = max(1, n // 2000)
@@ -297,37 +305,43 @@ def _tcp_attacks(port: int, n: int, published: _Published, rng, stats: FuzzStats
         elif answer is not None:
             stats.unanswered.append(f'megabyte_line: answer {answer}')
         _serve_valid(port, published, rng, stats, sock, reader)
-        sock.close()
+        _close(sock, reader)
         stats.rss_peak_kib = max(stats.rss_peak_kib, ingest.rss_kib())
 
     # A phone closing mid-frame: half a line, then gone; the next connection is served.
     for _ in range(rounds):
         stats.inputs['closed_mid_frame'] += 1
-        sock, _ = _connect(port)
+        sock = socket.create_connection(('127.0.0.1', port), timeout=10)
         frame = encode_json_frame(1.0, _valid_shapes(rng))
         sock.sendall(frame[:len(frame) // 2])
         sock.close()
         _serve_valid(port, published, rng, stats)
 
-    # More connections than allowed: the extra ones are closed at once, the node keeps going.
+    # More connections than allowed: exactly max_clients are served, the rest closed at once.
     time.sleep(0.5)  # the connections above have been closed; let their threads end
     flood = [socket.create_connection(('127.0.0.1', port), timeout=5) for _ in range(3 * MAX_CLIENTS)]
     stats.inputs['connections_over_max_clients'] += len(flood)
-    time.sleep(0.5)
-    refused = 0
+    time.sleep(0.2)  # well within client_timeout: the accepted ones are still connected
+    refused = served = 0
     for s in flood:
-        s.settimeout(0.05)
+        shapes = _valid_shapes(rng)
+        published.expect(shapes)
+        t = float(rng.uniform(0, 1e6))
         try:
-            refused += s.recv(1) == b''
-        except TimeoutError:
-            pass
-        except OSError:
+            s.sendall(encode_json_frame(t, shapes))
+            with s.makefile('rb') as reader:
+                line = reader.readline()
+        except OSError:  # closed with our frame unread: a reset
+            line = b''
+        if not line:
             refused += 1
-    if refused < len(flood) - MAX_CLIENTS:
-        stats.notes.append(f'only {refused} of {len(flood)} connections over max_clients '
-                           f'({MAX_CLIENTS}) were refused')
+        elif json.loads(line).get('ack') == t:
+            served += 1
+    if served != MAX_CLIENTS or refused != len(flood) - MAX_CLIENTS:
+        stats.notes.append(f'{len(flood)} simultaneous connections: {served} served and '
+                           f'{refused} refused, expected {MAX_CLIENTS} served (max_clients)')
     stats.flood_refused = refused
-    stats.flood = f'{refused} of {len(flood)} simultaneous connections refused'
+    stats.flood = f'{served} of {len(flood)} simultaneous connections served, {refused} refused'
     for s in flood:
         s.close()
     time.sleep(0.5)  # the node notices the closed ones within its 0.2 s poll
