@@ -80,7 +80,9 @@ def test_bench_writes_a_complete_consistent_report(models, tmp_path, capsys):
                    'fast solver >= 15x the plain loop at batch 1:', 'amortized under 0.5 ms',
                    # every optimiser method measured end to end is held to the goal
                    'end-to-end median < 10 ms, p99 < 25 ms (optimiser method adam):',
-                   'end-to-end median < 10 ms, p99 < 25 ms (optimiser method amortized_refine):'):
+                   'end-to-end median < 10 ms, p99 < 25 ms (optimiser method amortized_refine):',
+                   # and once more with every core busy (reported, not held to the goal)
+                   'optimiser method `adam`, under load: paced'):
         assert needle in text, needle
     plain_med, _, fast_med, _, ratio = _number(
         r'latency, batch 1, 1 thread: median / p99 ms \| ([\d.e+-]+) / ([\d.e+-]+) \| '

@@ -17,9 +17,13 @@ from __future__ import annotations
 import json
 import re
 import socket
+import subprocess
+import sys
 import tempfile
 import threading
 import time
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -240,10 +244,26 @@ def describe(result: dict[str, Any]) -> str:
     )
 
 
+@contextmanager
+def busy_processes(n: int) -> Iterator[None]:
+    """`n` processes spinning on the CPU for the duration: other work on a shared machine."""
+    hogs = [subprocess.Popen([sys.executable, '-c', 'while True: pass']) for _ in range(n)]
+    try:
+        yield
+    finally:
+        for hog in hogs:
+            hog.kill()
+            hog.wait()
+
+
 def bench_end_to_end(model: str | Path, human_csv: str | Path, methods: list[str],
-                     quick: bool = False) -> dict[str, Any]:
+                     quick: bool = False, loaded_methods: Sequence[str] = (),
+                     busy: int = 0) -> dict[str, Any]:
     """measure_end_to_end once per optimiser method, driven by a Live Link Face take: its
-    calibration frames give the neutral, then its frames from 2 s on are sent in order."""
+    calibration frames give the neutral, then its frames from 2 s on are sent in order.
+
+    `loaded_methods` are measured once more while `busy` processes spin on the CPU, to show
+    how the response holds up when the machine is not quiet (reported, not a goal)."""
     from face_retarget.core.calibration import take_neutral
     from face_retarget.core.livelink import read_livelink_csv
 
@@ -254,5 +274,10 @@ def bench_end_to_end(model: str | Path, human_csv: str | Path, methods: list[str
     frames = rec.blendshapes[first:first + count]
     runs = {m: measure_end_to_end(model, neutral, frames, optimiser_params={'method': m})
             for m in methods}
+    loaded = {}
+    if loaded_methods and busy > 0:
+        with busy_processes(busy):
+            loaded = {m: measure_end_to_end(model, neutral, frames, optimiser_params={'method': m})
+                      for m in loaded_methods}
     return {'status': ' | '.join(f'optimiser method {m}: {describe(r)}' for m, r in runs.items()),
-            'runs': runs}
+            'runs': runs, 'loaded': {'busy_processes': busy, 'runs': loaded}}

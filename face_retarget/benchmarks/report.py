@@ -127,6 +127,12 @@ def render(results: dict[str, Any]) -> str:
     lines += [f'- optimiser method `{method}`: {describe(run)}' for method, run in runs.items()]
     if not runs:
         lines.append(f'- {e2e["status"]}')
+    loaded = e2e.get('loaded') or {}
+    if loaded.get('runs'):
+        lines += ['', f'The same while {loaded["busy_processes"]} other processes spin on the CPU '
+                  '(one per core: a machine that is not quiet; reported, not a goal):', '']
+        lines += [f'- optimiser method `{method}`, under load: {describe(run)}'
+                  for method, run in loaded['runs'].items()]
     lines.append('')
     lines += ['## Goals of issue 5, checked on the numbers above', ''] + [f'- {g}' for g in goals(results)]
     lines.append('')

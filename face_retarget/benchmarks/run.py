@@ -35,7 +35,10 @@ def _end_to_end(model: str | Path, human: list[str], bundle: ModelBundle, quick:
     if not human:
         return {'status': 'not measured: needs a human take (--human CSV) to send'}
     methods = ['adam'] + (['amortized_refine'] if amz.has_amortized(bundle) else [])
-    return bench_end_to_end(model, human[0], methods, quick=quick)
+    # Once more with every core kept busy by a spinning process: how the shipped default
+    # (adam) holds up on a machine that is not quiet.
+    return bench_end_to_end(model, human[0], methods, quick=quick, loaded_methods=['adam'],
+                            busy=os.cpu_count() or 1)
 
 
 def run_bench(model: str | Path, argv: list[str], *, robot: str | None = None,
