@@ -23,10 +23,20 @@ from face_retarget.process_graph import (  # noqa: F401  (re-exported for the te
 )
 
 REPO = Path(__file__).resolve().parents[1]
-SHARED = Path(__file__).resolve().parents[2] / 'shared'
+# The workplace's read-only data (paper, human ARKit takes, Live Link packets) sits next to
+# the checkout as ../shared; FACE_RETARGET_SHARED points elsewhere.
+SHARED = Path(os.environ.get('FACE_RETARGET_SHARED', REPO.parent / 'shared')).resolve()
 BAGS = REPO / 'bags'
 
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+
+
+def pytest_sessionstart(session) -> None:
+    # One clear error instead of a score of failures deep inside tests that read the data.
+    if not (SHARED / 'data' / 'human-arkit').is_dir():
+        raise pytest.UsageError(
+            f'shared data not found at {SHARED}: the tests read the human ARKit takes and Live '
+            'Link packets from ../shared next to the checkout (or set FACE_RETARGET_SHARED)')
 
 
 @pytest.fixture

@@ -1,14 +1,12 @@
 """ARKit names: canonical order and mapping by name from other tools' spellings."""
 
 import csv
-from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import SHARED
 
 from face_retarget.core import arkit
-
-SHARED = Path(__file__).resolve().parents[2] / 'shared'
 
 
 def test_canonical_order():

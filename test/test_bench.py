@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import re
-from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
+from conftest import SHARED
 from speed_helpers import quick_model
 
 from face_retarget.benchmarks.solver import (
@@ -21,7 +21,6 @@ from face_retarget.cli import main
 from face_retarget.core.model import load_model
 from face_retarget.core.robot import load_robot
 
-SHARED = Path(__file__).resolve().parents[2] / 'shared'
 HUMAN = SHARED / 'data' / 'human-arkit' / 'alex_rom_3.csv'
 
 

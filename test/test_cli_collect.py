@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import SHARED
 
 from face_retarget.core.bagio import bag_custom_data, bag_topics
 from face_retarget.core.collection import RAW_TOPIC, sample_commands_at
@@ -16,7 +17,6 @@ from face_retarget.core.dataset import load_collection_bag
 from face_retarget.core.robot import load_robot
 
 HERE = Path(__file__).resolve().parent
-SHARED = HERE.parents[1] / 'shared'
 TOOL = [sys.executable, '-m', 'face_retarget.cli']
 
 

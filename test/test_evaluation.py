@@ -5,6 +5,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import SHARED
 
 from face_retarget.cli import main
 from face_retarget.core.calibration import CalibrationError
@@ -25,7 +26,6 @@ from face_retarget.core.sim import make_virtual_face
 from face_retarget.core.solver import load_retargeter
 
 REPO = Path(__file__).resolve().parents[1]
-SHARED = Path(__file__).resolve().parents[2] / 'shared'
 HUMAN = SHARED / 'data' / 'human-arkit' / 'alex_rom_3.csv'
 BAG = REPO / 'bags' / 'nikola_sim_300'
 

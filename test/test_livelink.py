@@ -1,10 +1,10 @@
 """Live Link Face CSV and UDP formats, on the real recordings in shared/."""
 
 import struct
-from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import SHARED
 
 from face_retarget.core import arkit
 from face_retarget.core.livelink import (
@@ -16,7 +16,6 @@ from face_retarget.core.livelink import (
     read_livelink_csv,
 )
 
-SHARED = Path(__file__).resolve().parents[2] / 'shared'
 TAKE = SHARED / 'data/human-arkit/alex_rom_3.csv'
 
 
