@@ -38,7 +38,9 @@ from face_retarget.core.report import write_markdown
 from face_retarget.core.solver import load_retargeter
 
 REPO = Path(__file__).resolve().parents[2]
-DEFAULT_HUMAN_DIR = REPO.parent / 'shared' / 'data' / 'human-arkit'
+# The workplace's shared data next to the checkout, or where FACE_RETARGET_SHARED says.
+SHARED = Path(os.environ.get('FACE_RETARGET_SHARED', REPO.parent / 'shared'))
+DEFAULT_HUMAN_DIR = SHARED / 'data' / 'human-arkit'
 HUMAN_TAKES = ('alex_rom_3.csv', 'alex_rom_4.csv')
 
 
