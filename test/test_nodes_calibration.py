@@ -71,3 +71,8 @@ def test_targets_keep_flowing_during_a_calibrate_call(ros_domain, tmp_path):
         np.testing.assert_allclose(during[len(during) // 2][23], 0.5, atol=1e-6)  # raw - neutral
         gaps = np.diff([at for at, _ in targets if began <= at <= ended])
         assert gaps.max() < 0.25, f'targets stalled for {gaps.max():.2f} s during the call'
+
+        # A third call is still sampling when the node is stopped: leaving the block SIGINTs
+        # it, and node_processes requires a clean exit (status 0, no traceback).
+        client.call_async(Trigger.Request())
+        spin_until(executor, lambda: False, 0.3)
