@@ -15,6 +15,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from contextlib import contextmanager
 from pathlib import Path
@@ -162,26 +163,58 @@ def node_processes(domain_id: int, specs, log_dir: Path):
         assert_clean_exit(name, code, out)
 
 
+class GraphObserver:
+    """An rclpy node in this process on a graph's domain, with its own Context and executor.
+
+    The caller spins `executor` (tests, through spin_until), or `background=True` spins it in
+    a daemon thread (the reliability checks, which wait on plain predicates).
+    """
+
+    def __init__(self, domain_id: int, name: str = 'observer', namespace: str = '/face',
+                 background: bool = False) -> None:
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.node import Node
+
+        os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'  # read at init: stay on loopback
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=domain_id)
+        self.node = Node(name, namespace=namespace, context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        if background:
+            self._thread = threading.Thread(target=self._spin, daemon=True)
+            self._thread.start()
+
+    def _spin(self) -> None:
+        while not self._stop.is_set():
+            try:
+                self.executor.spin_once(timeout_sec=0.05)
+            except Exception:  # shutting down underneath us
+                return
+
+    def close(self) -> None:
+        import rclpy
+
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+
 @contextmanager
 def ros_context(domain_id: int):
-    """An rclpy context and node in this test process, on the test's domain."""
-    import rclpy
-    from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.node import Node
-
-    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'  # read at init: stay on loopback
-    context = Context()
-    rclpy.init(context=context, domain_id=domain_id)
-    node = Node('test_observer', namespace='/face', context=context)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
+    """(node, executor) of a GraphObserver in this test process, spun by the caller."""
+    observer = GraphObserver(domain_id, name='test_observer')
     try:
-        yield node, executor
+        yield observer.node, observer.executor
     finally:
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown(context=context)
+        observer.close()
 
 
 def spin_until(executor, predicate, timeout: float, step: float = 0.05) -> bool:

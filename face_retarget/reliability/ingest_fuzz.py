@@ -25,9 +25,9 @@ import numpy as np
 from face_retarget.core import arkit
 from face_retarget.core.ingest import encode_json_frame
 from face_retarget.core.livelink import MAX_PACKET_BYTES, encode_livelink_packet
-from face_retarget.process_graph import NodeProcess
+from face_retarget.process_graph import GraphObserver, NodeProcess
 from face_retarget.reliability import CheckResult, register
-from face_retarget.reliability.procs import Observer, domain, wait_until
+from face_retarget.reliability.procs import domain, wait_until
 
 MAX_FRAME_BYTES = 8192     # the node's max_frame_bytes here: room for 4300-digit integers
 MAX_CLIENTS = 4
@@ -185,7 +185,7 @@ class FuzzStats:
 class _Published:
     """Every blendshapes/raw message, checked against what was sent validly."""
 
-    def __init__(self, observer: Observer) -> None:
+    def __init__(self, observer: GraphObserver) -> None:
         from std_msgs.msg import Float32MultiArray
 
         from face_retarget.nodes.common import SENSOR_QOS
@@ -412,7 +412,7 @@ def fuzz_ingest(protocol: str, n: int, workdir: Path, seed: int = 0) -> FuzzStat
         observer = None
         try:
             port = _port(ingest, protocol)
-            observer = Observer(domain_id)
+            observer = GraphObserver(domain_id, 'reliability_observer', background=True)
             published = _Published(observer)
             if not wait_until(lambda: observer.node.count_publishers('blendshapes/raw') > 0, 30):
                 raise RuntimeError('blendshapes/raw never appeared')

@@ -19,15 +19,15 @@ from pathlib import Path
 import numpy as np
 
 from face_retarget.core.robot import load_robot
-from face_retarget.process_graph import NodeProcess
+from face_retarget.process_graph import GraphObserver, NodeProcess
 from face_retarget.reliability import CheckResult, register
-from face_retarget.reliability.procs import Observer, domain, wait_until
+from face_retarget.reliability.procs import domain, wait_until
 
 
 class _Applied:
     """commands/applied (or any command topic) with arrival times."""
 
-    def __init__(self, observer: Observer, topic: str = 'commands/applied') -> None:
+    def __init__(self, observer: GraphObserver, topic: str = 'commands/applied') -> None:
         from std_msgs.msg import Float32MultiArray
 
         from face_retarget.nodes.common import COMMAND_QOS
@@ -50,7 +50,7 @@ class _Applied:
             return np.stack([m for _, m in self.messages]) if self.messages else np.zeros((0, 0))
 
 
-def _publisher(observer: Observer, topic: str, qos=None):
+def _publisher(observer: GraphObserver, topic: str, qos=None):
     from std_msgs.msg import Float32MultiArray
 
     from face_retarget.nodes.common import COMMAND_QOS
@@ -112,7 +112,7 @@ def check_robot_link_restart(quick: bool, workdir: Path) -> CheckResult:
         driver = NodeProcess('nikola_driver', domain_id,
                       {'backend': 'tcp', 'port': controller.port, 'control_rate': 50.0,
                        'reconnect_max': 0.5, 'watchdog_timeout': 30.0}, log_dir=workdir)
-        observer = Observer(domain_id)
+        observer = GraphObserver(domain_id, 'reliability_observer', background=True)
         try:
             applied = _Applied(observer)
             safe = _publisher(observer, 'commands/safe')
@@ -224,7 +224,7 @@ def check_optimiser_restart(quick: bool, workdir: Path) -> CheckResult:
     with domain() as domain_id:
         safety = NodeProcess('safety_filter', domain_id, {}, log_dir=workdir)
         optimiser = NodeProcess('optimiser', domain_id, params, log_dir=workdir)
-        observer = Observer(domain_id)
+        observer = GraphObserver(domain_id, 'reliability_observer', background=True)
         try:
             from face_retarget.nodes.common import SENSOR_QOS, to_msg
 
@@ -303,7 +303,7 @@ def check_watchdog_rest(quick: bool, workdir: Path) -> CheckResult:
     notes: list[str] = []
     with domain() as domain_id:
         driver = NodeProcess('nikola_driver', domain_id, {}, log_dir=workdir)
-        observer = Observer(domain_id)
+        observer = GraphObserver(domain_id, 'reliability_observer', background=True)
         try:
             from face_retarget.nodes.common import to_msg
 
