@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from face_retarget.benchmarks.solver import timing_stats
 from face_retarget.core.ingest import encode_json_frame
 from face_retarget.process_graph import DomainLock, node_processes, ros_context, spin_until
 
@@ -36,11 +37,10 @@ WARM_UP_FRAMES = 120   # two seconds of the take, sent once before measuring
 
 
 def _stats_ms(seconds: list[float]) -> dict[str, float]:
-    ms = np.asarray(seconds, dtype=np.float64) * 1000.0
-    if ms.size == 0:
+    """solver.timing_stats plus the largest; {'n': 0} when no answer came back at all."""
+    if not seconds:
         return {'n': 0}
-    return {'n': int(ms.size), 'median_ms': float(np.median(ms)),
-            'p99_ms': float(np.percentile(ms, 99)), 'max_ms': float(ms.max())}
+    return timing_stats(seconds) | {'max_ms': 1000.0 * max(seconds)}
 
 
 class _Connection:
@@ -272,12 +272,15 @@ def bench_end_to_end(model: str | Path, human_csv: str | Path, methods: list[str
     first = int(np.searchsorted(rec.times, 2.0))
     count = WARM_UP_FRAMES + (120 if quick else 1200)
     frames = rec.blendshapes[first:first + count]
-    runs = {m: measure_end_to_end(model, neutral, frames, optimiser_params={'method': m})
-            for m in methods}
+
+    def measure_each(names: Sequence[str]) -> dict[str, dict[str, Any]]:
+        return {m: measure_end_to_end(model, neutral, frames, optimiser_params={'method': m})
+                for m in names}
+
+    runs = measure_each(methods)
     loaded = {}
     if loaded_methods and busy > 0:
         with busy_processes(busy):
-            loaded = {m: measure_end_to_end(model, neutral, frames, optimiser_params={'method': m})
-                      for m in loaded_methods}
+            loaded = measure_each(loaded_methods)
     return {'status': ' | '.join(f'optimiser method {m}: {describe(r)}' for m, r in runs.items()),
             'runs': runs, 'loaded': {'busy_processes': busy, 'runs': loaded}}
