@@ -159,6 +159,16 @@ def test_answers_are_json_lines():
 
 
 # ---- smoothing -------------------------------------------------------------------------
+def test_decode_answers_keeps_a_partial_line_for_the_next_read():
+    first, second = ing.encode_answer(1.0, [3, 4]), ing.encode_answer(2.0, None, note='wait')
+    data = first + second
+    answers, rest = ing.decode_answers(data[:len(first) + 5])
+    assert answers == [{'ack': 1.0, 'commands': [3, 4]}] and rest == second[:5]
+    answers, rest = ing.decode_answers(rest + data[len(first) + 5:])
+    assert answers == [{'ack': 2.0, 'commands': None, 'note': 'wait'}] and rest == b''
+    assert ing.decode_answers(b'') == ([], b'')
+
+
 def test_rate_limit_and_interpolation():
     np.testing.assert_allclose(rate_limit([0, 100, 50], [30, 0, 52], 10), [10, 90, 52])
     steps = interpolate(np.array([0.0, 10.0]), np.array([8.0, 2.0]), 4)

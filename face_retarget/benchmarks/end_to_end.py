@@ -14,7 +14,7 @@ produced after its frame arrived, never stale ones that would flatter the figure
 
 from __future__ import annotations
 
-import json
+import collections
 import re
 import socket
 import subprocess
@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from face_retarget.benchmarks.solver import timing_stats
-from face_retarget.core.ingest import encode_json_frame
+from face_retarget.core.ingest import decode_answers, encode_json_frame
 from face_retarget.process_graph import DomainLock, node_processes, ros_context, spin_until
 
 WARM_UP_FRAMES = 120   # two seconds of the take, sent once before measuring
@@ -49,18 +49,19 @@ class _Connection:
     def __init__(self, port: int) -> None:
         self.sock = socket.create_connection(('127.0.0.1', port), timeout=10)
         self.buffer = b''
+        self.answers: collections.deque[dict[str, Any]] = collections.deque()
 
     def send(self, t: float, frame: np.ndarray) -> None:
         self.sock.sendall(encode_json_frame(t, frame))
 
     def read_answer(self) -> dict[str, Any]:
-        while b'\n' not in self.buffer:
+        while not self.answers:
             chunk = self.sock.recv(65536)
             if not chunk:
                 raise ConnectionError('blendshape_ingest closed the connection')
-            self.buffer += chunk
-        line, self.buffer = self.buffer.split(b'\n', 1)
-        return json.loads(line)
+            answers, self.buffer = decode_answers(self.buffer + chunk)
+            self.answers.extend(answers)
+        return self.answers.popleft()
 
     def close(self) -> None:
         self.sock.close()

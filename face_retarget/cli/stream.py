@@ -9,7 +9,6 @@ are skipped, as the app paces itself), or ``livelink_udp`` like Live Link Face.
 from __future__ import annotations
 
 import argparse
-import json
 import socket
 import sys
 import time
@@ -20,7 +19,7 @@ import numpy as np
 from face_retarget.cli.common import CliError
 from face_retarget.core.bagio import read_multiarray_topic
 from face_retarget.core.collection import RAW_TOPIC
-from face_retarget.core.ingest import encode_json_frame
+from face_retarget.core.ingest import decode_answers, encode_json_frame
 from face_retarget.core.livelink import encode_livelink_packet, read_livelink_csv
 
 
@@ -71,10 +70,8 @@ class TcpJsonSender:
                 raise CliError(f'connection lost: {exc.strerror or exc}') from None
             if not data:
                 raise CliError('the ingest node closed the connection')
-            self.buffer += data
-            while b'\n' in self.buffer:
-                line, self.buffer = self.buffer.split(b'\n', 1)
-                answer = json.loads(line)
+            answers, self.buffer = decode_answers(self.buffer + data)
+            for answer in answers:
                 self.stats['answered'] += 1
                 sent = self.outstanding.pop(answer.get('ack'), None)
                 if sent is not None:

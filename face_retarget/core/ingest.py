@@ -139,6 +139,13 @@ def encode_answer(t: float | None, commands: Iterable[float] | None, error: str 
     return (json.dumps(answer) + '\n').encode()
 
 
+def decode_answers(buffer: bytes) -> tuple[list[dict], bytes]:
+    """The complete answer lines at the start of a client's receive buffer, decoded (the
+    inverse of encode_answer), and the incomplete rest to keep for the next read."""
+    *lines, rest = buffer.split(b'\n')
+    return [json.loads(line) for line in lines], rest
+
+
 def encode_json_frame(t: float, blendshapes: np.ndarray) -> bytes:
     """The frame a ``tcp_json`` sender writes (the inverse of decode_json_frame)."""
     return (json.dumps({'t': float(t), 'blendshapes': arkit.to_mapping(blendshapes)}) + '\n').encode()
