@@ -16,8 +16,8 @@ NODES = {
     'nikola_driver': 'face_retarget.nodes.nikola_driver',
     'virtual_face': 'face_retarget.nodes.virtual_face',
     'collector': 'face_retarget.nodes.collector',
-    'bag_record': 'face_retarget.nodes.bag_record',
-    'bag_replay': 'face_retarget.nodes.bag_replay',
+    'bag_record': 'face_retarget.nodes.bags.record',
+    'bag_replay': 'face_retarget.nodes.bags.replay',
 }
 
 setup(
@@ -42,5 +42,9 @@ setup(
         'console_scripts': [
             'face-retarget = face_retarget.cli:main',
         ] + [f'{name} = {module}:main' for name, module in NODES.items()],
+        # `--face NAME` backends (face_retarget.face.backend): the ROS side registers its own.
+        'face_retarget.faces': [
+            'ros = face_retarget.nodes.ros_face:RosFaceBackend',
+        ],
     },
 )

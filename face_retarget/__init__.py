@@ -1,7 +1,11 @@
 """face_retarget: retarget human facial expressions to a robot face (ROS 2 Jazzy package).
 
-The ROS-free core lives in `face_retarget.core`; rclpy nodes in `face_retarget.nodes`;
-the `face-retarget` tool in `face_retarget.cli`.
+ROS-free packages by concern: `face` (robot descriptions, ARKit names, the virtual face, face
+backends), `data` (bags, collection, datasets), `method` (surrogate, training, solver,
+amortized, baselines), `evaluation` (metrics, closed loop, reports) and `live` (the live path's
+calibration, smoothing, safety and links). Thin rclpy nodes in `nodes`, the `face-retarget`
+tool in `cli`; `benchmarks` and `reliability` measure it, `testing` starts node graphs for
+them and the tests. docs/ARCHITECTURE.md draws the layers.
 """
 
 __version__ = '0.1.0'
@@ -12,6 +16,6 @@ def load_retargeter(path, robot=None, device='cpu'):
 
     Imported lazily so that `import face_retarget` does not pull in torch.
     """
-    from face_retarget.core.solver import load_retargeter as _load
+    from face_retarget.method.solver.retargeter import load_retargeter as _load
 
     return _load(path, robot=robot, device=device)

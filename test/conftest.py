@@ -1,6 +1,6 @@
 """Shared test fixtures: ROS domain isolation, node processes, small models and bags.
 
-Node processes and domain ids come from `face_retarget.process_graph` (shared with the
+Node processes and domain ids come from `face_retarget.testing.processes` (shared with the
 benchmarks and the reliability checks); the names are re-exported here for the tests.
 """
 
@@ -11,15 +11,15 @@ from pathlib import Path
 
 import pytest
 
-from face_retarget.process_graph import (  # noqa: F401  (re-exported for the tests)
+# Re-exported for the tests.
+from face_retarget.testing.observer import ros_context, spin_until  # noqa: F401
+from face_retarget.testing.processes import (  # noqa: F401
     VENV_BIN,
     DomainLock,
     NodeProcess,
     assert_clean_exit,
     node_processes,
-    ros_context,
     ros_env,
-    spin_until,
 )
 
 REPO = Path(__file__).resolve().parents[1]
@@ -49,7 +49,7 @@ def ros_domain():
 
 @pytest.fixture(scope='session')
 def robot():
-    from face_retarget.core.robot import load_robot
+    from face_retarget.face.robot import load_robot
 
     return load_robot()
 
@@ -60,10 +60,10 @@ def trained_model(tmp_path_factory, robot):
     import numpy as np
     import torch
 
-    from face_retarget.core.calibration import calibrate
-    from face_retarget.core.collection import read_robot_default, sample_commands_at
-    from face_retarget.core.model import ModelBundle, SurrogateMLP, save_model
-    from face_retarget.core.sim import make_virtual_face
+    from face_retarget.data.collection import read_robot_default, sample_commands_at
+    from face_retarget.face.arkit import calibrate
+    from face_retarget.face.sim import make_virtual_face
+    from face_retarget.method.model import ModelBundle, SurrogateMLP, save_model
 
     torch.manual_seed(0)
     torch.set_num_threads(1)  # two shared cores: threads only contend

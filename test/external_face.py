@@ -7,7 +7,7 @@ test can kill a collection half-way.
 import os
 import time
 
-from face_retarget.core.sim import make_virtual_face
+from face_retarget.face.sim import make_virtual_face
 
 
 class SlowFace:

@@ -12,11 +12,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from face_retarget.core.collection import collect
-from face_retarget.core.dataset import load_collection_bag, split_indices
-from face_retarget.core.model import ModelBundle, SurrogateMLP, save_model
-from face_retarget.core.robot import load_robot
-from face_retarget.core.sim import make_virtual_face
+from face_retarget.data.collection import collect
+from face_retarget.data.dataset import load_collection_bag, split_indices
+from face_retarget.face.robot import load_robot
+from face_retarget.face.sim import make_virtual_face
+from face_retarget.method.model import ModelBundle, SurrogateMLP, save_model
 
 
 def quick_model(

@@ -8,23 +8,21 @@ import torch
 from speed_helpers import quick_model
 
 from face_retarget.cli import main
-from face_retarget.core import arkit
-from face_retarget.core.amortized import (
+from face_retarget.data.dataset import load_collection_bag, split_indices
+from face_retarget.face import arkit
+from face_retarget.method.amortized import (
     AmortizedError,
     InverseMLP,
     amortized_methods,
     amortized_refine_solve,
     amortized_solve,
     attach_amortized,
-    blendshape_weights,
     has_amortized,
-    human_like_targets,
     load_amortized,
-    train_amortized,
 )
-from face_retarget.core.dataset import load_collection_bag, split_indices
-from face_retarget.core.fast_solver import surrogate_distance
-from face_retarget.core.model import load_model, save_model
+from face_retarget.method.amortized_training import blendshape_weights, human_like_targets, train_amortized
+from face_retarget.method.model import load_model, save_model
+from face_retarget.method.solver.objective import surrogate_distance
 
 
 @pytest.fixture(scope='module')
@@ -49,23 +47,16 @@ def trained(small):
     return {'bundle': bundle, 'result': result, 'before': before, 'untrained': untrained}
 
 
-def mask_of(bundle):
-    mask = np.zeros(52, dtype=np.float32)
-    mask[bundle.robot.blendshape_indices] = 1.0
-    return mask
-
-
 def test_training_lowers_the_surrogate_distance_and_keeps_the_surrogate_frozen(small, trained):
     bundle, result = trained['bundle'], trained['result']
     test_t = small['targets'][small['test']]
-    mask = mask_of(bundle)
+    mask = bundle.robot.blendshape_mask
     with torch.no_grad():
         x_untrained = trained['untrained'](torch.as_tensor(test_t, dtype=torch.float32)).numpy()
-    d_untrained = surrogate_distance(bundle.surrogate, test_t, x_untrained, mask).mean()
-    d_rest = surrogate_distance(bundle.surrogate, test_t,
-                                np.repeat(bundle.robot.normalise(bundle.robot.rest)[None], len(test_t), 0),
-                                mask).mean()
-    d_trained = surrogate_distance(bundle.surrogate, test_t, amortized_solve(bundle, test_t), mask).mean()
+    d_untrained = surrogate_distance(bundle.surrogate, x_untrained, test_t, mask).mean()
+    rest = np.repeat(bundle.robot.normalise(bundle.robot.rest)[None], len(test_t), 0)
+    d_rest = surrogate_distance(bundle.surrogate, rest, test_t, mask).mean()
+    d_trained = surrogate_distance(bundle.surrogate, amortized_solve(bundle, test_t), test_t, mask).mean()
     assert d_trained < 0.7 * d_untrained and d_trained < 0.95 * d_rest
     for key, value in bundle.surrogate.state_dict().items():
         assert torch.equal(value, trained['before'][key]), key
@@ -96,13 +87,13 @@ def test_output_is_valid_normalised_commands(small, trained):
 def test_refinement_starts_from_the_network_and_improves_it(small, trained):
     bundle = trained['bundle']
     t = small['targets'][small['test']]
-    mask = mask_of(bundle)
+    mask = bundle.robot.blendshape_mask
     x0 = amortized_solve(bundle, t)
     np.testing.assert_allclose(amortized_refine_solve(bundle, t, steps=0), np.clip(x0, -1, 1), atol=1e-6)
     x = amortized_refine_solve(bundle, t, steps=30, lr=0.01)
-    assert surrogate_distance(bundle.surrogate, t, x, mask).mean() < \
-        surrogate_distance(bundle.surrogate, t, x0, mask).mean()
-    one = amortized_refine_solve(bundle, t[:1], steps=30, lr=0.01, kernel='torch')
+    assert surrogate_distance(bundle.surrogate, x, t, mask).mean() < \
+        surrogate_distance(bundle.surrogate, x0, t, mask).mean()
+    one = amortized_refine_solve(bundle, t[:1], steps=30, lr=0.01, kernel='reference')
     np.testing.assert_allclose(one, x[:1], atol=1e-4)
 
 
@@ -131,7 +122,7 @@ def test_missing_or_broken_network_is_a_clear_error(small):
 
 def test_bad_targets_are_refused(trained):
     bundle = trained['bundle']
-    with pytest.raises(ValueError, match='52 blendshapes'):
+    with pytest.raises(ValueError, match=r'shape \(N, 52\)'):
         amortized_solve(bundle, np.zeros((2, 51)))
     with pytest.raises(ValueError, match='NaN'):
         amortized_solve(bundle, np.full((1, 52), np.nan))
@@ -187,8 +178,8 @@ def test_train_amortized_command_adds_the_network_to_the_model(small, tmp_path, 
 
 
 def test_differentiable_skin_constraint_matches_the_robots():
-    from face_retarget.core.amortized import skin_constraint_normalised
-    from face_retarget.core.robot import load_robot
+    from face_retarget.face.robot import load_robot
+    from face_retarget.method.amortized import skin_constraint_normalised
 
     robot = load_robot()
     rng = np.random.default_rng(0)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from conftest import SHARED
 
-from face_retarget.core import arkit
+from face_retarget.face import arkit
 
 
 def test_canonical_order():

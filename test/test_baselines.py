@@ -4,15 +4,15 @@ import numpy as np
 import pytest
 import torch
 
-from face_retarget.core.baselines import (
+from face_retarget.face.robot import load_robot
+from face_retarget.face.sim import make_virtual_face
+from face_retarget.method.baselines import (
     InverseNetworkBaseline,
     LinearRegressionBaseline,
     NearestNeighbourBaseline,
     RandomBaseline,
 )
-from face_retarget.core.model import SurrogateMLP
-from face_retarget.core.robot import load_robot
-from face_retarget.core.sim import make_virtual_face
+from face_retarget.method.model import SurrogateMLP
 
 
 @pytest.fixture(scope='module')

@@ -18,8 +18,8 @@ from face_retarget.benchmarks.solver import (
     timing_stats,
 )
 from face_retarget.cli import main
-from face_retarget.core.model import load_model
-from face_retarget.core.robot import load_robot
+from face_retarget.face.robot import load_robot
+from face_retarget.method.model import load_model
 
 HUMAN = SHARED / 'data' / 'human-arkit' / 'alex_rom_3.csv'
 

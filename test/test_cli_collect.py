@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 from conftest import SHARED
 
-from face_retarget.core.bagio import bag_custom_data, bag_topics
-from face_retarget.core.collection import RAW_TOPIC, sample_commands_at
-from face_retarget.core.dataset import load_collection_bag
-from face_retarget.core.robot import load_robot
+from face_retarget.data.bagio import bag_custom_data, bag_topics
+from face_retarget.data.collection import RAW_TOPIC, sample_commands_at
+from face_retarget.data.dataset import load_collection_bag
+from face_retarget.face.robot import load_robot
 
 HERE = Path(__file__).resolve().parent
 TOOL = [sys.executable, '-m', 'face_retarget.cli']
@@ -61,7 +61,7 @@ def test_collect_with_a_users_face_and_robot(tmp_path):
     ('external_face:missing', "has no 'missing'"),
     ('external_face:NOT_CALLABLE', 'is not callable'),
     ('external_face:no_observe', 'without observe()'),
-    ('banana', "expected 'sim', 'ros' or MODULE:ATTR"),
+    ('banana', "expected one of 'ros', 'sim' or MODULE:ATTR"),
 ])
 def test_bad_face_is_one_line_error(tmp_path, face, needle):
     out = tmp_path / 'c'

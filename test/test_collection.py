@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from face_retarget.core.bagio import (
+from face_retarget.data.bagio import (
     BagError,
     SplitBagWriter,
     Topic,
@@ -13,16 +13,16 @@ from face_retarget.core.bagio import (
     iter_messages,
     read_metadata,
 )
-from face_retarget.core.collection import (
+from face_retarget.data.collection import (
     COMMANDS_TOPIC,
     OBSERVED_TOPIC,
     ROBOT_DEFAULT_TOPIC,
     collect,
     sample_commands_at,
 )
-from face_retarget.core.dataset import load_collection_bag, load_collections, split_indices
-from face_retarget.core.robot import load_robot, robot_from_yaml
-from face_retarget.core.sim import make_virtual_face
+from face_retarget.data.dataset import load_collection_bag, load_collections, split_indices
+from face_retarget.face.robot import load_robot, robot_from_yaml
+from face_retarget.face.sim import make_virtual_face
 
 ROBOT = load_robot()
 

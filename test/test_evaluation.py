@@ -8,22 +8,14 @@ import pytest
 from conftest import SHARED
 
 from face_retarget.cli import main
-from face_retarget.core.calibration import CalibrationError
-from face_retarget.core.dataset import load_collections
-from face_retarget.core.evaluation import (
-    DEFAULT_METHODS,
-    METHODS,
-    build_methods,
-    evaluate_methods,
-    human_targets,
-    measure,
-    model_split,
-    register_method,
-)
-from face_retarget.core.livelink import Recording, read_livelink_csv
-from face_retarget.core.robot import load_robot
-from face_retarget.core.sim import make_virtual_face
-from face_retarget.core.solver import load_retargeter
+from face_retarget.data.dataset import load_collections
+from face_retarget.data.livelink import Recording, read_livelink_csv
+from face_retarget.evaluation.closed_loop import evaluate_methods, human_targets, measure, model_split
+from face_retarget.evaluation.methods import DEFAULT_METHODS, METHODS, build_methods, register_method
+from face_retarget.face.robot import load_robot
+from face_retarget.face.sim import make_virtual_face
+from face_retarget.live.calibration import CalibrationError
+from face_retarget.method.solver.retargeter import load_retargeter
 
 REPO = Path(__file__).resolve().parents[1]
 HUMAN = SHARED / 'data' / 'human-arkit' / 'alex_rom_3.csv'

@@ -6,15 +6,15 @@ import numpy as np
 import pytest
 import torch
 
-from face_retarget.core.fast_solver import (
+from face_retarget.method.model import SurrogateMLP
+from face_retarget.method.solver.fast import (
     NUMBA_MAX_ROWS,
     SurrogateWeights,
     fast_adam_solve,
     solve_normalised_np,
-    surrogate_distance,
 )
-from face_retarget.core.model import SurrogateMLP
-from face_retarget.core.solver import adam_solve
+from face_retarget.method.solver.objective import surrogate_distance
+from face_retarget.method.solver.reference import adam_solve
 
 KERNELS = ('numba', 'torch')
 
@@ -55,11 +55,11 @@ def test_same_final_surrogate_distance_after_200_steps(activation, projection, k
     fast = fast_adam_solve(model, targets, x0, projection=projection, blendshape_mask=mask,
                            kernel=kernel)
     assert fast.abs().max() <= 1.0
-    d_ref = surrogate_distance(model, targets.numpy(), ref.numpy(), mask.numpy())
-    d_fast = surrogate_distance(model, targets.numpy(), fast.numpy(), mask.numpy())
+    d_ref = surrogate_distance(model, ref.numpy(), targets.numpy(), mask.numpy())
+    d_fast = surrogate_distance(model, fast.numpy(), targets.numpy(), mask.numpy())
     np.testing.assert_allclose(d_fast, d_ref, rtol=1e-3, atol=1e-5)
     # the optimisation really moved: a solver that returned x0 would fail here
-    d_start = surrogate_distance(model, targets.numpy(), x0.clamp(-1, 1).numpy(), mask.numpy())
+    d_start = surrogate_distance(model, x0.clamp(-1, 1).numpy(), targets.numpy(), mask.numpy())
     assert (d_ref < d_start - 1e-3).all()
     assert np.median(np.abs(fast.numpy() - ref.numpy())) < 1e-3
 
@@ -187,9 +187,9 @@ def test_without_numba_the_torch_kernel_serves_every_batch():
 import sys
 sys.modules['numba'] = None          # as if numba were not installed
 import numpy as np, torch
-from face_retarget.core import fast_solver
-from face_retarget.core.model import SurrogateMLP
-from face_retarget.core.solver import adam_solve
+from face_retarget.method.model import SurrogateMLP
+from face_retarget.method.solver import fast as fast_solver
+from face_retarget.method.solver.reference import adam_solve
 assert not fast_solver.numba_available()
 torch.manual_seed(0)
 m = SurrogateMLP(4, 52, hidden=16, depth=1).eval()
@@ -210,7 +210,7 @@ print('ok')
 
 
 def test_warm_up_compiles_the_kernel_for_a_node_start():
-    from face_retarget.core.fast_solver import numba_available, warm_up
+    from face_retarget.method.solver.fast import numba_available, warm_up
 
     warm_up()
     assert numba_available()          # numba is pinned in requirements.txt

@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 from conftest import SHARED
 
-from face_retarget.core import arkit
-from face_retarget.core import ingest as ing
-from face_retarget.core.calibration import NeutralTracker
-from face_retarget.core.livelink import encode_livelink_packet, read_gesichter
-from face_retarget.core.smoothing import (
+from face_retarget.data.livelink import encode_livelink_packet, read_gesichter
+from face_retarget.face import arkit
+from face_retarget.live import ingest as ing
+from face_retarget.live.calibration import NeutralTracker
+from face_retarget.live.smoothing import (
     CommandSmoother,
     ExponentialMovingAverage,
     interpolate,

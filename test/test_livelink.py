@@ -6,8 +6,7 @@ import numpy as np
 import pytest
 from conftest import SHARED
 
-from face_retarget.core import arkit
-from face_retarget.core.livelink import (
+from face_retarget.data.livelink import (
     LiveLinkFormatError,
     encode_livelink_packet,
     parse_livelink_packet,
@@ -15,6 +14,7 @@ from face_retarget.core.livelink import (
     read_gesichter,
     read_livelink_csv,
 )
+from face_retarget.face import arkit
 
 TAKE = SHARED / 'data/human-arkit/alex_rom_3.csv'
 
@@ -124,7 +124,7 @@ def test_nan_and_oversized_packets_are_refused():
 
 
 def test_take_neutral_is_the_checked_mean_of_the_first_second():
-    from face_retarget.core.calibration import (
+    from face_retarget.live.calibration import (
         CalibrationError,
         calibration_frame_indices,
         take_neutral,

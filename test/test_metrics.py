@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from face_retarget.core.metrics import (
+from face_retarget.evaluation.metrics import (
     SIGMA_FLOOR_FRACTION,
     blendshape_distance,
     mean_ci,

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 import torch
 
-from face_retarget.core.model import (
+from face_retarget.face.robot import load_robot, robot_from_yaml
+from face_retarget.method.model import (
     MODEL_FORMAT,
     ModelBundle,
     ModelFileError,
@@ -14,7 +15,6 @@ from face_retarget.core.model import (
     load_model,
     save_model,
 )
-from face_retarget.core.robot import load_robot, robot_from_yaml
 
 ROBOT = load_robot()
 

@@ -12,11 +12,11 @@ import numpy as np
 import torch
 from conftest import BAGS, VENV_BIN, NodeProcess, assert_clean_exit, node_processes
 
-from face_retarget.core.bagio import bag_custom_data, read_multiarray_topic
-from face_retarget.core.collection import COMMANDS_TOPIC, RAW_TOPIC, sample_commands_at
-from face_retarget.core.dataset import load_collection_bag, split_indices
-from face_retarget.core.model import load_model
-from face_retarget.core.sim import make_virtual_face
+from face_retarget.data.bagio import bag_custom_data, read_multiarray_topic
+from face_retarget.data.collection import COMMANDS_TOPIC, RAW_TOPIC, sample_commands_at
+from face_retarget.data.dataset import load_collection_bag, split_indices
+from face_retarget.face.sim import make_virtual_face
+from face_retarget.method.model import load_model
 
 COLLECTION_BAG = BAGS / 'collection_virtual_nikola_400'
 HUMAN_BAG = BAGS / 'human_alex_rom_3_12s'

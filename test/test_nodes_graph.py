@@ -18,9 +18,9 @@ import time
 import numpy as np
 from conftest import BAGS, VENV_BIN, node_processes, ros_context, ros_env, spin_until
 
-from face_retarget.core import arkit
-from face_retarget.core.calibration import calibrate
-from face_retarget.core.model import load_model
+from face_retarget.face import arkit
+from face_retarget.face.arkit import calibrate
+from face_retarget.method.model import load_model
 
 HUMAN_BAG = BAGS / 'human_alex_rom_3_12s'
 

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from conftest import SHARED, NodeProcess, node_processes, ros_context, spin_until
 
-from face_retarget.core.livelink import encode_livelink_packet, parse_livelink_packet, read_gesichter
+from face_retarget.data.livelink import encode_livelink_packet, parse_livelink_packet, read_gesichter
 
 
 def test_livelink_udp_ingest_filters_clients_and_bad_packets(ros_domain, tmp_path):
@@ -186,7 +186,7 @@ def test_ingest_refuses_bad_parameters(ros_domain, tmp_path, params, message):
 def test_stream_cli_sends_livelink_udp_at_the_take_rate(tmp_path):
     from conftest import BAGS, VENV_BIN
 
-    from face_retarget.core.bagio import read_multiarray_topic
+    from face_retarget.data.bagio import read_multiarray_topic
 
     receiver = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     receiver.bind(('127.0.0.1', 0))
@@ -231,7 +231,7 @@ def test_stream_cli_errors_are_one_line(tmp_path):
 
 
 def test_tcp_ingest_closes_clients_not_allowed_and_serves_the_others(ros_domain, tmp_path):
-    from face_retarget.core.ingest import encode_json_frame
+    from face_retarget.live.ingest import encode_json_frame
 
     with node_processes(ros_domain, [
         ('blendshape_ingest', {'protocol': 'tcp_json', 'port': 0, 'allowed_clients': ['127.0.0.2/32'],
@@ -261,7 +261,7 @@ def test_tcp_ingest_closes_clients_not_allowed_and_serves_the_others(ros_domain,
 
 
 def test_tcp_ingest_max_clients_and_a_dropped_clients_slot_is_free_at_once(ros_domain, tmp_path):
-    from face_retarget.core.ingest import encode_json_frame
+    from face_retarget.live.ingest import encode_json_frame
 
     def answered(sock: socket.socket, t: float) -> bool:
         try:

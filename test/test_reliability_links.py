@@ -8,7 +8,7 @@ import re
 
 import pytest
 
-from face_retarget.core.robot import load_robot
+from face_retarget.face.robot import load_robot
 from face_retarget.reliability.links import (
     check_optimiser_restart,
     check_robot_link_restart,

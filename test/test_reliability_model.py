@@ -8,7 +8,7 @@ import numpy as np
 import torch
 from conftest import NodeProcess
 
-from face_retarget.core.model import MODEL_FORMAT, ModelBundle, SurrogateMLP, save_model
+from face_retarget.method.model import MODEL_FORMAT, ModelBundle, SurrogateMLP, save_model
 
 
 class _CreatesFile:

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import yaml
 
-from face_retarget.core.robot import RobotDescriptionError, load_robot, robot_from_yaml
+from face_retarget.face.robot import RobotDescriptionError, load_robot, robot_from_yaml
 
 SMALL = """
 name: tiny

@@ -11,8 +11,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from face_retarget.core.robot import load_robot, robot_from_dict
-from face_retarget.core.safety import (
+from face_retarget.face.robot import load_robot, robot_from_dict
+from face_retarget.live.safety import (
     NOT_FINITE,
     NOT_NUMERIC,
     WRONG_SIZE,
@@ -178,7 +178,7 @@ def test_interpolating_between_safe_commands_would_tear_without_the_final_check(
 def test_non_integer_ranges_cannot_go_on_the_wire():
     robot = robot_from_dict({'name': 'half', 'actuators': [{'name': 'a', 'min': 0.5, 'max': 9.5}]})
     safety = SkinSafetyFilter(robot)
-    from face_retarget.core.safety import UnsafeCommandError, integer_ranges
+    from face_retarget.live.safety import UnsafeCommandError, integer_ranges
 
     assert not integer_ranges(robot) and integer_ranges(NIKOLA)
     with pytest.raises(UnsafeCommandError):

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from face_retarget.core import arkit
-from face_retarget.core.robot import load_robot, robot_from_yaml
-from face_retarget.core.sim import (
+from face_retarget.face import arkit
+from face_retarget.face.robot import load_robot, robot_from_yaml
+from face_retarget.face.sim import (
     SimParameterError,
     VirtualFace,
     make_virtual_face,

@@ -6,18 +6,15 @@ import numpy as np
 import pytest
 import torch
 
-from face_retarget.core.collection import read_robot_default
-from face_retarget.core.dataset import CollectionData
-from face_retarget.core.robot import load_robot
-from face_retarget.core.sim import make_virtual_face
-from face_retarget.core.solver import (
-    INIT_STRATEGIES,
-    Retargeter,
-    adam_solve,
-    nearest_neighbour_index,
-    surrogate_distance,
-)
-from face_retarget.core.training import SplitData, TrainConfig, fit_model
+from face_retarget.data.collection import read_robot_default
+from face_retarget.data.dataset import CollectionData
+from face_retarget.face.robot import load_robot
+from face_retarget.face.sim import make_virtual_face
+from face_retarget.method.solver.objective import nearest_neighbour_index, surrogate_distance
+from face_retarget.method.solver.reference import adam_solve
+from face_retarget.method.solver.retargeter import Retargeter
+from face_retarget.method.solver.settings import INIT_STRATEGIES
+from face_retarget.method.training import SplitData, TrainConfig, fit_model
 
 
 @pytest.fixture(scope='module')
@@ -36,7 +33,7 @@ def setup():
 def test_adam_lowers_the_surrogate_distance_from_its_start(setup):
     r, split = setup
     targets = split.y[split.test][:40]
-    idx = r.robot.blendshape_indices
+    idx = r.robot.blendshape_mask
     x0 = np.zeros((40, r.robot.num_actuators))
     before = surrogate_distance(r.surrogate, x0, targets, idx)
     x = r.solve_normalised(targets, x0=x0)
@@ -86,7 +83,7 @@ def test_start_strategies(setup):
 def test_multi_start_is_at_least_as_good_as_every_single_start(setup):
     r, split = setup
     targets = split.y[split.test][:30]
-    idx = r.robot.blendshape_indices
+    idx = r.robot.blendshape_mask
     multi = surrogate_distance(r.surrogate, replace(r, init='multi', steps=15)
                                .solve_normalised(targets), targets, idx)
     for init in ('rest', 'mid', 'nearest'):
@@ -152,7 +149,7 @@ def test_fast_kernel_gives_the_reference_loops_result(setup, init, skin_refine):
     bundle, targets = retargeter.bundle, split.y[split.test][:6]
     fast = Retargeter(bundle, init=init, skin_refine=skin_refine, projection='step', steps=80)
     plain = Retargeter(bundle, init=init, skin_refine=skin_refine, projection='step', steps=80,
-                       kernel='torch')
+                       kernel='reference')
     x_fast, x_plain = fast.solve_normalised(targets), plain.solve_normalised(targets)
     np.testing.assert_allclose(x_fast, x_plain, atol=2e-3)
     with pytest.raises(ValueError, match='kernel must be one of'):

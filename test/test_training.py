@@ -6,13 +6,13 @@ import numpy as np
 import pytest
 import torch
 
-from face_retarget.core.collection import read_robot_default
-from face_retarget.core.dataset import CollectionData
-from face_retarget.core.model import ModelFileError, SurrogateMLP, load_model, save_model
-from face_retarget.core.robot import load_robot, robot_from_dict
-from face_retarget.core.sim import make_virtual_face
-from face_retarget.core.solver import load_retargeter
-from face_retarget.core.training import (
+from face_retarget.data.collection import read_robot_default
+from face_retarget.data.dataset import CollectionData
+from face_retarget.face.robot import load_robot, robot_from_dict
+from face_retarget.face.sim import make_virtual_face
+from face_retarget.method.model import ModelFileError, SurrogateMLP, load_model, save_model
+from face_retarget.method.solver.retargeter import load_retargeter
+from face_retarget.method.training import (
     SplitData,
     TrainConfig,
     fit_model,

@@ -30,8 +30,9 @@ from typing import Any
 import numpy as np
 
 from face_retarget.benchmarks.solver import timing_stats
-from face_retarget.core.ingest import decode_answers, encode_json_frame
-from face_retarget.process_graph import DomainLock, node_processes, ros_context, spin_until
+from face_retarget.live.ingest import decode_answers, encode_json_frame
+from face_retarget.testing.observer import ros_context, spin_until
+from face_retarget.testing.processes import DomainLock, node_processes
 
 WARM_UP_FRAMES = 120   # two seconds of the take, sent once before measuring
 
@@ -265,8 +266,8 @@ def bench_end_to_end(model: str | Path, human_csv: str | Path, methods: list[str
 
     `loaded_methods` are measured once more while `busy` processes spin on the CPU, to show
     how the response holds up when the machine is not quiet (reported, not a goal)."""
-    from face_retarget.core.calibration import take_neutral
-    from face_retarget.core.livelink import read_livelink_csv
+    from face_retarget.data.livelink import read_livelink_csv
+    from face_retarget.live.calibration import take_neutral
 
     rec = read_livelink_csv(human_csv)
     neutral = take_neutral(rec.times, rec.blendshapes)

@@ -9,8 +9,8 @@ from typing import Any
 import numpy as np
 
 from face_retarget.benchmarks.end_to_end import describe
-from face_retarget.core.machine import machine_markdown
-from face_retarget.core.solver import DEFAULT_LR
+from face_retarget.evaluation.machine import machine_markdown
+from face_retarget.method.solver.settings import DEFAULT_LR
 
 
 def machine_context(argv: list[str], device: str) -> dict[str, Any]:

@@ -21,9 +21,9 @@ from face_retarget.benchmarks.solver import (
     human_targets,
     robot_like_targets,
 )
-from face_retarget.core import amortized as amz
-from face_retarget.core.model import ModelBundle, load_model
-from face_retarget.core.robot import load_robot
+from face_retarget.face.robot import load_robot
+from face_retarget.method import amortized as amz
+from face_retarget.method.model import ModelBundle, load_model
 
 
 def _end_to_end(model: str | Path, human: list[str], bundle: ModelBundle, quick: bool,

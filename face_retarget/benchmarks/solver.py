@@ -19,21 +19,20 @@ from typing import Any
 import numpy as np
 import torch
 
-from face_retarget.core import amortized as amz
-from face_retarget.core.calibration import calibrate, take_neutral
-from face_retarget.core.evaluation import closed_loop
-from face_retarget.core.fast_solver import (
-    numba_available,
-    solve_normalised_np,
-    surrogate_distance,
-    surrogate_weights,
-)
-from face_retarget.core.livelink import read_livelink_csv
-from face_retarget.core.metrics import blendshape_distance
-from face_retarget.core.model import ModelBundle
-from face_retarget.core.robot import RobotDescription
-from face_retarget.core.sim import make_virtual_face
-from face_retarget.core.solver import DEFAULT_LR, DEFAULT_STEPS, Retargeter, adam_solve
+from face_retarget.data.livelink import read_livelink_csv
+from face_retarget.evaluation.closed_loop import closed_loop
+from face_retarget.evaluation.metrics import blendshape_distance
+from face_retarget.face.arkit import calibrate
+from face_retarget.face.robot import RobotDescription
+from face_retarget.face.sim import make_virtual_face
+from face_retarget.live.calibration import take_neutral
+from face_retarget.method import amortized as amz
+from face_retarget.method.model import ModelBundle
+from face_retarget.method.solver.fast import numba_available, solve_normalised_np, surrogate_weights
+from face_retarget.method.solver.objective import surrogate_distance
+from face_retarget.method.solver.reference import adam_solve
+from face_retarget.method.solver.retargeter import Retargeter
+from face_retarget.method.solver.settings import DEFAULT_LR, DEFAULT_STEPS
 
 
 @dataclass
@@ -68,12 +67,6 @@ def _timed(fn: Callable[[], Any]) -> tuple[float, Any]:
     start = time.perf_counter()
     out = fn()
     return time.perf_counter() - start, out
-
-
-def robot_mask(robot: RobotDescription) -> np.ndarray:
-    mask = np.zeros(52, dtype=np.float32)
-    mask[robot.blendshape_indices] = 1.0
-    return mask
 
 
 def robot_like_targets(bundle: ModelBundle, face_robot: RobotDescription, n: int,
@@ -130,7 +123,7 @@ def plain_solve(bundle: ModelBundle, targets: np.ndarray, steps: int, device: st
             torch.as_tensor(np.clip(targets, 0, 1), dtype=torch.float32, device=device),
             torch.as_tensor(_start(bundle, len(targets)), device=device),
             steps=steps, lr=DEFAULT_LR, projection='final',
-            blendshape_mask=torch.as_tensor(robot_mask(bundle.robot), device=device),
+            blendshape_mask=torch.as_tensor(bundle.robot.blendshape_mask, device=device),
         )
     return x.cpu().numpy()
 
@@ -140,7 +133,7 @@ def fast_solve(bundle: ModelBundle, targets: np.ndarray, steps: int, kernel: str
     return solve_normalised_np(
         surrogate_weights(bundle.surrogate), np.clip(targets, 0, 1),
         _start(bundle, len(targets)) if x0 is None else x0,
-        steps=steps, lr=DEFAULT_LR, projection='final', blendshape_mask=robot_mask(bundle.robot),
+        steps=steps, lr=DEFAULT_LR, projection='final', blendshape_mask=bundle.robot.blendshape_mask,
         kernel=kernel, device=device,
     )
 
@@ -151,16 +144,16 @@ def bench_latency(bundle: ModelBundle, targets: np.ndarray, sizes: BenchSizes) -
     fast_solve(bundle, targets[:1], 2)                 # compile / load the kernel first
     plain_solve(bundle, targets[:1], 2)
     plain_t, fast_t, plain_d, fast_d = [], [], [], []
-    mask = robot_mask(bundle.robot)
+    mask = bundle.robot.blendshape_mask
     for i in range(sizes.latency_plain):
         t = targets[i % len(targets)][None, :]
         dt, xp = _timed(lambda t=t: plain_solve(bundle, t, sizes.steps))
         plain_t.append(dt)
-        plain_d.append(surrogate_distance(bundle.surrogate, t, xp, mask)[0])
+        plain_d.append(surrogate_distance(bundle.surrogate, xp, t, mask)[0])
         for _ in range(fast_per_plain):
             dt, xf = _timed(lambda t=t: fast_solve(bundle, t, sizes.steps))
             fast_t.append(dt)
-        fast_d.append(surrogate_distance(bundle.surrogate, t, xf, mask)[0])
+        fast_d.append(surrogate_distance(bundle.surrogate, xf, t, mask)[0])
     plain, fast = timing_stats(plain_t), timing_stats(fast_t)
     return {
         'plain': plain, 'fast': fast, 'ratio': plain['median_ms'] / fast['median_ms'],
@@ -226,7 +219,7 @@ def bench_amortized(bundle: ModelBundle, face_robot: RobotDescription, sets: dic
             x = solve(targets)
             row[f'bd_{set_name}'] = closed_loop_bd(bundle, face_robot, x, targets, face_seed)
             row[f'sd_{set_name}'] = float(surrogate_distance(
-                bundle.surrogate, targets, x, robot_mask(bundle.robot)).mean())
+                bundle.surrogate, x, targets, bundle.robot.blendshape_mask).mean())
         rows[name] = row
     return rows
 

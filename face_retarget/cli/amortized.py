@@ -10,11 +10,12 @@ import numpy as np
 import torch
 
 from face_retarget.cli.common import CliError
-from face_retarget.core.amortized import amortize_collection, has_amortized
-from face_retarget.core.dataset import load_collections, split_indices
-from face_retarget.core.fast_solver import surrogate_distance
-from face_retarget.core.model import load_model, save_model
-from face_retarget.core.robot import load_robot
+from face_retarget.data.dataset import load_collections, split_indices
+from face_retarget.face.robot import load_robot
+from face_retarget.method.amortized import has_amortized
+from face_retarget.method.amortized_training import amortize_collection
+from face_retarget.method.model import load_model, save_model
+from face_retarget.method.solver.objective import surrogate_distance
 
 
 def cmd_train_amortized(args: argparse.Namespace) -> int:
@@ -44,9 +45,7 @@ def cmd_train_amortized(args: argparse.Namespace) -> int:
     save_model(out, bundle)
     with torch.no_grad():
         x = result.net(torch.as_tensor(np.clip(targets[val], 0, 1), dtype=torch.float32)).numpy()
-    mask = np.zeros(52, dtype=np.float32)
-    mask[bundle.robot.blendshape_indices] = 1.0
-    dist = surrogate_distance(bundle.surrogate, targets[val], x, mask).mean()
+    dist = surrogate_distance(bundle.surrogate, x, targets[val], bundle.robot.blendshape_mask).mean()
     print(f'{out}: amortized network {result.net.config["depth"]}x{result.net.config["hidden"]} '
           f'trained on {len(train)} targets + synthetic ({args.steps} steps); '
           f'validation surrogate distance {dist:.4f} on {len(val)} targets')

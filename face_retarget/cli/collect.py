@@ -15,7 +15,7 @@ from face_retarget.cli.common import (
     face_from_args,
     robot_from_args,
 )
-from face_retarget.core.bagio import (
+from face_retarget.data.bagio import (
     BagError,
     bag_custom_data,
     bag_topics,
@@ -23,9 +23,9 @@ from face_retarget.core.bagio import (
     read_metadata,
     write_bag,
 )
-from face_retarget.core.collection import RAW_TOPIC, collect
-from face_retarget.core.dataset import load_collection_bag
-from face_retarget.core.livelink import read_livelink_csv
+from face_retarget.data.collection import RAW_TOPIC, collect
+from face_retarget.data.dataset import load_collection_bag
+from face_retarget.data.livelink import read_livelink_csv
 
 
 def cmd_collect(args: argparse.Namespace) -> int:

@@ -6,11 +6,11 @@ import argparse
 import sys
 from collections.abc import Callable
 
-from face_retarget.core.backend import FaceBackend, FaceBackendError, resolve_face
-from face_retarget.core.bagio import BagError
-from face_retarget.core.livelink import LiveLinkFormatError
-from face_retarget.core.robot import RobotDescription, RobotDescriptionError, load_robot
-from face_retarget.core.sim import SimParameterError
+from face_retarget.data.bagio import BagError
+from face_retarget.data.livelink import LiveLinkFormatError
+from face_retarget.face.backend import FaceBackend, FaceBackendError, resolve_face
+from face_retarget.face.robot import RobotDescription, RobotDescriptionError, load_robot
+from face_retarget.face.sim import SimParameterError
 
 # Errors that are the user's input, not a bug: printed as one line, exit status 2.
 USER_ERRORS: tuple[type[BaseException], ...] = (

@@ -26,16 +26,16 @@ from face_retarget.cli.train import (
     set_threads,
     train_from_args,
 )
-from face_retarget.core.amortized import amortize_collection
-from face_retarget.core.bagio import bag_custom_data
-from face_retarget.core.collection import collect
-from face_retarget.core.dataset import load_collections
-from face_retarget.core.evaluation import model_split
-from face_retarget.core.machine import machine_info
-from face_retarget.core.metrics import SIGMA_FLOOR_FRACTION
-from face_retarget.core.model import save_model
-from face_retarget.core.report import write_markdown
-from face_retarget.core.solver import load_retargeter
+from face_retarget.data.bagio import bag_custom_data
+from face_retarget.data.collection import collect
+from face_retarget.data.dataset import load_collections
+from face_retarget.evaluation.closed_loop import model_split
+from face_retarget.evaluation.machine import machine_info
+from face_retarget.evaluation.metrics import SIGMA_FLOOR_FRACTION
+from face_retarget.evaluation.report import write_markdown
+from face_retarget.method.amortized_training import amortize_collection
+from face_retarget.method.model import save_model
+from face_retarget.method.solver.retargeter import load_retargeter
 
 REPO = Path(__file__).resolve().parents[2]
 # The workplace's shared data next to the checkout, or where FACE_RETARGET_SHARED says.

@@ -19,29 +19,24 @@ from face_retarget.cli.common import (
     robot_from_args,
 )
 from face_retarget.cli.train import add_common_arguments, set_threads
-from face_retarget.core.backend import FaceBackend
-from face_retarget.core.calibration import CalibrationError
-from face_retarget.core.dataset import load_collections
-from face_retarget.core.evaluation import (
-    BASELINES,
+from face_retarget.data.dataset import load_collections
+from face_retarget.data.livelink import read_livelink_csv
+from face_retarget.evaluation.closed_loop import (
     DEFAULT_HUMAN_SAMPLES,
-    DEFAULT_METHODS,
-    DEFAULT_STEP_SWEEP,
-    METHODS,
     EvaluationResult,
     RobotSplit,
-    best_solver,
-    build_methods,
-    compare_solvers,
-    default_methods,
     evaluate_methods,
     human_targets,
     model_split,
-    steps_sweep,
 )
-from face_retarget.core.livelink import read_livelink_csv
-from face_retarget.core.model import ModelFileError
-from face_retarget.core.report import (
+from face_retarget.evaluation.methods import (
+    BASELINES,
+    DEFAULT_METHODS,
+    METHODS,
+    build_methods,
+    default_methods,
+)
+from face_retarget.evaluation.report import (
     methods_table,
     plot_methods,
     plot_per_blendshape,
@@ -49,8 +44,12 @@ from face_retarget.core.report import (
     solver_table,
     steps_table,
 )
-from face_retarget.core.robot import load_robot
-from face_retarget.core.solver import Retargeter, load_retargeter
+from face_retarget.evaluation.studies import DEFAULT_STEP_SWEEP, best_solver, compare_solvers, steps_sweep
+from face_retarget.face.backend import FaceBackend
+from face_retarget.face.robot import load_robot
+from face_retarget.live.calibration import CalibrationError
+from face_retarget.method.model import ModelFileError
+from face_retarget.method.solver.retargeter import Retargeter, load_retargeter
 
 register_user_error(ModelFileError, CalibrationError)
 
@@ -233,7 +232,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         Path(args.json).write_text(json.dumps(run.to_json(), indent=2))
         print(f'\n{args.json}: results as JSON')
     if args.markdown:
-        from face_retarget.core.report import write_markdown
+        from face_retarget.evaluation.report import write_markdown
 
         write_markdown(args.markdown, 'Evaluation', {
             'command': 'face-retarget ' + ' '.join(sys.argv[1:]), 'model': args.model,

@@ -8,7 +8,7 @@ import tempfile
 from pathlib import Path
 
 from face_retarget.cli.common import CliError
-from face_retarget.core.machine import machine_markdown
+from face_retarget.evaluation.machine import machine_markdown
 from face_retarget.reliability import CHECKS, load_checks, render_report, run_checks
 
 

@@ -17,10 +17,10 @@ from pathlib import Path
 import numpy as np
 
 from face_retarget.cli.common import CliError
-from face_retarget.core.bagio import read_multiarray_topic
-from face_retarget.core.collection import RAW_TOPIC
-from face_retarget.core.ingest import decode_answers, encode_json_frame
-from face_retarget.core.livelink import encode_livelink_packet, read_livelink_csv
+from face_retarget.data.bagio import read_multiarray_topic
+from face_retarget.data.collection import RAW_TOPIC
+from face_retarget.data.livelink import encode_livelink_packet, read_livelink_csv
+from face_retarget.live.ingest import decode_answers, encode_json_frame
 
 
 def load_take(args: argparse.Namespace) -> tuple[np.ndarray, np.ndarray]:

@@ -12,10 +12,10 @@ import torch
 from tqdm import tqdm
 
 from face_retarget.cli.common import CliError, register_user_error
-from face_retarget.core.dataset import load_collections
-from face_retarget.core.model import ModelBundle, ModelFileError, save_model
-from face_retarget.core.solver import INIT_STRATEGIES, PROJECTIONS, default_solver_settings
-from face_retarget.core.training import GRIDS, TrainConfig, fit_model, grid_configs
+from face_retarget.data.dataset import load_collections
+from face_retarget.method.model import ModelBundle, ModelFileError, save_model
+from face_retarget.method.solver.settings import INIT_STRATEGIES, PROJECTIONS, default_solver_settings
+from face_retarget.method.training import GRIDS, TrainConfig, fit_model, grid_configs
 
 register_user_error(ModelFileError)
 

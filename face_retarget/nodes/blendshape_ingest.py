@@ -35,7 +35,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from std_msgs.msg import Float32MultiArray
 
-from face_retarget.core.ingest import (
+from face_retarget.live.ingest import (
     MAX_FRAME_BYTES,
     ClientFilter,
     IngestError,

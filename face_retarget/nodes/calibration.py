@@ -24,14 +24,14 @@ from rclpy.task import Future
 from std_msgs.msg import Float32MultiArray
 from std_srvs.srv import Trigger
 
-from face_retarget.core import arkit
-from face_retarget.core.calibration import (
+from face_retarget.face import arkit
+from face_retarget.face.arkit import calibrate
+from face_retarget.live.calibration import (
     CALIBRATION_FRAMES,
     CALIBRATION_INTERVAL,
     MAX_NEUTRAL_VARIANCE,
     CalibrationError,
     NeutralTracker,
-    calibrate,
     neutral_from_frames,
 )
 from face_retarget.nodes.common import (

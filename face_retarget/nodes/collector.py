@@ -18,10 +18,10 @@ import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
-from face_retarget.core.backend import FaceBackendError
-from face_retarget.core.bagio import BagError, bag_custom_data
-from face_retarget.core.collection import collect
-from face_retarget.core.robot import RobotDescriptionError, load_robot
+from face_retarget.data.bagio import BagError, bag_custom_data
+from face_retarget.data.collection import collect
+from face_retarget.face.backend import FaceBackendError
+from face_retarget.face.robot import RobotDescriptionError, load_robot
 from face_retarget.nodes.common import StartupError, create_or_exit, declare
 from face_retarget.nodes.ros_face import RosFaceBackend
 

@@ -16,7 +16,7 @@ from rclpy.qos import (
 )
 from std_msgs.msg import Float32MultiArray, MultiArrayDimension
 
-from face_retarget.core.ingest import WarningThrottle
+from face_retarget.live.ingest import WarningThrottle
 
 # The 60 Hz blendshape streams: best effort, shallow. A late frame is worth nothing, a newer
 # one is coming; a reliable stream would queue stale frames behind a slow link.

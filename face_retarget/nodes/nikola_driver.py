@@ -34,8 +34,8 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from std_msgs.msg import Float32MultiArray
 
-from face_retarget.core.robot import RobotDescription, RobotDescriptionError, load_robot
-from face_retarget.core.safety import (
+from face_retarget.face.robot import RobotDescription, RobotDescriptionError, load_robot
+from face_retarget.live.safety import (
     SafeSetpoints,
     SkinSafetyFilter,
     UnsafeCommandError,

@@ -22,10 +22,11 @@ from rclpy.node import Node
 from std_msgs.msg import Float32MultiArray
 
 from face_retarget import load_retargeter
-from face_retarget.core import arkit, fast_solver
-from face_retarget.core.amortized import AMORTIZED_METHODS, amortized_methods, has_amortized
-from face_retarget.core.model import ModelFileError
-from face_retarget.core.robot import RobotDescriptionError, load_robot
+from face_retarget.face import arkit
+from face_retarget.face.robot import RobotDescriptionError, load_robot
+from face_retarget.method.amortized import AMORTIZED_METHODS, amortized_methods, has_amortized
+from face_retarget.method.model import ModelFileError
+from face_retarget.method.solver import fast
 from face_retarget.nodes.common import (
     ACTUATORS,
     COMMAND_QOS,
@@ -103,7 +104,7 @@ class OptimiserNode(Node):
     def _solve_loop(self) -> None:
         # Compile the solver kernel here, before the first frame, not in the constructor:
         # a first compile takes seconds and the node must stay responsive to SIGINT.
-        fast_solver.warm_up()
+        fast.warm_up()
         while True:
             with self._cond:
                 while self._newest is None and not self._stop:

@@ -20,9 +20,9 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from std_msgs.msg import Float32MultiArray
 
-from face_retarget.core import arkit
-from face_retarget.core.backend import FaceBackendError
-from face_retarget.core.robot import RobotDescription
+from face_retarget.face import arkit
+from face_retarget.face.backend import FaceBackendError
+from face_retarget.face.robot import RobotDescription
 from face_retarget.nodes.common import ACTUATORS, COMMAND_QOS, SENSOR_QOS, to_msg
 
 DEFAULT_NAMESPACE = '/face'

@@ -16,8 +16,8 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from std_msgs.msg import Float32MultiArray
 
-from face_retarget.core.robot import RobotDescriptionError, load_robot
-from face_retarget.core.safety import SkinSafetyFilter, UnsafeCommandError, UnsafeInputError
+from face_retarget.face.robot import RobotDescriptionError, load_robot
+from face_retarget.live.safety import SkinSafetyFilter, UnsafeCommandError, UnsafeInputError
 from face_retarget.nodes.common import (
     ACTUATORS,
     COMMAND_QOS,

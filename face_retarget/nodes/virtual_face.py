@@ -15,8 +15,8 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from std_msgs.msg import Float32MultiArray
 
-from face_retarget.core.robot import RobotDescriptionError, load_robot
-from face_retarget.core.sim import SimParameterError, make_virtual_face
+from face_retarget.face.robot import RobotDescriptionError, load_robot
+from face_retarget.face.sim import SimParameterError, make_virtual_face
 from face_retarget.nodes.common import (
     BLENDSHAPES,
     COMMAND_QOS,

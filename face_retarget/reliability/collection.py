@@ -11,10 +11,10 @@ from pathlib import Path
 
 import numpy as np
 
-from face_retarget.core.bagio import BagError, bag_custom_data, iter_messages
-from face_retarget.core.collection import COMMANDS_TOPIC, sample_commands_at
-from face_retarget.core.dataset import load_collection_bag
-from face_retarget.core.robot import load_robot
+from face_retarget.data.bagio import BagError, bag_custom_data, iter_messages
+from face_retarget.data.collection import COMMANDS_TOPIC, sample_commands_at
+from face_retarget.data.dataset import load_collection_bag
+from face_retarget.face.robot import load_robot
 from face_retarget.reliability import CheckResult, register
 
 SLOW_FACE = 'face_retarget.reliability.faces:slow_sim'

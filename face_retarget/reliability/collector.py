@@ -14,13 +14,13 @@ from pathlib import Path
 
 import numpy as np
 
-from face_retarget.core.bagio import BagError, bag_custom_data, iter_messages, read_metadata
-from face_retarget.core.collection import COMMANDS_TOPIC, sample_commands_at
-from face_retarget.core.dataset import load_collection_bag
-from face_retarget.core.robot import load_robot
-from face_retarget.process_graph import NodeProcess
+from face_retarget.data.bagio import BagError, bag_custom_data, iter_messages, read_metadata
+from face_retarget.data.collection import COMMANDS_TOPIC, sample_commands_at
+from face_retarget.data.dataset import load_collection_bag
+from face_retarget.face.robot import load_robot
 from face_retarget.reliability import CheckResult, register
-from face_retarget.reliability.procs import domain, wait_until
+from face_retarget.testing.observer import wait_until
+from face_retarget.testing.processes import NodeProcess, ros_domain
 
 FACE = [('nikola_driver', {'control_rate': 100.0, 'watchdog_timeout': 5.0}),
         ('virtual_face', {'camera_rate': 100.0})]
@@ -71,7 +71,7 @@ def kill_and_resume_trial(workdir: Path, trial: int, rng: np.random.Generator, s
               'checkpoint_every': 10}
     lost = landed = 0
     notes: list[str] = []
-    with domain() as domain_id:
+    with ros_domain() as domain_id:
         face = [NodeProcess(name, domain_id, p, log_dir=workdir) for name, p in FACE]
         try:
             for k in range(kills + 1):

@@ -11,8 +11,8 @@ import time
 
 import numpy as np
 
-from face_retarget.core.robot import RobotDescription
-from face_retarget.core.sim import make_virtual_face
+from face_retarget.face.robot import RobotDescription
+from face_retarget.face.sim import make_virtual_face
 
 
 class SlowFace:

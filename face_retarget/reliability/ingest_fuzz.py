@@ -22,12 +22,12 @@ from pathlib import Path
 
 import numpy as np
 
-from face_retarget.core import arkit
-from face_retarget.core.ingest import encode_json_frame
-from face_retarget.core.livelink import MAX_PACKET_BYTES, encode_livelink_packet
-from face_retarget.process_graph import GraphObserver, NodeProcess
+from face_retarget.data.livelink import MAX_PACKET_BYTES, encode_livelink_packet
+from face_retarget.face import arkit
+from face_retarget.live.ingest import encode_json_frame
 from face_retarget.reliability import CheckResult, register
-from face_retarget.reliability.procs import domain, wait_until
+from face_retarget.testing.observer import GraphObserver, wait_until
+from face_retarget.testing.processes import NodeProcess, ros_domain
 
 MAX_FRAME_BYTES = 8192     # the node's max_frame_bytes here: room for 4300-digit integers
 MAX_CLIENTS = 4
@@ -407,7 +407,7 @@ def fuzz_ingest(protocol: str, n: int, workdir: Path, seed: int = 0) -> FuzzStat
     params = {'protocol': protocol, 'port': 0, 'answer_wait': 0.0,
               'max_frame_bytes': MAX_FRAME_BYTES, 'max_clients': MAX_CLIENTS,
               'client_timeout': CLIENT_TIMEOUT}
-    with domain() as domain_id:
+    with ros_domain() as domain_id:
         ingest = NodeProcess('blendshape_ingest', domain_id, params, log_dir=workdir)
         observer = None
         try:

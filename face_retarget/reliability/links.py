@@ -18,10 +18,10 @@ from pathlib import Path
 
 import numpy as np
 
-from face_retarget.core.robot import load_robot
-from face_retarget.process_graph import GraphObserver, NodeProcess
+from face_retarget.face.robot import load_robot
 from face_retarget.reliability import CheckResult, register
-from face_retarget.reliability.procs import domain, wait_until
+from face_retarget.testing.observer import GraphObserver, wait_until
+from face_retarget.testing.processes import NodeProcess, ros_domain
 
 
 class _Applied:
@@ -107,7 +107,7 @@ def check_robot_link_restart(quick: bool, workdir: Path) -> CheckResult:
     outages: list[tuple[float, float]] = []   # wall clock: kill .. driver's hello again
     flowing_during_outage: list[int] = []
     notes: list[str] = []
-    with domain() as domain_id:
+    with ros_domain() as domain_id:
         controller.start()
         driver = NodeProcess('nikola_driver', domain_id,
                       {'backend': 'tcp', 'port': controller.port, 'control_rate': 50.0,
@@ -202,8 +202,8 @@ def _model_file(path: Path) -> Path:
     """A small real model file (untrained weights suffice: this is about the link)."""
     import torch
 
-    from face_retarget.core.model import ModelBundle, SurrogateMLP, save_model
-    from face_retarget.core.sim import make_virtual_face
+    from face_retarget.face.sim import make_virtual_face
+    from face_retarget.method.model import ModelBundle, SurrogateMLP, save_model
 
     robot = load_robot()
     torch.manual_seed(0)
@@ -221,7 +221,7 @@ def check_optimiser_restart(quick: bool, workdir: Path) -> CheckResult:
     params = {'model': str(model), 'steps': 20, 'warm_threshold': 0.0, 'torch_threads': 1}
     recover: list[float] = []
     notes: list[str] = []
-    with domain() as domain_id:
+    with ros_domain() as domain_id:
         safety = NodeProcess('safety_filter', domain_id, {}, log_dir=workdir)
         optimiser = NodeProcess('optimiser', domain_id, params, log_dir=workdir)
         observer = GraphObserver(domain_id, 'reliability_observer', background=True)
@@ -301,7 +301,7 @@ def check_watchdog_rest(quick: bool, workdir: Path) -> CheckResult:
     bound = watchdog_bound(robot, far, timeout, rest_speed, rate)
     times: list[float] = []
     notes: list[str] = []
-    with domain() as domain_id:
+    with ros_domain() as domain_id:
         driver = NodeProcess('nikola_driver', domain_id, {}, log_dir=workdir)
         observer = GraphObserver(domain_id, 'reliability_observer', background=True)
         try:

@@ -1,0 +1,91 @@
+"""Solver studies (paper, IV-C and III-C's choices): start x projection x skin phase, and the
+error against optimisation steps (Fig. 4), all in closed loop on the face."""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from face_retarget.evaluation.closed_loop import measure
+from face_retarget.face.backend import FaceBackend
+from face_retarget.method.solver.objective import surrogate_distance
+from face_retarget.method.solver.retargeter import Retargeter
+from face_retarget.method.solver.settings import DEFAULT_SKIN_REFINE, INIT_STRATEGIES, PROJECTIONS
+
+DEFAULT_STEP_SWEEP = (0, 10, 25, 50, 100, 200, 400)
+
+
+def compare_solvers(
+    retargeter: Retargeter,
+    targets: np.ndarray,
+    backend: FaceBackend,
+    weights: np.ndarray,
+    *,
+    inits: Sequence[str] = INIT_STRATEGIES,
+    projections: Sequence[str] = PROJECTIONS,
+    skin_refines: Sequence[float] | None = None,
+    progress: Callable[[str], None] | None = None,
+) -> list[dict[str, Any]]:
+    """Start x projection x skin refinement: closed-loop BD / wBD, surrogate distance, time.
+
+    The surrogate distance is that of the *sent* (rounded, skin-constrained) commands.
+    """
+    if skin_refines is None:
+        skin_refines = sorted({0.0, retargeter.skin_refine or DEFAULT_SKIN_REFINE})
+    rows = []
+    robot = retargeter.robot
+    for init in inits:
+        for projection in projections:
+            for refine in skin_refines:
+                name = f'{init}/{projection}/refine {refine:g}'
+                if progress:
+                    progress(name)
+                r = dataclasses.replace(retargeter, init=init, projection=projection,
+                                        skin_refine=float(refine))
+                start = time.perf_counter()
+                commands = r.to_commands(r.solve_normalised(targets))
+                seconds = time.perf_counter() - start
+                m = measure(commands, targets, backend, robot, r.robot_default, weights, seconds,
+                            name)
+                rows.append({
+                    'init': init, 'projection': projection, 'skin_refine': float(refine),
+                    'bd': m.bd.mean, 'bd_ci': m.bd.ci, 'wbd': m.wbd.mean, 'wbd_ci': m.wbd.ci,
+                    'surrogate_distance': float(surrogate_distance(
+                        r.surrogate, robot.normalise(commands), targets,
+                        robot.blendshape_mask).mean()),
+                    'ms_per_target': m.ms_per_target,
+                })
+    return rows
+
+
+def steps_sweep(
+    retargeter: Retargeter,
+    targets: np.ndarray,
+    backend: FaceBackend,
+    weights: np.ndarray,
+    steps: Sequence[int] = DEFAULT_STEP_SWEEP,
+    progress: Callable[[str], None] | None = None,
+) -> list[dict[str, Any]]:
+    """The paper's Fig. 4: closed-loop error and solve time against optimisation steps."""
+    rows = []
+    for n in steps:
+        if progress:
+            progress(f'{n} steps')
+        r = dataclasses.replace(retargeter, steps=int(n))
+        start = time.perf_counter()
+        commands = r.solve(targets)
+        seconds = time.perf_counter() - start
+        m = measure(commands, targets, backend, r.robot, r.robot_default, weights, seconds,
+                    f'{n} steps')
+        rows.append({'steps': int(n), 'bd': m.bd.mean, 'bd_ci': m.bd.ci, 'wbd': m.wbd.mean,
+                     'wbd_ci': m.wbd.ci, 'ms_per_target': m.ms_per_target})
+    return rows
+
+
+def best_solver(rows: Sequence[Mapping[str, Any]], metric: str = 'bd') -> Mapping[str, Any]:
+    """The row with the lowest closed-loop error."""
+    return min(rows, key=lambda row: row[metric])

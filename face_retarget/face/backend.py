@@ -1,0 +1,145 @@
+"""The face backend: the seam between tools and faces (virtual, a user's simulator, a robot).
+
+A backend is any object with ``observe(commands) -> blendshapes``: commands an (N, C) float
+array in actuator units (the robot description's ranges), the result an (N, 52) array of raw
+blendshapes in [0, 1], canonical ARKit order. A backend may also have ``close()``.
+
+Tools name a backend with ``--face``: ``sim`` (the virtual face) or ``MODULE:ATTR``, where ATTR
+is a callable importable from PYTHONPATH that returns a backend. It is called with
+``robot=<RobotDescription>`` if it takes a ``robot`` parameter, with the description as its
+only argument if it takes one required parameter, and with no arguments otherwise.
+
+Named backends come from a registry: ``sim`` is built in, and installed packages add names
+through the ``face_retarget.faces`` entry-point group (this package's own ``ros`` backend is
+declared there by the ROS side, `face_retarget.nodes.ros_face`, so this module never imports
+ROS). `register_face` adds a name at run time.
+"""
+
+from __future__ import annotations
+
+import importlib
+import inspect
+from collections.abc import Callable
+from importlib.metadata import entry_points
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+
+from face_retarget.face import arkit
+from face_retarget.face.robot import RobotDescription
+
+
+class FaceBackendError(RuntimeError):
+    """A backend that cannot be loaded or that returned something unusable."""
+
+
+@runtime_checkable
+class FaceBackend(Protocol):
+    def observe(self, commands: np.ndarray) -> np.ndarray: ...
+
+
+FACE_ENTRY_POINTS = 'face_retarget.faces'
+FaceFactory = Callable[..., Any]
+_REGISTRY: dict[str, FaceFactory] = {}
+
+
+def register_face(name: str, factory: FaceFactory) -> None:
+    """Make ``--face NAME`` build `factory(robot=..., seed=...)` (the parameters it takes)."""
+    if ':' in name or not name:
+        raise ValueError(f'face backend name {name!r} must be non-empty and contain no colon')
+    _REGISTRY[name] = factory
+
+
+def _virtual_face(robot: RobotDescription, seed: int = 0) -> FaceBackend:
+    from face_retarget.face.sim import make_virtual_face  # lazily: most callers never need it
+
+    return make_virtual_face(robot, seed=seed)
+
+
+register_face('sim', _virtual_face)
+
+
+def registered_faces() -> dict[str, FaceFactory | None]:
+    """Backend names: registered factories, and entry points (None: not loaded yet)."""
+    names: dict[str, FaceFactory | None] = {ep.name: None for ep in entry_points(group=FACE_ENTRY_POINTS)}
+    names.update(_REGISTRY)
+    return names
+
+
+def _named_factory(spec: str) -> FaceFactory | None:
+    if spec in _REGISTRY:
+        return _REGISTRY[spec]
+    for ep in entry_points(group=FACE_ENTRY_POINTS, name=spec):
+        try:
+            return ep.load()
+        except Exception as exc:  # a plugin's own import error: say which and why
+            raise FaceBackendError(f'--face {spec}: the backend {ep.value} cannot be loaded: '
+                                   f'{exc}') from None
+    return None
+
+
+def _call_factory(factory: FaceFactory, robot: RobotDescription, seed: int) -> Any:
+    """Call a factory with what it asks for: ``robot=`` and ``seed=`` if it names them, else
+    the description as its one required positional argument, else nothing."""
+    try:
+        params = inspect.signature(factory).parameters
+    except (TypeError, ValueError):
+        return factory()
+    kwargs: dict[str, Any] = {}
+    if 'robot' in params:
+        kwargs['robot'] = robot
+    if 'seed' in params:
+        kwargs['seed'] = seed
+    if kwargs:
+        return factory(**kwargs)
+    required = [
+        p for p in params.values()
+        if p.default is inspect.Parameter.empty
+        and p.kind in (p.POSITIONAL_ONLY, p.POSITIONAL_OR_KEYWORD)
+    ]
+    return factory(robot) if len(required) == 1 else factory()
+
+
+def resolve_face(spec: str, robot: RobotDescription, seed: int = 0) -> FaceBackend:
+    """Build the backend named by a ``--face`` value: a registered name or MODULE:ATTR."""
+    factory = _named_factory(spec)
+    if factory is not None:
+        backend = _call_factory(factory, robot, seed)
+        if not callable(getattr(backend, 'observe', None)):
+            raise FaceBackendError(f'--face {spec}: the backend has no observe()')
+        return backend
+    module_name, sep, attr = spec.partition(':')
+    if not sep or not module_name or not attr:
+        known = ', '.join(repr(n) for n in sorted(registered_faces()))
+        raise FaceBackendError(
+            f"--face {spec!r}: expected one of {known} or MODULE:ATTR (a callable returning a "
+            'backend)'
+        )
+    try:
+        module = importlib.import_module(module_name)
+    except ImportError as exc:
+        raise FaceBackendError(f'--face {spec!r}: cannot import {module_name!r}: {exc}') from None
+    try:
+        factory = getattr(module, attr)
+    except AttributeError:
+        raise FaceBackendError(f'--face {spec!r}: module {module_name!r} has no {attr!r}') from None
+    if not callable(factory):
+        raise FaceBackendError(f'--face {spec!r}: {attr!r} is not callable')
+    backend = _call_factory(factory, robot, seed)
+    if not callable(getattr(backend, 'observe', None)):
+        raise FaceBackendError(f'--face {spec!r}: {attr}() returned an object without observe()')
+    return backend
+
+
+def observe_checked(backend: FaceBackend, commands: np.ndarray) -> np.ndarray:
+    """Call a backend and check what it returned: (N, 52), finite, clamped to [0, 1]."""
+    commands = np.atleast_2d(np.asarray(commands, dtype=np.float64))
+    result = np.asarray(backend.observe(commands), dtype=np.float64)
+    expected = (commands.shape[0], arkit.NUM_BLENDSHAPES)
+    if result.shape != expected:
+        raise FaceBackendError(
+            f'{type(backend).__name__}.observe returned shape {result.shape}, expected {expected}'
+        )
+    if not np.isfinite(result).all():
+        raise FaceBackendError(f'{type(backend).__name__}.observe returned NaN or inf')
+    return np.clip(result, 0.0, 1.0)

@@ -1,0 +1,117 @@
+"""User calibration (paper, III-D): a neutral face from 10 frames over one second.
+
+targets = raw - neutral, clipped to [0, 1] (`face.arkit.calibrate`). A neutral is refused when
+the frames moved: their per-blendshape variance must stay under a threshold.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+CALIBRATION_FRAMES = 10
+CALIBRATION_INTERVAL = 0.1       # seconds between calibration frames
+MAX_NEUTRAL_VARIANCE = 2e-3      # per blendshape; a still face varies far less
+
+
+class CalibrationError(ValueError):
+    """Calibration refused; the message says why."""
+
+
+def neutral_from_frames(
+    frames: np.ndarray, max_variance: float = MAX_NEUTRAL_VARIANCE
+) -> np.ndarray:
+    """Mean of calibration frames (K, 52), refused if any blendshape varies too much."""
+    frames = np.asarray(frames, dtype=np.float64)
+    if frames.ndim != 2 or frames.shape[0] < 2:
+        raise CalibrationError(f'need at least 2 calibration frames, got {frames.shape[0]}')
+    if not np.isfinite(frames).all():
+        raise CalibrationError('calibration frames contain NaN or inf')
+    variance = frames.var(axis=0)
+    worst = int(np.argmax(variance))
+    if variance[worst] > max_variance:
+        from face_retarget.face.arkit import ARKIT_NAMES
+
+        name = ARKIT_NAMES[worst] if frames.shape[1] == len(ARKIT_NAMES) else f'#{worst}'
+        raise CalibrationError(
+            f'face moved during calibration: variance of {name} is {variance[worst]:.2g} '
+            f'(threshold {max_variance:.2g}); hold a neutral face and try again'
+        )
+    return frames.mean(axis=0)
+
+
+def take_neutral(
+    times: np.ndarray, frames: np.ndarray, start: float = 0.0,
+    max_variance: float = MAX_NEUTRAL_VARIANCE,
+) -> np.ndarray:
+    """A recorded take's neutral: its calibration frames from `start` (10 at 0.1 s), checked."""
+    return neutral_from_frames(frames[calibration_frame_indices(times, start=start)], max_variance)
+
+
+def calibration_frame_indices(
+    times: np.ndarray,
+    start: float = 0.0,
+    count: int = CALIBRATION_FRAMES,
+    interval: float = CALIBRATION_INTERVAL,
+) -> np.ndarray:
+    """Indices of the frames nearest to start, start + interval, ... (a recorded take)."""
+    times = np.asarray(times, dtype=np.float64)
+    wanted = start + interval * np.arange(count)
+    if times.size == 0 or wanted[-1] > times[-1] + interval:
+        raise CalibrationError(
+            f'recording too short for {count} calibration frames at {interval} s intervals'
+        )
+    return np.abs(times[None, :] - wanted[:, None]).argmin(axis=1)
+
+
+class NeutralTracker:
+    """Automatic neutral tracking, for when nobody can press a calibration button.
+
+    The paper leaves this open (section VI). This tracker uses what a conversation gives:
+    people return to a resting face between expressions, and expressions are excursions *up*
+    from it. Frames are grouped into windows of `window` frames at least `interval` apart; a
+    window whose variance passes the calibration threshold is a *still* pose. The neutral moves
+    toward a still pose quickly when the pose is lower (less expressive) than the current
+    neutral and slowly when it is higher, so a held smile only creeps in while every relaxed
+    moment pulls the neutral back down. A change of user is followed within a few still moments.
+    """
+
+    def __init__(
+        self,
+        window: int = CALIBRATION_FRAMES,
+        interval: float = CALIBRATION_INTERVAL,
+        max_variance: float = MAX_NEUTRAL_VARIANCE,
+        down_rate: float = 0.5,
+        up_rate: float = 0.05,
+    ) -> None:
+        if window < 2:
+            raise ValueError(f'window must be at least 2 frames, got {window}')
+        for name, rate in (('down_rate', down_rate), ('up_rate', up_rate)):
+            if not 0.0 < rate <= 1.0:
+                raise ValueError(f'{name} must lie in (0, 1], got {rate}')
+        self.window, self.interval, self.max_variance = window, interval, max_variance
+        self.down_rate, self.up_rate = down_rate, up_rate
+        self.neutral: np.ndarray | None = None
+        self._frames: list[np.ndarray] = []
+        self._last_time: float | None = None
+
+    def update(self, t: float, raw: np.ndarray) -> bool:
+        """Feed one raw frame at time t (s); True when the neutral changed."""
+        if self._last_time is not None and t - self._last_time < self.interval - 1e-6:
+            return False
+        if self._last_time is not None and t - self._last_time > 3 * self.interval:
+            self._frames.clear()  # a gap: frames around it are not one still moment
+        self._last_time = t
+        self._frames.append(np.asarray(raw, dtype=np.float64))
+        if len(self._frames) < self.window:
+            return False
+        frames, self._frames = np.stack(self._frames), []
+        try:
+            pose = neutral_from_frames(frames, self.max_variance)
+        except CalibrationError:
+            return False  # moving: not a neutral candidate
+        if self.neutral is None:
+            self.neutral = pose
+        else:
+            rate = np.where(pose < self.neutral, self.down_rate, self.up_rate)
+            self.neutral = self.neutral + rate * (pose - self.neutral)
+        return True

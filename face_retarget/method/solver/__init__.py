@@ -1,0 +1,41 @@
+"""Command optimisation through the surrogate (paper, III-C, eqs. 6-8), one package.
+
+- `settings`: the solver's options and defaults (start, projection, steps, lr, kernels);
+- `objective`: loss weights, the per-target surrogate distance, the nearest training target;
+- `reference`: the plain `torch.optim.Adam` loop, the yardstick;
+- `fast`, `torch_kernel`, `numba_kernel`: the same Adam without per-step framework overhead;
+- `retargeter`: the Retargeter, target blendshapes -> safe integer commands.
+
+Dependencies point one way (retargeter -> fast -> kernels -> settings): no cycles.
+"""
+
+from face_retarget.method.solver.fast import (
+    SurrogateWeights,
+    fast_adam_solve,
+    numba_available,
+    solve_normalised_np,
+    surrogate_weights,
+    warm_up,
+)
+from face_retarget.method.solver.objective import (
+    loss_weights,
+    nearest_neighbour_index,
+    surrogate_distance,
+)
+from face_retarget.method.solver.reference import adam_solve
+from face_retarget.method.solver.retargeter import Retargeter, load_retargeter
+from face_retarget.method.solver.settings import (
+    DEFAULT_LR,
+    DEFAULT_STEPS,
+    INIT_STRATEGIES,
+    KERNELS,
+    PROJECTIONS,
+    default_solver_settings,
+)
+
+__all__ = [
+    'DEFAULT_LR', 'DEFAULT_STEPS', 'INIT_STRATEGIES', 'KERNELS', 'PROJECTIONS', 'Retargeter',
+    'SurrogateWeights', 'adam_solve', 'default_solver_settings', 'fast_adam_solve',
+    'load_retargeter', 'loss_weights', 'nearest_neighbour_index', 'numba_available',
+    'solve_normalised_np', 'surrogate_distance', 'surrogate_weights', 'warm_up',
+]

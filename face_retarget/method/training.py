@@ -1,0 +1,298 @@
+"""Training (paper, III-B): the surrogate MLP and, reused, the inverse-network baseline.
+
+One loop serves both: Smooth L1 loss (delta 1) averaged over samples and outputs (eqs. 4-5),
+Adam, learning rate x0.1 after `plateau_patience` epochs without validation improvement, early
+stopping after `early_stop_patience` epochs without improvement, best-validation weights kept.
+A grid search trains each configuration and keeps the one with the lowest validation loss.
+"""
+
+from __future__ import annotations
+
+import itertools
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from face_retarget.data.dataset import CollectionData, split_indices
+from face_retarget.method.model import ModelBundle, SurrogateMLP
+
+Progress = Callable[[str, int, int, float], None]   # (label, epoch, max_epochs, val_loss)
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    hidden: int = 256
+    depth: int = 3
+    lr: float = 1e-3
+    batch: int = 256
+    activation: str = 'silu'
+    max_epochs: int = 200
+    plateau_patience: int = 40      # the paper: lr x0.1 after a 40-epoch plateau
+    early_stop_patience: int = 60   # longer than the plateau, so a decay gets its chance
+    plateau_factor: float = 0.1
+
+    def label(self) -> str:
+        return f'h{self.hidden} d{self.depth} lr{self.lr:g} b{self.batch}'
+
+
+# Grids: the default is small so that 20k samples train in minutes on 2 CPU cores;
+# `--grid wide` searches more. Each entry overrides TrainConfig fields.
+GRIDS: dict[str, list[dict[str, Any]]] = {
+    'tiny': [dict(hidden=64, depth=2, lr=3e-3, batch=256)],
+    'small': [
+        dict(hidden=256, depth=3, lr=1e-3, batch=256),
+        dict(hidden=128, depth=3, lr=2e-3, batch=128),
+    ],
+    'wide': [
+        dict(hidden=h, depth=d, lr=lr, batch=b)
+        for h, d, lr, b in itertools.product((128, 256, 512), (2, 3, 4), (1e-3, 3e-3), (128, 256))
+    ],
+}
+INVERSE_GRIDS: dict[str, list[dict[str, Any]]] = {
+    'tiny': [dict(hidden=64, depth=2, lr=3e-3, batch=256)],
+    'small': [dict(hidden=256, depth=3, lr=1e-3, batch=256)],
+    'wide': [
+        dict(hidden=h, depth=d, lr=lr, batch=256)
+        for h, d, lr in itertools.product((128, 256, 512), (2, 3), (1e-3, 3e-3))
+    ],
+}
+
+
+def grid_configs(name: str, base: TrainConfig | None = None, inverse: bool = False) -> list[TrainConfig]:
+    """The TrainConfigs of a named grid ('tiny', 'small', 'wide') on top of `base`."""
+    grids = INVERSE_GRIDS if inverse else GRIDS
+    if name not in grids:
+        raise ValueError(f'unknown grid {name!r}; choose from {sorted(grids)}')
+    base = base or TrainConfig()
+    return [replace(base, **entry) for entry in grids[name]]
+
+
+@dataclass
+class TrainResult:
+    model: nn.Module            # best-validation weights loaded, eval mode, on CPU
+    config: TrainConfig
+    val_loss: float
+    best_epoch: int
+    epochs: int
+    seconds: float
+    history: list[tuple[float, float]] = field(default_factory=list)  # (train, val) per epoch
+
+    def summary(self) -> dict[str, Any]:
+        return {
+            'config': asdict(self.config),
+            'val_loss': self.val_loss,
+            'best_epoch': self.best_epoch,
+            'epochs': self.epochs,
+            'seconds': round(self.seconds, 2),
+        }
+
+
+def _loss(model: nn.Module, x: torch.Tensor, y: torch.Tensor, batch: int = 4096) -> float:
+    model.eval()
+    total = 0.0
+    with torch.no_grad():
+        for k in range(0, x.shape[0], batch):
+            pred = model(x[k:k + batch])
+            total += float(nn.functional.smooth_l1_loss(pred, y[k:k + batch], beta=1.0,
+                                                        reduction='sum'))
+    return total / (x.shape[0] * y.shape[1])
+
+
+def train_network(
+    model: nn.Module,
+    x_train: np.ndarray,
+    y_train: np.ndarray,
+    x_val: np.ndarray,
+    y_val: np.ndarray,
+    config: TrainConfig,
+    *,
+    seed: int = 0,
+    device: str = 'cpu',
+    progress: Progress | None = None,
+) -> TrainResult:
+    """Fit `model` (x -> y in [0, 1]) with Smooth L1; returns it with its best weights."""
+    if x_train.shape[0] == 0 or x_val.shape[0] == 0:
+        raise ValueError('training and validation sets must not be empty')
+    start = time.perf_counter()
+    gen = torch.Generator().manual_seed(seed)
+    model = model.to(device)
+    xt = torch.as_tensor(x_train, dtype=torch.float32, device=device)
+    yt = torch.as_tensor(y_train, dtype=torch.float32, device=device)
+    xv = torch.as_tensor(x_val, dtype=torch.float32, device=device)
+    yv = torch.as_tensor(y_val, dtype=torch.float32, device=device)
+    optimiser = torch.optim.Adam(model.parameters(), lr=config.lr)
+    scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(
+        optimiser, mode='min', factor=config.plateau_factor, patience=config.plateau_patience)
+    best = float('inf')
+    best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
+    best_epoch, history = 0, []
+    epoch = 0
+    for epoch in range(1, config.max_epochs + 1):
+        model.train()
+        order = torch.randperm(xt.shape[0], generator=gen).to(device)
+        running = 0.0
+        for k in range(0, xt.shape[0], config.batch):
+            idx = order[k:k + config.batch]
+            optimiser.zero_grad(set_to_none=True)
+            loss = nn.functional.smooth_l1_loss(model(xt[idx]), yt[idx], beta=1.0)
+            loss.backward()
+            optimiser.step()
+            running += float(loss.detach()) * idx.shape[0]
+        val = _loss(model, xv, yv)
+        history.append((running / xt.shape[0], val))
+        scheduler.step(val)
+        if val < best:
+            best, best_epoch = val, epoch
+            best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
+        if progress:
+            progress(config.label(), epoch, config.max_epochs, val)
+        if epoch - best_epoch >= config.early_stop_patience:
+            break
+    model.load_state_dict(best_state)
+    model = model.cpu().eval()
+    return TrainResult(model, config, best, best_epoch, epoch, time.perf_counter() - start, history)
+
+
+def grid_search(
+    configs: Sequence[TrainConfig],
+    build: Callable[[TrainConfig], nn.Module],
+    data: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+    *,
+    seed: int = 0,
+    device: str = 'cpu',
+    progress: Progress | None = None,
+) -> tuple[TrainResult, list[TrainResult]]:
+    """Train every config (same seed); the best is the lowest validation loss."""
+    if not configs:
+        raise ValueError('empty grid')
+    results = []
+    for config in configs:
+        torch.manual_seed(seed)   # same initial weights for the same architecture
+        results.append(train_network(build(config), *data, config, seed=seed, device=device,
+                                     progress=progress))
+    return min(results, key=lambda r: r.val_loss), results
+
+
+# ---- the surrogate and the inverse baseline on a collection ---------------------------------
+@dataclass
+class SplitData:
+    """A collection's normalised commands and calibrated targets, split 8:1:1 by seed."""
+
+    x: np.ndarray           # (N, C) normalised commands
+    y: np.ndarray           # (N, 52) calibrated targets
+    train: np.ndarray
+    val: np.ndarray
+    test: np.ndarray
+    seed: int
+
+    @classmethod
+    def from_collection(cls, data: CollectionData, seed: int) -> SplitData:
+        train, val, test = split_indices(len(data), seed)
+        return cls(data.robot.normalise(data.commands), data.targets, train, val, test, seed)
+
+
+def train_surrogate(
+    split: SplitData, configs: Sequence[TrainConfig], *, seed: int = 0, device: str = 'cpu',
+    progress: Progress | None = None,
+) -> tuple[TrainResult, list[TrainResult]]:
+    """Grid-search the surrogate: normalised commands -> calibrated blendshapes."""
+    c = split.x.shape[1]
+    return grid_search(
+        configs,
+        lambda cfg: SurrogateMLP(c, 52, cfg.hidden, cfg.depth, cfg.activation),
+        (split.x[split.train], split.y[split.train], split.x[split.val], split.y[split.val]),
+        seed=seed, device=device, progress=progress,
+    )
+
+
+def train_inverse(
+    split: SplitData, configs: Sequence[TrainConfig], *, seed: int = 0, device: str = 'cpu',
+    progress: Progress | None = None,
+) -> tuple[TrainResult, list[TrainResult]]:
+    """Grid-search the inverse baseline: calibrated blendshapes -> commands.
+
+    The same MLP class with inputs and outputs swapped; it predicts (x~ + 1) / 2 in [0, 1] so
+    that its hard-sigmoid output covers exactly the command range.
+    """
+    c = split.x.shape[1]
+    u = (split.x + 1.0) / 2.0
+    return grid_search(
+        configs,
+        lambda cfg: SurrogateMLP(52, c, cfg.hidden, cfg.depth, cfg.activation),
+        (split.y[split.train], u[split.train], split.y[split.val], u[split.val]),
+        seed=seed, device=device, progress=progress,
+    )
+
+
+def surrogate_val_mae(model: nn.Module, split: SplitData, indices: np.ndarray) -> float:
+    """Mean absolute error per blendshape of the surrogate on a subset (for the metadata)."""
+    with torch.no_grad():
+        pred = model(torch.as_tensor(split.x[split.val], dtype=torch.float32)).numpy()
+    return float(np.abs(pred[:, indices] - split.y[split.val][:, indices]).mean())
+
+
+def build_bundle(
+    data: CollectionData,
+    split: SplitData,
+    surrogate: TrainResult,
+    surrogate_grid: list[TrainResult],
+    inverse: TrainResult | None,
+    solver: dict[str, Any],
+) -> ModelBundle:
+    """Everything the model file carries: weights, provenance, solver defaults, NN index."""
+    robot = data.robot
+    train_idx = split.train
+    extra: dict[str, dict[str, torch.Tensor]] = {
+        # The nearest-neighbour start needs the training set: (normalised commands, targets).
+        'train_set': {
+            'x': torch.as_tensor(split.x[train_idx], dtype=torch.float32),
+            'y': torch.as_tensor(split.y[train_idx], dtype=torch.float32),
+        },
+    }
+    meta: dict[str, Any] = {
+        'training': {
+            'sources': [str(Path(s).resolve()) for s in data.sources],
+            'collection_seed': data.seed,
+            'split_seed': split.seed,
+            'split_sizes': [int(train_idx.size), int(split.val.size), int(split.test.size)],
+            'loss': 'smooth_l1 (delta 1), mean over samples and blendshapes',
+            'best': surrogate.summary(),
+            'grid': [r.summary() for r in surrogate_grid],
+            'val_mae': surrogate_val_mae(surrogate.model, split, robot.blendshape_indices),
+        },
+        'solver': dict(solver),
+    }
+    if inverse is not None:
+        extra['inverse_nn'] = dict(inverse.model.state_dict())
+        meta['inverse_nn'] = {'architecture': inverse.model.config, **inverse.summary()}
+    return ModelBundle(surrogate.model, robot, data.robot_default, meta, extra)
+
+
+def fit_model(
+    data: CollectionData,
+    configs: Sequence[TrainConfig],
+    inverse_configs: Sequence[TrainConfig] = (),
+    *,
+    seed: int = 0,
+    device: str = 'cpu',
+    solver: dict[str, Any] | None = None,
+    progress: Progress | None = None,
+) -> ModelBundle:
+    """Collection -> model bundle: split, grid-search surrogate (and inverse baseline)."""
+    from face_retarget.method.solver.settings import default_solver_settings
+
+    split = SplitData.from_collection(data, seed)
+    best, grid = train_surrogate(split, configs, seed=seed, device=device, progress=progress)
+    inverse = None
+    if inverse_configs:
+        tagged = None if progress is None else (
+            lambda label, *rest: progress(f'inverse {label}', *rest))
+        inverse, _ = train_inverse(split, inverse_configs, seed=seed, device=device,
+                                   progress=tagged)
+    return build_bundle(data, split, best, grid, inverse, solver or default_solver_settings())

@@ -1,0 +1,173 @@
+"""The package's nodes as separate processes on a private DDS domain (no ROS imported here).
+
+There is no `ros2 launch` on a PyPI install, and tests, benchmarks and fault-injection checks all
+need the same thing: start real node processes (the console scripts), give the graph its own
+domain id so that nothing else on the machine sees it, stop every node with SIGINT and check
+that it exited cleanly. Domain ids are allocated with an fcntl lock on
+/tmp/face_retarget_domain_<id>.lock, so parallel pytest workers and other checkouts of this
+project on the same machine never share a domain. Discovery stays on loopback.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+VENV_BIN = Path(sys.executable).parent
+
+# Domain ids usable with the default port mapping are 0..232; stay clear of the default 0 and
+# of low ids people pick by hand.
+DOMAIN_IDS = range(101, 233)
+
+class DomainLock:
+    def __init__(self) -> None:
+        self.fh = None
+        self.domain_id = -1
+        for candidate in DOMAIN_IDS:
+            fh = open(f'/tmp/face_retarget_domain_{candidate}.lock', 'a')
+            try:
+                fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                fh.close()
+                continue
+            self.fh, self.domain_id = fh, candidate
+            return
+        raise RuntimeError(f'no free ROS domain id in {DOMAIN_IDS}')
+
+    def release(self) -> None:
+        if self.fh is not None:
+            fcntl.flock(self.fh, fcntl.LOCK_UN)
+            self.fh.close()
+            self.fh = None
+
+
+def ros_param_value(value) -> str:
+    """A Python value as a `--ros-args -p name:=value` literal."""
+    if isinstance(value, bool):
+        return 'true' if value else 'false'
+    if isinstance(value, list):
+        return '[' + ','.join(f"'{v}'" if isinstance(v, str) else str(v) for v in value) + ']'
+    return str(value)
+
+
+def ros_env(domain_id: int, **extra: str) -> dict[str, str]:
+    env = dict(os.environ)
+    env.update(ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
+               PYTHONUNBUFFERED='1', RCUTILS_COLORIZED_OUTPUT='0')
+    env.pop('ROS_LOCALHOST_ONLY', None)
+    env.update(extra)
+    return env
+
+
+class NodeProcess:
+    """A node started as its own process (console script), stopped with SIGINT.
+
+    The one process wrapper for tests, the bench and the reliability checks; output goes to a
+    log file in `log_dir`, which stays readable after the process ends.
+    """
+
+    def __init__(self, executable: str | Path, domain_id: int, params: dict | None = None,
+                 namespace: str = '/face', log_dir: Path | None = None, env: dict | None = None,
+                 args: list[str] | None = None, extra_ros_args: list[str] | None = None) -> None:
+        self.name = Path(executable).name
+        cmd = [str(executable if Path(executable).is_absolute() else VENV_BIN / executable)]
+        # Parameter files first: a later -p overrides them.
+        cmd += list(args or []) + ['--ros-args', '-r', f'__ns:={namespace}'] + list(extra_ros_args or [])
+        for key, value in (params or {}).items():
+            cmd += ['-p', f'{key}:={ros_param_value(value)}']
+        self.cmd = cmd
+        self.log_path = (log_dir or Path('/tmp')) / f'{self.name}.{os.getpid()}.{time.time_ns()}.log'
+        self.log = open(self.log_path, 'w+')
+        self.proc = subprocess.Popen(cmd, stdout=self.log, stderr=subprocess.STDOUT,
+                                     env=env or ros_env(domain_id), start_new_session=True)
+
+    def output(self) -> str:
+        if not self.log.closed:
+            self.log.flush()
+        return self.log_path.read_text(errors='replace')
+
+    def wait_for_output(self, text: str, timeout: float = 20.0) -> str:
+        """The output once it contains `text`; RuntimeError if it does not in time or exits."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            out = self.output()
+            if text in out:
+                return out
+            if self.proc.poll() is not None:
+                break
+            time.sleep(0.05)
+        raise RuntimeError(f'{self.name}: {text!r} not in its output:\n{self.output()[-4000:]}')
+
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    def rss_kib(self) -> int:
+        """Resident set size from /proc (0 once the process is gone)."""
+        try:
+            for line in Path(f'/proc/{self.proc.pid}/status').read_text().splitlines():
+                if line.startswith('VmRSS:'):
+                    return int(line.split()[1])
+        except OSError:
+            pass
+        return 0
+
+    def stop(self, timeout: float = 15.0) -> tuple[int, str]:
+        """SIGINT, wait; returns (exit status, output). Killed (-9) if it does not stop."""
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+            try:
+                self.proc.wait(timeout)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        out = self.output()
+        self.log.close()
+        return self.proc.returncode, out
+
+    def kill(self) -> None:
+        """SIGKILL at once (a crash, as the reliability checks need it); idempotent."""
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait()
+        self.log.close()
+
+
+def assert_clean_exit(name: str, code: int, output: str) -> None:
+    # Raised explicitly (not `assert`): benchmarks and checks rely on it under python -O too.
+    if code != 0:
+        raise AssertionError(f'{name} exited {code}:\n{output}')
+    if 'Traceback' in output:
+        raise AssertionError(f'{name} printed a traceback:\n{output}')
+
+
+@contextmanager
+def node_processes(domain_id: int, specs, log_dir: Path):
+    """Start nodes from (executable, params[, namespace]); on exit SIGINT all, check clean exits."""
+    procs = [NodeProcess(spec[0], domain_id, spec[1], log_dir=log_dir,
+                         namespace=spec[2] if len(spec) > 2 else '/face') for spec in specs]
+    try:
+        yield {p.name: p for p in procs}
+    except BaseException:
+        for p in procs:
+            p.kill()
+        raise
+    results = [(p.name, *p.stop()) for p in procs]
+    for name, code, out in results:
+        assert_clean_exit(name, code, out)
+
+
+@contextmanager
+def ros_domain() -> Iterator[int]:
+    """A ROS domain id held by this process for the duration."""
+    lock = DomainLock()
+    try:
+        yield lock.domain_id
+    finally:
+        lock.release()
