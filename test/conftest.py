@@ -1,32 +1,12 @@
-"""Shared test fixtures: ROS domain isolation, node processes, small models and bags.
-
-Node processes and domain ids come from `face_retarget.testing.processes` (shared with the
-benchmarks and the reliability checks); the names are re-exported here for the tests.
-"""
+"""Shared test fixtures: ROS domain isolation, small models. Paths and the process harness are
+in `support` (importable from every test: pytest's `pythonpath` is test/)."""
 
 from __future__ import annotations
 
 import os
-from pathlib import Path
 
 import pytest
-
-# Re-exported for the tests.
-from face_retarget.testing.observer import ros_context, spin_until  # noqa: F401
-from face_retarget.testing.processes import (  # noqa: F401
-    VENV_BIN,
-    DomainLock,
-    NodeProcess,
-    assert_clean_exit,
-    node_processes,
-    ros_env,
-)
-
-REPO = Path(__file__).resolve().parents[1]
-# The workplace's read-only data (paper, human ARKit takes, Live Link packets) sits next to
-# the checkout as ../shared; FACE_RETARGET_SHARED points elsewhere.
-SHARED = Path(os.environ.get('FACE_RETARGET_SHARED', REPO.parent / 'shared')).resolve()
-BAGS = REPO / 'bags'
+from support import SHARED, DomainLock
 
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 

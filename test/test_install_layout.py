@@ -16,7 +16,7 @@ import sys
 from pathlib import Path
 
 import yaml
-from conftest import BAGS, REPO, NodeProcess, assert_clean_exit, ros_context, ros_env, spin_until
+from support import BAGS, REPO, NodeProcess, assert_clean_exit, ros_context, ros_env, spin_until
 
 PACKAGE = 'face_retarget'
 

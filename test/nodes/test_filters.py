@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import torch
-from conftest import node_processes, ros_context, spin_until
+from support import node_processes, ros_context, spin_until
 
 from face_retarget import load_retargeter
 

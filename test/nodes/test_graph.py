@@ -16,7 +16,7 @@ import threading
 import time
 
 import numpy as np
-from conftest import BAGS, VENV_BIN, node_processes, ros_context, ros_env, spin_until
+from support import BAGS, VENV_BIN, node_processes, ros_context, ros_env, spin_until
 
 from face_retarget.face import arkit
 from face_retarget.face.arkit import calibrate

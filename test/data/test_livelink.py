@@ -4,7 +4,7 @@ import struct
 
 import numpy as np
 import pytest
-from conftest import SHARED
+from support import SHARED
 
 from face_retarget.data.livelink import (
     LiveLinkFormatError,

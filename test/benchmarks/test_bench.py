@@ -7,8 +7,8 @@ import re
 import numpy as np
 import pytest
 import torch
-from conftest import SHARED
-from speed_helpers import quick_model
+from support import SHARED
+from support.speed_helpers import quick_model
 
 from face_retarget.benchmarks.solver import (
     closed_loop_bd,

@@ -7,7 +7,7 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
-from conftest import node_processes
+from support import node_processes
 
 from face_retarget.reliability.ingest_fuzz import fuzz_ingest
 

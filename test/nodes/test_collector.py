@@ -10,7 +10,7 @@ import time
 
 import numpy as np
 import torch
-from conftest import BAGS, VENV_BIN, NodeProcess, assert_clean_exit, node_processes
+from support import BAGS, VENV_BIN, NodeProcess, assert_clean_exit, node_processes
 
 from face_retarget.data.bagio import bag_custom_data, read_multiarray_topic
 from face_retarget.data.collection import COMMANDS_TOPIC, RAW_TOPIC, sample_commands_at
@@ -110,7 +110,7 @@ def test_bag_replay_and_record_round_trip(ros_domain, tmp_path):
 
 def test_cli_collect_with_the_ros_face(ros_domain, robot, tmp_path):
     """`face-retarget collect --face ros`: the CLI's collection loop, the face on the graph."""
-    from conftest import REPO, VENV_BIN, ros_env
+    from support import REPO, VENV_BIN, ros_env
 
     fast = tmp_path / 'nikola_fast.yaml'  # Nikola with a short settle time, same fingerprint
     fast.write_text(re.sub(r'^settle_time: [0-9.]+', 'settle_time: 0.1',
@@ -132,7 +132,7 @@ def test_cli_collect_with_the_ros_face(ros_domain, robot, tmp_path):
 
 
 def test_cli_collect_ros_face_without_a_graph_fails_in_one_line(ros_domain, tmp_path):
-    from conftest import VENV_BIN, ros_env
+    from support import VENV_BIN, ros_env
 
     result = subprocess.run(
         [str(VENV_BIN / 'face-retarget'), 'collect', '--face', 'ros', '--samples', '2',

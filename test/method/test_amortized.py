@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-from speed_helpers import quick_model
+from support.speed_helpers import quick_model
 
 from face_retarget.cli import main
 from face_retarget.data.dataset import load_collection_bag, split_indices

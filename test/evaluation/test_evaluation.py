@@ -5,7 +5,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import SHARED
+from support import SHARED
 
 from face_retarget.cli import main
 from face_retarget.data.dataset import load_collections
@@ -17,7 +17,7 @@ from face_retarget.face.sim import make_virtual_face
 from face_retarget.live.calibration import CalibrationError
 from face_retarget.method.solver.retargeter import load_retargeter
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 HUMAN = SHARED / 'data' / 'human-arkit' / 'alex_rom_3.csv'
 BAG = REPO / 'bags' / 'nikola_sim_300'
 

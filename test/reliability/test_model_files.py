@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 import torch
-from conftest import NodeProcess
+from support import NodeProcess
 
 from face_retarget.method.model import MODEL_FORMAT, ModelBundle, SurrogateMLP, save_model
 

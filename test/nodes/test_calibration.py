@@ -10,7 +10,7 @@ from __future__ import annotations
 import time
 
 import numpy as np
-from conftest import node_processes, ros_context, spin_until
+from support import node_processes, ros_context, spin_until
 
 
 def test_targets_keep_flowing_during_a_calibrate_call(ros_domain, tmp_path):

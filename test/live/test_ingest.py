@@ -7,7 +7,7 @@ import json
 
 import numpy as np
 import pytest
-from conftest import SHARED
+from support import SHARED
 
 from face_retarget.data.livelink import encode_livelink_packet, read_gesichter
 from face_retarget.face import arkit

@@ -5,23 +5,21 @@ import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import SHARED
+from support import SHARED, SUPPORT
 
 from face_retarget.data.bagio import bag_custom_data, bag_topics
 from face_retarget.data.collection import RAW_TOPIC, sample_commands_at
 from face_retarget.data.dataset import load_collection_bag
 from face_retarget.face.robot import load_robot
 
-HERE = Path(__file__).resolve().parent
 TOOL = [sys.executable, '-m', 'face_retarget.cli']
 
 
 def run(*args, env=None, check=True):
-    full_env = dict(os.environ, PYTHONPATH=str(HERE), **(env or {}))
+    full_env = dict(os.environ, PYTHONPATH=str(SUPPORT), **(env or {}))
     proc = subprocess.run([*TOOL, *map(str, args)], capture_output=True, text=True,
                           env=full_env, timeout=120)
     if check:
@@ -87,7 +85,7 @@ def test_sigkill_mid_collection_then_resume(tmp_path):
     out = tmp_path / 'c'
     args = [*TOOL, 'collect', '--face', 'external_face:make_face', '--samples', '400',
             '--seed', '3', '--checkpoint-every', '20', '--out', str(out), '--quiet']
-    env = dict(os.environ, PYTHONPATH=str(HERE), EXTERNAL_FACE_DELAY='0.004')
+    env = dict(os.environ, PYTHONPATH=str(SUPPORT), EXTERNAL_FACE_DELAY='0.004')
     proc = subprocess.Popen(args, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.time() + 60
     while time.time() < deadline:

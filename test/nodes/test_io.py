@@ -8,11 +8,10 @@ import re
 import socket
 import subprocess
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import SHARED, NodeProcess, node_processes, ros_context, spin_until
+from support import BAGS, SHARED, NodeProcess, node_processes, ros_context, spin_until
 
 from face_retarget.data.livelink import encode_livelink_packet, parse_livelink_packet, read_gesichter
 
@@ -184,7 +183,7 @@ def test_ingest_refuses_bad_parameters(ros_domain, tmp_path, params, message):
 
 
 def test_stream_cli_sends_livelink_udp_at_the_take_rate(tmp_path):
-    from conftest import BAGS, VENV_BIN
+    from support import BAGS, VENV_BIN
 
     from face_retarget.data.bagio import read_multiarray_topic
 
@@ -212,7 +211,7 @@ def test_stream_cli_sends_livelink_udp_at_the_take_rate(tmp_path):
 
 
 def test_stream_cli_errors_are_one_line(tmp_path):
-    from conftest import VENV_BIN
+    from support import VENV_BIN
 
     missing = subprocess.run(
         [str(VENV_BIN / 'face-retarget'), 'stream', '--csv', str(tmp_path / 'no.csv')],
@@ -222,7 +221,7 @@ def test_stream_cli_errors_are_one_line(tmp_path):
     closed = socket.socket()
     closed.bind(('127.0.0.1', 0))
     port = closed.getsockname()[1]  # bound, not listening: connection refused
-    bag = Path(__file__).resolve().parents[1] / 'bags' / 'human_alex_rom_3_12s'
+    bag = BAGS / 'human_alex_rom_3_12s'
     refused = subprocess.run(
         [str(VENV_BIN / 'face-retarget'), 'stream', '--bag', str(bag), '--port', str(port)],
         capture_output=True, text=True)
