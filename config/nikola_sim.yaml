@@ -79,3 +79,26 @@ interactions:
   - {driver: upper_lid_close_l, actuator: cheek_raise_l, effects: {eyeSquintLeft: 0.50, eyeBlinkLeft: 0.40}}
   - {driver: upper_lid_close_r, actuator: cheek_raise_r, effects: {eyeSquintRight: 0.45, eyeBlinkRight: 0.35}}
   - {driver: brow_lower_l, actuator: nose_wrinkle_l, effects: {noseSneerLeft: 0.40, browDownLeft: 0.20}}
+
+# How the face moves in time (face_retarget.face.dynamics): transport delay and first-order
+# time constant in seconds, rate limit in full ranges per second, skin play (hysteresis) as a
+# fraction of the range. The paper: "mostly, it takes less than 0.1 seconds to reach the
+# desired position"; the heavy jaw is slower and rate-limited. `observe` (the settled reading)
+# does not depend on any of this; the timed protocol and the virtual_face node do.
+dynamics:
+  camera_rate: 60              # ARKit's frame rate
+  camera_delay_frames: 1       # a frame is delivered one frame after it was captured
+  default: {delay: 0.010, time_constant: 0.015}
+  actuators:
+    upper_lid_open_l: {delay: 0.006, time_constant: 0.008}
+    upper_lid_open_r: {delay: 0.006, time_constant: 0.009}
+    upper_lid_close_l: {delay: 0.006, time_constant: 0.008}
+    upper_lid_close_r: {delay: 0.007, time_constant: 0.008}
+    eyes_yaw: {delay: 0.008, time_constant: 0.012}
+    lip_pucker: {delay: 0.012, time_constant: 0.028, hysteresis: 0.01}
+    lip_press: {delay: 0.012, time_constant: 0.025, hysteresis: 0.01}
+    lip_stretch_l: {delay: 0.010, time_constant: 0.020, hysteresis: 0.005}
+    lip_stretch_r: {delay: 0.011, time_constant: 0.022, hysteresis: 0.005}
+    lower_lip_depress_l: {delay: 0.012, time_constant: 0.022}
+    lower_lip_depress_r: {delay: 0.012, time_constant: 0.024}
+    jaw_open: {delay: 0.016, time_constant: 0.030, rate_limit: 8.0}

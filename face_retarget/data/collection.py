@@ -2,6 +2,13 @@
 
 Sample i's commands come from its own generator seeded by (seed, i), so a resumed collection
 draws exactly the commands an uninterrupted one would have: resuming neither repeats nor skips.
+
+A face with the timed protocol is read one command at a time (`data.timed`): with
+`settle='auto'` (the default for timed faces) until the camera shows it has come to rest, with
+`settle='fixed'` after `settle_time`, as the paper does. The bag's metadata then holds `settle`
+and `robot_seconds` (face-clock time from the first command to the last recorded frame, summed
+over resumed runs) and the settle-time statistics. A face with only `observe` is read in
+batches (`settle='observe'`: the backend settles itself; its robot time is not measured).
 """
 
 from __future__ import annotations
@@ -19,7 +26,15 @@ from face_retarget.data.bagio import (
     Topic,
     encode_multiarray,
 )
-from face_retarget.face.backend import FaceBackend, observe_checked
+from face_retarget.data.settle import SETTLE_MODES
+from face_retarget.data.timed import SettleStats, TimedSampler, Warn
+from face_retarget.face.backend import (
+    FaceBackend,
+    face_name,
+    has_observe,
+    is_timed,
+    observe_checked,
+)
 from face_retarget.face.robot import RobotDescription
 
 COMMANDS_TOPIC = 'commands/applied'
@@ -51,6 +66,24 @@ class CollectionResult:
     samples: int          # total samples in the bag now
     new_samples: int      # collected by this call
     complete: bool
+    settle: str = 'observe'
+    robot_seconds: float | None = None        # all runs (timed faces only)
+    stats: SettleStats | None = None          # this run (timed faces only)
+
+
+def settle_mode(backend: object, settle: str | None) -> str:
+    """The settle mode for a backend: 'auto' by default for a timed face, 'observe' without."""
+    if is_timed(backend):
+        mode = settle or 'auto'
+        if mode not in SETTLE_MODES:
+            raise ValueError(f'settle must be one of {SETTLE_MODES}, got {mode!r}')
+        return mode
+    if settle not in (None, 'observe'):
+        raise ValueError(f'--settle {settle} needs a face with the timed protocol (camera_rate, '
+                         f'apply(), read()); {face_name(backend)} has only observe()')
+    if not has_observe(backend):
+        raise ValueError(f'{face_name(backend)} has neither observe() nor the timed protocol')
+    return 'observe'
 
 
 class _StampClock:
@@ -75,11 +108,16 @@ def collect(
     checkpoint_every: int = 100,
     face_spec: str = '',
     progress: Callable[[int], None] | None = None,
+    settle: str | None = None,
+    settle_time: float | None = None,
+    warn: Warn | None = None,
 ) -> CollectionResult:
     """Collect `samples` (command, reading) pairs into the bag `out`.
 
-    With `resume`, an interrupted collection is continued: it must have the same robot and seed.
-    Every `checkpoint_every` samples are made durable; a crash loses at most the samples since.
+    With `resume`, an interrupted collection is continued: it must have the same robot, seed
+    and settle mode. Every `checkpoint_every` samples are made durable; a crash loses at most
+    the samples since. `settle` ('auto', 'fixed'; default: 'auto' for timed faces) and
+    `settle_time` (default: the robot description's) apply to timed faces.
     """
     if samples < 1:
         raise ValueError('samples must be at least 1')
@@ -94,6 +132,7 @@ def collect(
         'samples_requested': str(samples),
         'face': face_spec,
         'sampling': 'uniform per actuator, one side of each antagonistic pair zeroed',
+        'settle': settle_mode(backend, settle),
     }
     writer = SplitBagWriter(out, COLLECTION_TOPICS, resume=resume, custom_data=custom)
     done = 0
@@ -107,6 +146,9 @@ def collect(
             )
         if previous.get('seed') != custom['seed']:
             raise BagError(f'{out}: collected with seed {previous.get("seed")}, not {seed}')
+        if previous.get('settle', 'observe') != custom['settle']:
+            raise BagError(f'{out}: collected with settle {previous.get("settle", "observe")!r}, '
+                           f'not {custom["settle"]!r}; refusing to mix')
         done = int(previous.get('samples_committed', 0))
         meta = writer.metadata or {}
         last_stamp = int(meta['starting_time']['nanoseconds_since_epoch']) + int(
@@ -115,25 +157,63 @@ def collect(
     if done > samples:
         raise BagError(f'{out}: already holds {done} samples, more than the {samples} asked for')
     clock = _StampClock(last_stamp)
-    if done == 0 and writer.metadata is None:
-        default = read_robot_default(backend, robot)
-        writer.write(ROBOT_DEFAULT_TOPIC, clock(), encode_multiarray(default, 'blendshapes'))
-    start = done
-    while done < samples:
-        count = min(checkpoint_every, samples - done)
-        commands = sample_commands_at(robot, seed, done, count)
-        readings = observe_checked(backend, commands)
-        for row_c, row_b in zip(commands, readings):
-            stamp = clock()
-            writer.write(COMMANDS_TOPIC, stamp, encode_multiarray(row_c, 'actuators'))
-            writer.write(OBSERVED_TOPIC, stamp, encode_multiarray(row_b, 'blendshapes'))
-        done += count
-        writer.checkpoint({
-            'samples_committed': str(done),
-            'complete': str(done >= samples).lower(),
-        })
-        if progress:
-            progress(count)
-    if writer.metadata is None or writer.existing_custom_data.get('complete') != 'true':
-        writer.checkpoint({'samples_committed': str(done), 'complete': 'true'})
-    return CollectionResult(out, done, done - start, done >= samples)
+    earlier_seconds = float(previous.get('robot_seconds', 0.0) or 0.0)
+    sampler = None
+    if custom['settle'] != 'observe':
+        sampler = TimedSampler(backend, robot, custom['settle'], settle_time, warn)  # type: ignore[arg-type]
+    try:
+        if sampler is not None:
+            default = sampler.start()   # the rest pose, every run: the noise is measured again
+        if done == 0 and writer.metadata is None:
+            if sampler is None:
+                default = read_robot_default(backend, robot)  # type: ignore[arg-type]
+            writer.write(ROBOT_DEFAULT_TOPIC, clock(), encode_multiarray(default, 'blendshapes'))
+        start = done
+        while done < samples:
+            count = min(checkpoint_every, samples - done)
+            commands = sample_commands_at(robot, seed, done, count)
+            try:
+                if sampler is None:
+                    readings = iter(observe_checked(backend, commands))  # type: ignore[arg-type]
+                else:
+                    readings = sampler.readings(commands)
+                for row_c, row_b in zip(commands, readings):
+                    stamp = clock()
+                    writer.write(COMMANDS_TOPIC, stamp, encode_multiarray(row_c, 'actuators'))
+                    writer.write(OBSERVED_TOPIC, stamp, encode_multiarray(row_b, 'blendshapes'))
+                    done += 1
+            finally:
+                # What was read before a fault is kept; nothing of the sample it hit is written.
+                writer.checkpoint({'samples_committed': str(done),
+                                   'complete': str(done >= samples).lower(),
+                                   **_settle_metadata(sampler, earlier_seconds)})
+            if progress:
+                progress(count)
+        if writer.metadata is None or writer.existing_custom_data.get('complete') != 'true':
+            writer.checkpoint({'samples_committed': str(done), 'complete': 'true'})
+    finally:
+        if sampler is not None:
+            sampler.close()
+    total = None if sampler is None else earlier_seconds + sampler.stats.robot_seconds
+    return CollectionResult(out, done, done - start, done >= samples, custom['settle'], total,
+                            None if sampler is None else sampler.stats)
+
+
+def _settle_metadata(sampler: TimedSampler | None, earlier_seconds: float) -> dict[str, str]:
+    """custom_data of a timed collection: robot time (all runs) and this run's settle times."""
+    if sampler is None:
+        return {}
+    s = sampler.stats
+    times = np.asarray(s.settle_times)
+    return {
+        'robot_seconds': f'{earlier_seconds + s.robot_seconds:.3f}',
+        'settle_time_cap': f'{sampler.cap:g}',
+        'settle_run_samples': str(times.size),
+        'settle_run_mean': f'{times.mean():.4f}' if times.size else '',
+        'settle_run_p95': f'{np.percentile(times, 95):.4f}' if times.size else '',
+        'settle_run_capped': str(s.capped),
+        'settle_dead_time': f'{s.dead_time:.4f}',
+        'settle_time_constant': f'{s.time_constant:.4f}',
+        'settle_window_frames': str(s.window),
+        'camera_noise_median': f'{s.noise_median:.5f}',
+    }

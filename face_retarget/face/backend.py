@@ -1,8 +1,18 @@
 """The face backend: the seam between tools and faces (virtual, a user's simulator, a robot).
 
-A backend is any object with ``observe(commands) -> blendshapes``: commands an (N, C) float
-array in actuator units (the robot description's ranges), the result an (N, 52) array of raw
-blendshapes in [0, 1], canonical ARKit order. A backend may also have ``close()``.
+A backend offers one protocol or both:
+
+- settled: ``observe(commands) -> blendshapes``: commands an (N, C) float array in actuator
+  units (the robot description's ranges), the result an (N, 52) array of raw blendshapes in
+  [0, 1], canonical ARKit order, each read once the face has settled;
+- timed: ``camera_rate`` (frames per second of the camera that reads the face),
+  ``apply(commands)`` ((C,) in actuator units: the face starts moving toward them now) and
+  ``read() -> (t, blendshapes)``: the next camera frame, t in seconds on the face's own
+  monotonic clock, blendshapes (52,) raw in [0, 1]. A real robot blocks in `read` until its
+  camera's next frame; a simulator advances its own clock by one frame per read.
+
+A backend may also have ``close()``. `data.timed` reads a timed face (settle detection, robot
+time); `data.timed.settled` gives a timed-only face the settled protocol.
 
 Tools name a backend with ``--face``: ``sim`` (the virtual face) or ``MODULE:ATTR``, where ATTR
 is a callable importable from PYTHONPATH that returns a backend. It is called with
@@ -35,7 +45,42 @@ class FaceBackendError(RuntimeError):
 
 @runtime_checkable
 class FaceBackend(Protocol):
+    """The settled protocol."""
+
     def observe(self, commands: np.ndarray) -> np.ndarray: ...
+
+
+@runtime_checkable
+class TimedFace(Protocol):
+    """The timed protocol."""
+
+    camera_rate: float
+
+    def apply(self, commands: np.ndarray) -> None: ...
+
+    def read(self) -> tuple[float, np.ndarray]: ...
+
+
+def has_observe(face: object) -> bool:
+    return callable(getattr(face, 'observe', None))
+
+
+def is_timed(face: object) -> bool:
+    return (callable(getattr(face, 'apply', None)) and callable(getattr(face, 'read', None))
+            and hasattr(face, 'camera_rate'))
+
+
+def face_name(face: object) -> str:
+    """How errors name a face: its `name` if it has one, else its type."""
+    name = getattr(face, 'name', None)
+    return name if isinstance(name, str) and name else type(face).__name__
+
+
+def _check_protocols(face: object, spec: str) -> None:
+    if not (has_observe(face) or is_timed(face)):
+        raise FaceBackendError(
+            f'--face {spec}: the backend {face_name(face)} has neither observe() nor the timed '
+            'protocol (camera_rate, apply(), read())')
 
 
 FACE_ENTRY_POINTS = 'face_retarget.faces'
@@ -100,14 +145,13 @@ def _call_factory(factory: FaceFactory, robot: RobotDescription, seed: int) -> A
     return factory(robot) if len(required) == 1 else factory()
 
 
-def resolve_face(spec: str, robot: RobotDescription, seed: int = 0) -> FaceBackend:
+def resolve_face(spec: str, robot: RobotDescription, seed: int = 0) -> FaceBackend | TimedFace:
     """Build the backend named by a ``--face`` value: a registered name or MODULE:ATTR."""
     factory = _named_factory(spec)
     if factory is not None:
         backend = _call_factory(factory, robot, seed)
-        if not callable(getattr(backend, 'observe', None)):
-            raise FaceBackendError(f'--face {spec}: the backend has no observe()')
-        return backend
+        _check_protocols(backend, spec)
+        return backend  # type: ignore[no-any-return]
     module_name, sep, attr = spec.partition(':')
     if not sep or not module_name or not attr:
         known = ', '.join(repr(n) for n in sorted(registered_faces()))
@@ -126,9 +170,10 @@ def resolve_face(spec: str, robot: RobotDescription, seed: int = 0) -> FaceBacke
     if not callable(factory):
         raise FaceBackendError(f'--face {spec!r}: {attr!r} is not callable')
     backend = _call_factory(factory, robot, seed)
-    if not callable(getattr(backend, 'observe', None)):
-        raise FaceBackendError(f'--face {spec!r}: {attr}() returned an object without observe()')
-    return backend
+    if not (has_observe(backend) or is_timed(backend)):
+        raise FaceBackendError(f'--face {spec!r}: {attr}() returned an object without observe() '
+                               'or the timed protocol (camera_rate, apply(), read())')
+    return backend  # type: ignore[no-any-return]
 
 
 def observe_checked(backend: FaceBackend, commands: np.ndarray) -> np.ndarray:

@@ -37,6 +37,14 @@ import numpy as np
 import yaml
 
 from face_retarget.face import arkit
+from face_retarget.face.dynamics import (
+    ActuatorState,
+    DynamicsError,
+    FaceDynamics,
+    dynamics_from_dict,
+    instant_dynamics,
+    random_dynamics,
+)
 from face_retarget.face.robot import RobotDescription
 
 
@@ -57,6 +65,7 @@ class SimParameters:
     interaction_actuator: np.ndarray   # (K,)
     interaction_weights: np.ndarray    # (K, B)
     noise_std: float = 0.01
+    dynamics: FaceDynamics | None = None   # how it moves in time (face.dynamics); None: at once
 
 
 def sim_parameters_from_dict(
@@ -116,6 +125,10 @@ def sim_parameters_from_dict(
     noise = float(data.get('noise_std', 0.01))
     if noise < 0:
         raise fail('noise_std', 'must be non-negative')
+    try:
+        dynamics = dynamics_from_dict(data['dynamics'], robot, source) if 'dynamics' in data else None
+    except DynamicsError as exc:
+        raise SimParameterError(str(exc)) from None
     return SimParameters(
         default_readout=default,
         dead_zone=dead,
@@ -126,6 +139,7 @@ def sim_parameters_from_dict(
         interaction_actuator=np.array(acts, dtype=np.int64),
         interaction_weights=np.array(iw, dtype=np.float64).reshape(-1, num_b),
         noise_std=noise,
+        dynamics=dynamics,
     )
 
 
@@ -181,15 +195,24 @@ def random_sim_parameters(
         interaction_actuator=acts,
         interaction_weights=iw,
         noise_std=noise_std,
+        # A generator of its own, so the static face of a seed is what it always was.
+        dynamics=random_dynamics(robot, np.random.default_rng([seed, 1])),
     )
 
 
 class VirtualFace:
-    """A simulated face behind the face-backend interface: `observe(commands) -> blendshapes`.
+    """A simulated face behind both face-backend protocols (`face.backend`).
 
-    `commands` is (N, C) in actuator units (values outside the range are clipped, as a valve
-    would saturate); the result is (N, 52) raw blendshapes in [0, 1], canonical order. Reads are
-    noisy and seeded: the same seed gives the same sequence of reads.
+    `observe(commands) -> blendshapes`: the settled reading. `commands` is (N, C) in actuator
+    units (values outside the range are clipped, as a valve would saturate); the result is
+    (N, 52) raw blendshapes in [0, 1], canonical order.
+
+    The timed protocol: `apply(commands)` starts the face moving (face.dynamics), `read()`
+    returns the next camera frame `(t, blendshapes)` and advances the face's own clock by one
+    frame, so a collection runs faster than real time while its robot time stays honest.
+    `apply_at(t, commands)` and `capture(t)` do the same on a clock the caller keeps (the
+    `virtual_face` node runs it in real time). Reads are noisy and seeded: the same seed gives
+    the same sequence of reads.
     """
 
     def __init__(self, robot: RobotDescription, params: SimParameters, seed: int = 0) -> None:
@@ -205,6 +228,9 @@ class VirtualFace:
         self._lo, self._hi, self._rest = robot.lower, robot.upper, robot.rest
         self._span_up = np.where(self._hi > self._rest, self._hi - self._rest, 1.0)
         self._span_down = np.where(self._rest > self._lo, self._rest - self._lo, 1.0)
+        self.dynamics = params.dynamics or instant_dynamics(robot)
+        self.clock = 0.0
+        self._state = ActuatorState(self.dynamics, robot)
 
     def _response(self, s: np.ndarray) -> np.ndarray:
         d, k = self.params.dead_zone, self.params.curvature
@@ -233,9 +259,47 @@ class VirtualFace:
         if not np.isfinite(commands).all():
             raise ValueError('commands contain NaN or inf')
         self.tear_count += int(self.robot.violations(self.robot.clip(commands)).sum())
-        clean = self.expected(commands)
+        return self._camera(self.expected(commands))
+
+    def _camera(self, clean: np.ndarray) -> np.ndarray:
         noisy = clean + self.rng.normal(0.0, self.params.noise_std, size=clean.shape)
         return np.clip(noisy, 0.0, 1.0)
+
+    # ---- the timed protocol ------------------------------------------------------------------
+    @property
+    def camera_rate(self) -> float:
+        return self.dynamics.camera_rate
+
+    def _checked_row(self, commands: np.ndarray) -> np.ndarray:
+        row = np.asarray(commands, dtype=np.float64).reshape(-1)
+        if row.shape != (self.robot.num_actuators,):
+            raise ValueError(f'expected {self.robot.num_actuators} commands, got shape {row.shape}')
+        if not np.isfinite(row).all():
+            raise ValueError('commands contain NaN or inf')
+        self.tear_count += int(self.robot.violations(self.robot.clip(row)).sum())
+        return row
+
+    def apply_at(self, t: float, commands: np.ndarray) -> None:
+        """The face starts moving toward `commands` (C,) at time t of the caller's clock."""
+        self._state.send(t, self._checked_row(commands))
+
+    def capture(self, t: float) -> np.ndarray:
+        """A camera frame captured at time t (52,): the face as it is then, plus noise."""
+        return self._camera(self.expected(self._state.advance(t)[None, :]))[0]
+
+    def apply(self, commands: np.ndarray) -> None:
+        """Timed protocol: start moving toward `commands` (C,) now, on the face's own clock."""
+        self.apply_at(self.clock, commands)
+
+    def read(self) -> tuple[float, np.ndarray]:
+        """Timed protocol: the next camera frame; the clock moves on by one frame period.
+
+        The frame delivered at t shows the face `camera_delay` frames earlier.
+        """
+        period = self.dynamics.frame_period
+        self.clock += period
+        captured_at = self.clock - self.dynamics.camera_delay * period
+        return self.clock, self.capture(max(captured_at, self._state.time))
 
 
 def sim_parameters_path(robot: RobotDescription) -> Path | None:

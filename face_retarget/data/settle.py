@@ -1,0 +1,158 @@
+"""When has a face come to rest? Settle detection on a camera's frames, judged against its noise.
+
+The paper waits a fixed 1 s after every command although the face needs under 0.1 s. Here the
+camera itself says when the face has stopped moving:
+
+1. **Noise at rest.** With the face at rest, the spread of each blendshape over a few dozen
+   frames is the camera's noise, sigma_i (floored, so a noise-free simulator still works).
+2. **Dead time.** Nothing can be seen to move before the command has travelled through the
+   valves and the camera (transport delay + camera latency), so frames right after a command
+   look still although the face has not started. The first samples of a run are read for the
+   full `settle_time`; the latest moment any of them first showed motion (a shape leaving its
+   previous value by more than ONSET_Z sigma) is the dead time, and no sample is judged before
+   it has passed.
+3. **Time scale.** The same samples show how the face approaches rest: the slowest decay
+   time constant tau of the residual (the largest |reading - final reading| / sigma over the
+   shapes, fitted where it is well above the noise). A slow face needs a longer look to tell a
+   crawl from stillness, so the window is sized from tau (`window_for`).
+4. **Stillness.** After the dead time, the newest `window` frames are split into an older and
+   a newer half; the face is at rest when no blendshape's half-means differ by more than
+   STILL_Z standard errors of that difference. The reading recorded is the newer half's mean.
+   With an exponential tail of time constant tau, a window from `window_for` passes only once
+   the residual is below about RESIDUAL_Z sigma.
+5. `settle_time` stays the cap: a face that never comes to rest is read at the cap, and the
+   sample is counted as capped.
+
+A frame with NaN/inf is dropped (the caller warns) and the next one is awaited.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+
+SETTLE_MODES = ('fixed', 'auto')
+REST_FRAMES = 30          # frames at rest to measure the camera noise (the first 10: the default)
+DEFAULT_FRAMES = 10       # the robot default: the mean of 10 frames at rest (as `observe` reads)
+ONSET_Z = 6.0             # a shape that moved this many sigma has certainly moved
+STILL_Z = 3.5             # half-means differing less than this many standard errors: at rest
+CALIBRATION_SAMPLES = 12  # samples read for the full settle_time: dead time and time scale
+RESIDUAL_Z = 4.0          # the motion left when the window says "at rest", in sigma (an upper bound)
+TAIL_RANGE = (10.0, 1e3)  # residuals (in sigma) where a tail's decay is measured: above the
+                          # noise of a maximum over 52 shapes, below a move's first frames
+MIN_SIGMA = 1e-4          # absolute floor of the noise estimate (a noise-free simulator)
+SIGMA_FLOOR_FRACTION = 0.2   # ... and relative to the median shape's noise
+
+
+class SettleError(RuntimeError):
+    """A face whose frames cannot be settled on (clock backwards, stalled camera)."""
+
+
+def camera_noise(frames: np.ndarray) -> np.ndarray:
+    """Per-blendshape noise (B,) from frames of a face at rest (K, B), floored."""
+    frames = np.asarray(frames, dtype=np.float64)
+    if frames.ndim != 2 or frames.shape[0] < 3:
+        raise ValueError(f'need at least 3 frames at rest to measure noise, got {frames.shape}')
+    sigma = frames.std(axis=0, ddof=1)
+    floor = max(MIN_SIGMA, SIGMA_FLOOR_FRACTION * float(np.median(sigma)))
+    return np.maximum(sigma, floor)
+
+
+def onset_time(times: np.ndarray, frames: np.ndarray, before: np.ndarray, sigma: np.ndarray,
+               sent_at: float) -> float | None:
+    """Seconds from `sent_at` to the first frame that left `before` by ONSET_Z sigma, or None."""
+    moved = (np.abs(np.asarray(frames) - before) / sigma).max(axis=1) > ONSET_Z
+    hits = np.flatnonzero(moved)
+    return None if hits.size == 0 else float(times[hits[0]] - sent_at)
+
+
+def decay_time_constant(times: np.ndarray, frames: np.ndarray, sigma: np.ndarray,
+                        final: np.ndarray) -> float | None:
+    """The time constant (s) of the residual's exponential approach to `final`, or None.
+
+    The residual is the largest |frame - final| / sigma over the shapes; log(residual) is
+    fitted against time where it lies in TAIL_RANGE (the tail, well above the noise).
+    """
+    residual = (np.abs(np.asarray(frames) - final) / sigma).max(axis=1)
+    tail = (residual > TAIL_RANGE[0]) & (residual < TAIL_RANGE[1])
+    # Only the approach: from the largest residual on (before it, the face had not started).
+    peak = int(np.argmax(residual))
+    tail[:peak] = False
+    if tail.sum() < 3:
+        return None
+    slope = np.polyfit(np.asarray(times)[tail], np.log(residual[tail]), 1)[0]
+    return float(-1.0 / slope) if slope < 0 else None
+
+
+def window_for(tau: float, frame_period: float) -> int:
+    """Frames (even, >= 4) whose half-means tell a tail of time constant tau from stillness.
+
+    Over two halves of h frames the tail moves by about r h dt / tau, and the test allows
+    STILL_Z sigma sqrt(2 / h): it passes once r < STILL_Z sqrt(2) tau / (dt h^1.5). Solving
+    for r <= RESIDUAL_Z gives h.
+    """
+    if not tau > 0:
+        return 4
+    h = (STILL_Z * np.sqrt(2.0) * tau / (RESIDUAL_Z * frame_period)) ** (2.0 / 3.0)
+    return int(max(2, np.ceil(h))) * 2
+
+
+@dataclass
+class SettleDetector:
+    """Feeds on one sample's frames; says when the face is at rest and what to record."""
+
+    sigma: np.ndarray                 # (B,) camera noise at rest
+    window: int = 4                   # frames compared (two halves)
+    dead_time: float = 0.0            # s after the command before anything can be judged
+    cap: float = 1.0                  # s: settle_time, read then whatever happens
+    _times: deque[float] = field(init=False, repr=False)
+    _frames: deque[np.ndarray] = field(init=False, repr=False)
+    _sent_at: float = field(init=False, default=0.0)
+
+    def __post_init__(self) -> None:
+        if self.window < 2 or self.window % 2:
+            raise ValueError(f'window must be an even number of frames >= 2, got {self.window}')
+        half = self.window // 2
+        # Standard error of a difference of two means of `half` frames, per shape.
+        self._threshold = STILL_Z * self.sigma * np.sqrt(2.0 / half)
+        self._times = deque(maxlen=self.window)
+        self._frames = deque(maxlen=self.window)
+
+    def resize(self, window: int) -> None:
+        """Use another window (after the time scale has been measured)."""
+        self.window = window
+        self.__post_init__()
+
+    def start(self, sent_at: float) -> None:
+        """A new command was sent at face time `sent_at`."""
+        self._sent_at = sent_at
+        self._times.clear()
+        self._frames.clear()
+
+    def feed(self, t: float, frame: np.ndarray) -> bool:
+        """One frame; True once the face is judged at rest (or the cap is reached)."""
+        if t - self._sent_at < self.dead_time:
+            return False       # it cannot have moved yet: these frames say nothing
+        self._times.append(t)
+        self._frames.append(frame)
+        if t - self._sent_at >= self.cap:
+            return True
+        if len(self._frames) < self.window:
+            return False
+        half = self.window // 2
+        stack = np.stack(self._frames)
+        change = np.abs(stack[half:].mean(axis=0) - stack[:half].mean(axis=0))
+        return bool((change <= self._threshold).all())
+
+    @property
+    def capped(self) -> bool:
+        return bool(self._times) and self._times[-1] - self._sent_at >= self.cap
+
+    def reading(self) -> np.ndarray:
+        """What to record: the mean of the newer half of the window (fewer at the cap)."""
+        if not self._frames:
+            raise RuntimeError('no frame was fed after the dead time')
+        half = max(1, min(self.window // 2, len(self._frames)))
+        return np.stack(list(self._frames)[-half:]).mean(axis=0)
