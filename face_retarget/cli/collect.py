@@ -12,8 +12,10 @@ from tqdm import tqdm
 from face_retarget.cli.common import (
     CliError,
     add_face_arguments,
+    add_settle_arguments,
     face_from_args,
     robot_from_args,
+    settle_summary,
 )
 from face_retarget.data.bagio import (
     BagError,
@@ -34,23 +36,31 @@ def cmd_collect(args: argparse.Namespace) -> int:
     if out.exists() and not args.resume:
         raise CliError(f'{out}: already exists; pass --resume to continue it or choose another path')
     backend = face_from_args(args, robot)
-    with tqdm(total=args.samples, desc='collect', unit='sample', file=sys.stderr,
-              disable=args.quiet) as bar:
-        if args.resume and out.exists():
-            try:
-                bar.update(int(bag_custom_data(out).get('samples_committed', 0)))
-            except BagError:
-                pass  # interrupted before its first checkpoint: starts from zero
-        result = collect(
-            backend, robot, out, args.samples, args.seed,
-            resume=args.resume, checkpoint_every=args.checkpoint_every,
-            face_spec=args.face, progress=bar.update,
-        )
-    close = getattr(backend, 'close', None)
-    if callable(close):
-        close()
+    try:
+        with tqdm(total=args.samples, desc='collect', unit='sample', file=sys.stderr,
+                  disable=args.quiet) as bar:
+            if args.resume and out.exists():
+                try:
+                    bar.update(int(bag_custom_data(out).get('samples_committed', 0)))
+                except BagError:
+                    pass  # interrupted before its first checkpoint: starts from zero
+            result = collect(
+                backend, robot, out, args.samples, args.seed,
+                resume=args.resume, checkpoint_every=args.checkpoint_every,
+                face_spec=args.face, progress=bar.update, settle=args.settle,
+                settle_time=args.settle_time,
+                warn=lambda text: tqdm.write(f'warning: {text}', file=sys.stderr),
+            )
+    finally:
+        # Also after an error: a ROS face's executor thread must not outlive the process.
+        close = getattr(backend, 'close', None)
+        if callable(close):
+            close()
     print(f'{result.path}: {result.samples} samples ({result.new_samples} new) for robot '
-          f'{robot.name!r}, seed {args.seed}')
+          f'{robot.name!r}, seed {args.seed}, settle {result.settle}')
+    summary = settle_summary(result)
+    if summary:
+        print(summary)
     summarise_collection(result.path)
     return 0
 
@@ -123,6 +133,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help='continue an interrupted collection in --out (same robot and seed)')
     p.add_argument('--checkpoint-every', type=int, default=100, metavar='N',
                    help='make samples durable every N samples (default 100)')
+    add_settle_arguments(p)
     p.add_argument('--quiet', action='store_true', help='no progress bar')
     p.set_defaults(func=cmd_collect)
 

@@ -8,7 +8,9 @@ from collections.abc import Callable
 
 from face_retarget.data.bagio import BagError
 from face_retarget.data.livelink import LiveLinkFormatError
-from face_retarget.face.backend import FaceBackend, FaceBackendError, resolve_face
+from face_retarget.data.settle import SettleError
+from face_retarget.data.timed import settled
+from face_retarget.face.backend import FaceBackend, FaceBackendError, TimedFace, resolve_face
 from face_retarget.face.robot import RobotDescription, RobotDescriptionError, load_robot
 from face_retarget.face.sim import SimParameterError
 
@@ -20,6 +22,7 @@ USER_ERRORS: tuple[type[BaseException], ...] = (
     FileNotFoundError,
     LiveLinkFormatError,
     RobotDescriptionError,
+    SettleError,
     SimParameterError,
     ValueError,
 )
@@ -48,7 +51,8 @@ def add_face_arguments(parser: argparse.ArgumentParser) -> None:
         '--face', default='sim', metavar='SPEC',
         help="face backend: 'sim' (virtual face, default), 'ros' (a robot through the ROS "
              "graph) or MODULE:ATTR, a callable on PYTHONPATH returning an object with "
-             "observe(commands) -> blendshapes",
+             "observe(commands) -> blendshapes and/or the timed protocol (camera_rate, "
+             "apply(commands), read() -> (t, blendshapes))",
     )
     parser.add_argument('--face-seed', type=int, default=0, help='seed of the virtual face')
 
@@ -57,8 +61,40 @@ def robot_from_args(args: argparse.Namespace) -> RobotDescription:
     return load_robot(args.robot)
 
 
-def face_from_args(args: argparse.Namespace, robot: RobotDescription) -> FaceBackend:
+def face_from_args(args: argparse.Namespace, robot: RobotDescription) -> FaceBackend | TimedFace:
     return resolve_face(args.face, robot, seed=args.face_seed)
+
+
+def settled_face_from_args(args: argparse.Namespace, robot: RobotDescription) -> FaceBackend:
+    """The face with `observe` (a timed-only face is read once it has come to rest)."""
+    return settled(face_from_args(args, robot), robot)
+
+
+def add_settle_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        '--settle', choices=('auto', 'fixed'), default=None,
+        help='timed faces: read each sample once the camera shows the face at rest (auto, the '
+             'default) or after --settle-time (fixed, as the paper does)')
+    parser.add_argument(
+        '--settle-time', type=float, default=None, metavar='SECONDS',
+        help="the fixed wait, and auto's cap (default: the robot description's settle_time)")
+
+
+def settle_summary(result: object) -> str | None:
+    """Robot time and settle times of a collection (timed faces), one line each."""
+    stats = getattr(result, 'stats', None)
+    if stats is None or not stats.settle_times:
+        return None
+    import numpy as np
+
+    times = np.asarray(stats.settle_times)
+    total = getattr(result, 'robot_seconds', 0.0) or 0.0
+    return (f'  robot time {total:.1f} s ({total / 3600:.2f} h) in all runs; this run: '
+            f'{times.size} samples, settle {stats.mode}: mean {times.mean() * 1000:.0f} ms, p95 '
+            f'{np.percentile(times, 95) * 1000:.0f} ms, {stats.capped} capped\n'
+            f'  camera noise (median) {stats.noise_median:.4f}, dead time '
+            f'{stats.dead_time * 1000:.0f} ms, time scale {stats.time_constant * 1000:.0f} ms, '
+            f'stillness window {stats.window} frames')
 
 
 def run_guarded(func: Callable[[argparse.Namespace], int | None], args: argparse.Namespace) -> int:

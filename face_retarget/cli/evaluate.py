@@ -14,9 +14,9 @@ import numpy as np
 from face_retarget.cli.common import (
     CliError,
     add_face_arguments,
-    face_from_args,
     register_user_error,
     robot_from_args,
+    settled_face_from_args,
 )
 from face_retarget.cli.train import add_common_arguments, set_threads
 from face_retarget.data.dataset import load_collections
@@ -223,7 +223,7 @@ def run_evaluation(
 def cmd_evaluate(args: argparse.Namespace) -> int:
     set_threads(args.threads)
     retargeter, split = load_model_and_data(args)
-    backend = face_from_args(args, robot_from_args(args))
+    backend = settled_face_from_args(args, robot_from_args(args))
     run = run_evaluation(
         args, retargeter, split, backend, robot_split=not args.human or args.robot_split,
         humans=args.human or [], plots_dir=Path(args.plots) if args.plots else None,

@@ -72,7 +72,12 @@ class CollectionResult:
 
 
 def settle_mode(backend: object, settle: str | None) -> str:
-    """The settle mode for a backend: 'auto' by default for a timed face, 'observe' without."""
+    """The settle mode for a backend: 'auto' by default for a timed face, 'observe' without.
+
+    'observe' may also be asked of a face with both protocols: its own settled reading.
+    """
+    if settle == 'observe' and has_observe(backend):
+        return 'observe'
     if is_timed(backend):
         mode = settle or 'auto'
         if mode not in SETTLE_MODES:

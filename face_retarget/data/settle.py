@@ -18,6 +18,10 @@ camera itself says when the face has stopped moving:
 4. **Stillness.** After the dead time, the newest `window` frames are split into an older and
    a newer half; the face is at rest when no blendshape's half-means differ by more than
    STILL_Z standard errors of that difference. The reading recorded is the newer half's mean.
+   Stillness counts only once the face has been seen to move (a shape left its previous
+   value by ONSET_Z sigma), or NO_MOTION_FACTOR dead times have passed without motion (a
+   command that changes nothing visible): a late start, such as a network hiccup on the way to
+   the robot, is waited for rather than mistaken for rest.
    With an exponential tail of time constant tau, a window from `window_for` passes only once
    the residual is below about RESIDUAL_Z sigma.
 5. `settle_time` stays the cap: a face that never comes to rest is read at the cap, and the
@@ -37,6 +41,7 @@ SETTLE_MODES = ('fixed', 'auto')
 REST_FRAMES = 30          # frames at rest to measure the camera noise (the first 10: the default)
 DEFAULT_FRAMES = 10       # the robot default: the mean of 10 frames at rest (as `observe` reads)
 ONSET_Z = 6.0             # a shape that moved this many sigma has certainly moved
+NO_MOTION_FACTOR = 3.0    # no visible motion after this many dead times: nothing will move
 STILL_Z = 3.5             # half-means differing less than this many standard errors: at rest
 CALIBRATION_SAMPLES = 12  # samples read for the full settle_time: dead time and time scale
 RESIDUAL_Z = 4.0          # the motion left when the window says "at rest", in sigma (an upper bound)
@@ -110,6 +115,8 @@ class SettleDetector:
     _times: deque[float] = field(init=False, repr=False)
     _frames: deque[np.ndarray] = field(init=False, repr=False)
     _sent_at: float = field(init=False, default=0.0)
+    _before: np.ndarray | None = field(init=False, default=None)
+    _moved: bool = field(init=False, default=True)
 
     def __post_init__(self) -> None:
         if self.window < 2 or self.window % 2:
@@ -125,20 +132,27 @@ class SettleDetector:
         self.window = window
         self.__post_init__()
 
-    def start(self, sent_at: float) -> None:
-        """A new command was sent at face time `sent_at`."""
+    def start(self, sent_at: float, before: np.ndarray | None = None) -> None:
+        """A new command was sent at face time `sent_at`; `before` is the face before it."""
         self._sent_at = sent_at
+        self._before = before
+        self._moved = before is None
         self._times.clear()
         self._frames.clear()
 
     def feed(self, t: float, frame: np.ndarray) -> bool:
         """One frame; True once the face is judged at rest (or the cap is reached)."""
-        if t - self._sent_at < self.dead_time:
+        elapsed = t - self._sent_at
+        if elapsed < self.dead_time:
             return False       # it cannot have moved yet: these frames say nothing
         self._times.append(t)
         self._frames.append(frame)
-        if t - self._sent_at >= self.cap:
+        if elapsed >= self.cap:
             return True
+        if not self._moved and self._before is not None:
+            self._moved = bool((np.abs(frame - self._before) / self.sigma).max() > ONSET_Z)
+        if not self._moved and elapsed < NO_MOTION_FACTOR * max(self.dead_time, 1e-3):
+            return False       # not started yet: a still face here says nothing either
         if len(self._frames) < self.window:
             return False
         half = self.window // 2

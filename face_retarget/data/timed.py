@@ -147,8 +147,11 @@ class TimedSampler:
             return t, np.clip(frame, 0.0, 1.0)
 
     def _send(self, commands: np.ndarray) -> float:
-        sent_at = self._last_t if self._last_t is not None else self._frame()[0]
-        self.face.apply(np.asarray(commands, dtype=np.float64))
+        """Apply a command; the face-clock time it took effect (the face's own answer if it
+        gives one, else the time of the last frame read)."""
+        last = self._last_t if self._last_t is not None else self._frame()[0]
+        applied = self.face.apply(np.asarray(commands, dtype=np.float64))
+        sent_at = float(applied) if isinstance(applied, (int, float)) else last
         if self.stats.first_command is None:
             self.stats.first_command = sent_at
         return sent_at
@@ -195,7 +198,7 @@ class TimedSampler:
                 if calibrating:
                     self._calibrate(np.array(times), np.stack(frames), sent_at)
             else:
-                self._detector.start(sent_at)
+                self._detector.start(sent_at, self._before)
                 times, _ = self._read_until(self._detector.feed)
                 reading = self._detector.reading()
                 self.stats.capped += int(self._detector.capped)

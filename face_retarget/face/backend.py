@@ -6,7 +6,9 @@ A backend offers one protocol or both:
   units (the robot description's ranges), the result an (N, 52) array of raw blendshapes in
   [0, 1], canonical ARKit order, each read once the face has settled;
 - timed: ``camera_rate`` (frames per second of the camera that reads the face),
-  ``apply(commands)`` ((C,) in actuator units: the face starts moving toward them now) and
+  ``apply(commands)`` ((C,) in actuator units: the face starts moving toward them now; it may
+  return the face-clock time at which the command took effect, else the time of the last
+  frame read counts) and
   ``read() -> (t, blendshapes)``: the next camera frame, t in seconds on the face's own
   monotonic clock, blendshapes (52,) raw in [0, 1]. A real robot blocks in `read` until its
   camera's next frame; a simulator advances its own clock by one frame per read.
@@ -56,7 +58,7 @@ class TimedFace(Protocol):
 
     camera_rate: float
 
-    def apply(self, commands: np.ndarray) -> None: ...
+    def apply(self, commands: np.ndarray) -> float | None: ...
 
     def read(self) -> tuple[float, np.ndarray]: ...
 

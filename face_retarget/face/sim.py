@@ -287,9 +287,10 @@ class VirtualFace:
         """A camera frame captured at time t (52,): the face as it is then, plus noise."""
         return self._camera(self.expected(self._state.advance(t)[None, :]))[0]
 
-    def apply(self, commands: np.ndarray) -> None:
-        """Timed protocol: start moving toward `commands` (C,) now, on the face's own clock."""
+    def apply(self, commands: np.ndarray) -> float:
+        """Timed protocol: start moving toward `commands` (C,) now; returns now (face clock)."""
         self.apply_at(self.clock, commands)
+        return self.clock
 
     def read(self) -> tuple[float, np.ndarray]:
         """Timed protocol: the next camera frame; the clock moves on by one frame period.

@@ -1,8 +1,10 @@
 """`collector`: the paper's automatic data collection (III-A) through the ROS graph.
 
-Sample commands, send them to the driver (commands/direct), wait `settle_time`, read
-blendshapes/observed, record the pair: this is `core.collection.collect` with the ROS-backed
-face (`RosFaceBackend`), written into a crash-safe split bag with rosbags. Started again on an
+Sample commands, send them to the driver (commands/direct), read blendshapes/observed once the
+face has come to rest (`settle: auto`, judged on the live camera stream against its noise at
+rest; `fixed` waits `settle_time`, as the paper does; `observe` the ROS face's own settled
+read), record the pair: this is `data.collection.collect` with the ROS-backed face
+(`RosFaceBackend`), written into a crash-safe split bag with rosbags. Started again on an
 unfinished bag it resumes where the last checkpoint left off (same robot and seed), drawing
 exactly the samples an uninterrupted run would have. When done it exits (or keeps idling with
 `exit_when_done: false`).
@@ -20,6 +22,7 @@ from rclpy.node import Node
 
 from face_retarget.data.bagio import BagError, bag_custom_data
 from face_retarget.data.collection import collect
+from face_retarget.data.settle import SettleError
 from face_retarget.face.backend import FaceBackendError
 from face_retarget.face.robot import RobotDescriptionError, load_robot
 from face_retarget.nodes.common import StartupError, create_or_exit, declare
@@ -37,8 +40,13 @@ class CollectorNode(Node):
         self.seed = declare(self, 'seed', 0, 'sampling seed', lo=0, hi=2**31 - 1, integer=True,
                             read_only=True)
         settle = declare(self, 'settle_time', -1.0,
-                         'seconds to wait before reading (negative: the robot description)',
-                         lo=-1.0, hi=60.0, read_only=True)
+                         'fixed wait, and the cap of auto, in seconds (negative: the robot '
+                         'description)', lo=-1.0, hi=60.0, read_only=True)
+        self.settle = declare(self, 'settle', 'auto',
+                              "auto (the camera says when the face is at rest), fixed or observe",
+                              read_only=True)
+        if self.settle not in ('auto', 'fixed', 'observe'):
+            raise StartupError(f"settle {self.settle!r} is not 'auto', 'fixed' or 'observe'")
         self.checkpoint_every = declare(self, 'checkpoint_every', 100, 'samples per durable checkpoint',
                                         lo=1, hi=100000, integer=True, read_only=True)
         self.exit_when_done = declare(self, 'exit_when_done', True, 'shut down when the bag is complete')
@@ -70,9 +78,11 @@ class CollectorNode(Node):
             self.result = collect(
                 self.backend, self.robot, self.out, self.samples, self.seed,
                 resume=self.resume or self.out.exists(), checkpoint_every=self.checkpoint_every,
-                face_spec='ros', progress=None,
+                face_spec='ros', progress=None, settle=self.settle,
+                settle_time=self.backend.settle_time,
+                warn=lambda text: self.get_logger().warning(text),
             )
-        except (FaceBackendError, BagError, ValueError) as exc:
+        except (FaceBackendError, BagError, SettleError, ValueError) as exc:
             self.error = str(exc)
             self.get_logger().error(f'collection stopped: {exc}')
         else:

@@ -1,14 +1,21 @@
-"""The ROS-backed face backend (`--face ros`): observe(commands) through the running graph.
+"""The ROS-backed face backend (`--face ros`): a face on the running graph, both protocols.
 
-For each command row: publish it on commands/direct (the driver applies it exactly, no
-smoothing), wait until commands/applied shows it, wait `settle_time`, then take the first
-blendshapes/observed frame that arrived after that. It works with the `virtual_face` node or a
-real robot and camera, and it is what the `collector` node and `face-retarget collect --face
-ros` use, so collection over ROS is the same core loop (`core.collection.collect`).
+Timed protocol: `apply` publishes the command on commands/direct (the driver applies it
+exactly, no smoothing), `read` returns the next blendshapes/observed frame (t: its arrival on
+this process's monotonic clock), `camera_rate` is measured from the frames' arrivals. So the
+collection's settle detection (`data.timed`) runs on the live camera stream.
+
+Settled protocol: for each command row, publish it, wait until commands/applied shows it,
+wait `settle_time`, then take the first frame that arrived after that.
+
+It works with the `virtual_face` node or a real robot and camera, and it is what the
+`collector` node and `face-retarget collect --face ros` use, so collection over ROS is the
+same loop (`data.collection.collect`).
 """
 
 from __future__ import annotations
 
+import collections
 import os
 import threading
 import time
@@ -62,7 +69,10 @@ class RosFaceBackend:
         self.node = node
         self._cond = threading.Condition()
         self._observed: tuple[float, np.ndarray] | None = None
+        self._arrivals: collections.deque[float] = collections.deque(maxlen=60)
+        self._last_read = -1.0
         self._applied: np.ndarray | None = None
+        self._applied_at = 0.0
         self._discovered = False
         self._stopping = False
         self.publisher = node.create_publisher(Float32MultiArray, 'commands/direct', COMMAND_QOS)
@@ -78,12 +88,15 @@ class RosFaceBackend:
         if data.size != arkit.NUM_BLENDSHAPES or not np.isfinite(data).all():
             return  # observe() times out with a clear message if only garbage arrives
         with self._cond:
-            self._observed = (time.monotonic(), data)
+            now = time.monotonic()
+            self._observed = (now, data)
+            self._arrivals.append(now)
             self._cond.notify_all()
 
     def _on_applied(self, msg: Float32MultiArray) -> None:
         with self._cond:
             self._applied = np.asarray(msg.data, dtype=np.float64)
+            self._applied_at = time.monotonic()
             self._cond.notify_all()
 
     def _wait(self, predicate, timeout: float, what: str):
@@ -123,6 +136,45 @@ class RosFaceBackend:
             with self._cond:
                 readings.append(self._observed[1].copy())
         return np.clip(np.stack(readings), 0.0, 1.0)
+
+    # ---- the timed protocol ----------------------------------------------------------------
+    @property
+    def camera_rate(self) -> float:
+        """Frames per second of blendshapes/observed, measured from the recent arrivals."""
+        if not self._discovered:
+            self._discover()
+        self._wait(lambda: len(self._arrivals) >= 5, self.timeout,
+                   'too few blendshapes/observed frames to measure the camera rate')
+        with self._cond:
+            span = self._arrivals[-1] - self._arrivals[0]
+            return (len(self._arrivals) - 1) / span if span > 0 else float('inf')
+
+    def apply(self, commands: np.ndarray) -> float:
+        """Send one command (C,) to the driver on commands/direct, made safe first; returns
+        the moment commands/applied showed it (this process's monotonic clock)."""
+        row = np.asarray(commands, dtype=np.float64).reshape(-1)
+        if row.shape != (self.robot.num_actuators,):
+            raise FaceBackendError(f'expected {self.robot.num_actuators} commands, got {row.shape}')
+        if not self._discovered:
+            self._discover()
+        wanted = self.robot.make_safe(row)
+        self.publisher.publish(to_msg(wanted, ACTUATORS))
+        self._wait(lambda: self._applied is not None and self._applied.shape == wanted.shape
+                   and np.allclose(self._applied, wanted), self.timeout,
+                   'the driver did not apply the command on commands/applied')
+        return self._applied_at
+
+    def read(self) -> tuple[float, np.ndarray]:
+        """The next blendshapes/observed frame after the one read last: (arrival, (52,))."""
+        if not self._discovered:
+            self._discover()
+        self._wait(lambda: self._observed is not None and self._observed[0] > self._last_read,
+                   self.timeout, 'no new blendshapes/observed frame')
+        with self._cond:
+            assert self._observed is not None
+            t, frame = self._observed
+        self._last_read = t
+        return t, frame.copy()
 
     def stop(self) -> None:
         """Make a running observe() give up at once (shutdown from another thread)."""

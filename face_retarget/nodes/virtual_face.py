@@ -1,13 +1,18 @@
 """`virtual_face`: commands/applied -> blendshapes/observed, the simulated Nikola + camera.
 
-The core `VirtualFace` read by a simulated ARKit camera at `camera_rate` frames per second,
-always showing the newest applied command (the rest pose before any), so the whole graph runs
-without hardware. Rows that would tear the skin are counted and warned about.
+The core `VirtualFace` read by a simulated ARKit camera at `camera_rate` frames per second
+(default: the sim parameters' camera), so the whole graph runs without hardware. With
+`dynamics` (the default) the face moves in real time: each applied command starts the
+actuators moving (transport delay, lag, rate limits, skin play: `face.dynamics`), and each
+frame shows the face as it was `camera_delay_frames` earlier, as a real camera would. Without,
+every frame shows the settled reading of the newest command. Rows that would tear the skin are
+counted and warned about.
 """
 
 from __future__ import annotations
 
 import sys
+import time
 
 import numpy as np
 import rclpy
@@ -40,12 +45,19 @@ class VirtualFaceNode(Node):
                              read_only=True)
         seed = declare(self, 'seed', 0, 'camera noise seed', lo=0, hi=2**31 - 1, integer=True,
                        read_only=True)
-        rate = declare(self, 'camera_rate', 60.0, 'camera frames per second', lo=1.0, hi=1000.0)
+        rate = declare(self, 'camera_rate', 0.0,
+                       "camera frames per second (0: the sim parameters' camera)", lo=0.0, hi=1000.0,
+                       read_only=True)
+        self.moving = declare(self, 'dynamics', True,
+                              'move in real time (false: every frame shows the settled face)',
+                              read_only=True)
         try:
             self.robot = load_robot(robot_path or None)
             self.face = make_virtual_face(self.robot, seed=seed, params_path=sim_params or None)
         except (RobotDescriptionError, SimParameterError) as exc:
             raise StartupError(str(exc)) from None
+        rate = rate or self.face.camera_rate
+        self.latency = self.face.dynamics.camera_delay / rate if self.moving else 0.0
         self.warnings = ThrottledWarnings(self)
         self.commands = self.robot.rest.copy()
         self.publisher = self.create_publisher(Float32MultiArray, 'blendshapes/observed', SENSOR_QOS)
@@ -62,9 +74,14 @@ class VirtualFaceNode(Node):
             self.warnings.warn('tear', 'applied commands break a range or the skin rule: '
                                'a real face would tear')
         self.commands = commands
+        if self.moving:
+            self.face.apply_at(time.monotonic(), commands)
 
     def _on_camera(self) -> None:
-        reading = self.face.observe(np.asarray(self.commands)[None, :])[0]
+        if self.moving:
+            reading = self.face.capture(time.monotonic() - self.latency)
+        else:
+            reading = self.face.observe(np.asarray(self.commands)[None, :])[0]
         self.publisher.publish(to_msg(reading, BLENDSHAPES))
 
 

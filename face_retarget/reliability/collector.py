@@ -23,7 +23,7 @@ from face_retarget.testing.observer import wait_until
 from face_retarget.testing.processes import NodeProcess, ros_domain
 
 FACE = [('nikola_driver', {'control_rate': 100.0, 'watchdog_timeout': 5.0}),
-        ('virtual_face', {'camera_rate': 100.0})]
+        ('virtual_face', {'camera_rate': 100.0, 'dynamics': False})]  # plumbing, not settling
 
 
 def committed(bag: Path) -> int:

@@ -20,8 +20,10 @@ from face_retarget.method.model import load_model
 
 COLLECTION_BAG = BAGS / 'collection_virtual_nikola_400'
 HUMAN_BAG = BAGS / 'human_alex_rom_3_12s'
+# The face without dynamics: these tests are about the collection's plumbing and resuming,
+# not about settling (test/data/test_timed.py); every frame shows the settled face.
 FACE = [('nikola_driver', {'control_rate': 100.0, 'watchdog_timeout': 5.0}),
-        ('virtual_face', {'camera_rate': 100.0})]
+        ('virtual_face', {'camera_rate': 100.0, 'dynamics': False})]
 
 
 def _committed(bag) -> int:
@@ -33,8 +35,9 @@ def _committed(bag) -> int:
 
 def test_collector_resumes_after_a_crash(ros_domain, robot, tmp_path):
     bag = tmp_path / 'collection'
-    # settle_time: long enough that the camera has surely seen the command on 2 busy cores.
-    params = {'out': str(bag), 'samples': 30, 'seed': 5, 'settle_time': 0.1, 'checkpoint_every': 10}
+    # settle_time: the cap of auto settling, and half the stall limit: frames may come late
+    # from a face on 2 busy cores.
+    params = {'out': str(bag), 'samples': 30, 'seed': 5, 'settle_time': 0.5, 'checkpoint_every': 10}
     with node_processes(ros_domain, FACE, tmp_path):
         first = NodeProcess('collector', ros_domain, params, log_dir=tmp_path)
         deadline = time.monotonic() + 60
@@ -112,11 +115,11 @@ def test_cli_collect_with_the_ros_face(ros_domain, robot, tmp_path):
     """`face-retarget collect --face ros`: the CLI's collection loop, the face on the graph."""
     from support import REPO, VENV_BIN, ros_env
 
-    fast = tmp_path / 'nikola_fast.yaml'  # Nikola with a short settle time, same fingerprint
-    fast.write_text(re.sub(r'^settle_time: [0-9.]+', 'settle_time: 0.1',
+    fast = tmp_path / 'nikola_fast.yaml'  # Nikola with a shorter settle time, same fingerprint
+    fast.write_text(re.sub(r'^settle_time: [0-9.]+', 'settle_time: 0.5',
                            (REPO / 'config' / 'nikola.yaml').read_text(), flags=re.M))
     (tmp_path / 'nikola_fast_sim.yaml').write_text((REPO / 'config' / 'nikola_sim.yaml').read_text())
-    assert 'settle_time: 0.1' in fast.read_text()
+    assert 'settle_time: 0.5' in fast.read_text()
     face = [(exe, params | {'robot': str(fast)}) for exe, params in FACE]
     out = tmp_path / 'cli_bag'
     with node_processes(ros_domain, face, tmp_path):
