@@ -12,7 +12,14 @@ from pathlib import Path
 import torch
 from tqdm import tqdm
 
-from face_retarget.cli.common import CliError, add_face_arguments, face_from_args, robot_from_args
+from face_retarget.cli.common import (
+    CliError,
+    add_face_arguments,
+    add_settle_arguments,
+    face_from_args,
+    robot_from_args,
+)
+from face_retarget.cli.demo_settle import settle_study
 from face_retarget.cli.evaluate import (
     acceptance_markdown,
     add_evaluation_arguments,
@@ -66,7 +73,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
     with tqdm(total=args.samples, desc='collect', unit='sample', file=sys.stderr,
               disable=args.quiet) as bar:
         collect(backend, robot, bag, args.samples, seed=args.collect_seed, resume=resume,
-                face_spec=args.face, progress=bar.update)
+                face_spec=args.face, progress=bar.update, settle=args.settle,
+                settle_time=args.settle_time)
     # A reused bag (an earlier demo's, resumed) took no collection time here: say so.
     timings['collect (bag reused)' if resume else 'collect'] = time.perf_counter() - start
 
@@ -93,6 +101,12 @@ def cmd_demo(args: argparse.Namespace) -> int:
     run = run_evaluation(args, retargeter, split, eval_backend, robot_split=True,
                          humans=[str(h) for h in humans], plots_dir=plots, face_label=args.face)
     timings['evaluate'] = time.perf_counter() - start
+    settle_section, settle_json = ('Not run (--no-settle-study).', {})
+    if not args.no_settle_study:
+        start = time.perf_counter()
+        settle_section, settle_json = settle_study(args, robot, bag, model_path,
+                                                   [str(h) for h in humans])
+        timings['settle study'] = time.perf_counter() - start
 
     t = bundle.metadata['training']
     solver = bundle.metadata['solver']
@@ -142,7 +156,9 @@ def cmd_demo(args: argparse.Namespace) -> int:
                 f'improvement, early stopping, at most {args.max_epochs} epochs; surrogate '
                 f'validation MAE per blendshape {t["val_mae"]:.4f}.\n\n' + '\n'.join(grid_rows))
     sections = ([('How to read this', notes)] + run.sections()
-                + [('Acceptance checks (computed)', acceptance_markdown(run.results)),
+                + [('Settling: robot time and accuracy (auto against settled readings)',
+                    settle_section),
+                   ('Acceptance checks (computed)', acceptance_markdown(run.results)),
                    ('Training', training)])
     if run.plots:
         report_dir = Path(args.report).resolve().parent
@@ -150,7 +166,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
                           for p in run.plots)
         sections.append(('Plots', links))
     write_markdown(args.report, 'Evaluation: face_retarget on the virtual face', provenance, sections)
-    (out / 'evaluation.json').write_text(json.dumps(run.to_json(), indent=2))
+    (out / 'evaluation.json').write_text(json.dumps(run.to_json() | {'settle_study': settle_json},
+                                                    indent=2))
     print(f'\n{args.report}: report written ({", ".join(str(p) for p in run.plots)}); '
           f'results as JSON in {out / "evaluation.json"}')
     print('wall time: ' + provenance['wall time'])
@@ -172,6 +189,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help='Markdown report to write (default EVALUATION.md)')
     p.add_argument('--plots', default='evaluation', metavar='DIR',
                    help='folder for the PNG plots (default evaluation/)')
+    add_settle_arguments(p)
+    p.add_argument('--no-settle-study', action='store_true',
+                   help='skip comparing the auto-settled collection with settled readings')
     add_training_arguments(p)
     add_evaluation_arguments(p)
     add_common_arguments(p)

@@ -28,6 +28,7 @@ from face_retarget.evaluation.closed_loop import (
     evaluate_methods,
     human_targets,
     model_split,
+    targets_split,
 )
 from face_retarget.evaluation.methods import (
     BASELINES,
@@ -149,7 +150,14 @@ def load_model_and_data(args: argparse.Namespace) -> tuple[Retargeter, RobotSpli
         raise CliError(f'training bag {missing[0]} not found (the model file names it); '
                        'pass --data BAG')
     data = load_collections(bags)
+    if getattr(args, 'targets', None):
+        return retargeter, targets_split(retargeter, data, load_collections([args.targets]),
+                                         split_seed=args.targets_split_seed, seed=args.seed)
     return retargeter, model_split(retargeter, data, seed=args.seed)
+
+
+def _bag_names(sources: str) -> str:
+    return ', '.join(Path(s.strip()).name for s in sources.split(',')) or 'the collection'
 
 
 def _subset(targets: np.ndarray, limit: int) -> np.ndarray:
@@ -178,15 +186,16 @@ def run_evaluation(
         test = _subset(split.test_targets, n)
         oracle = _subset(split.test_commands, n)
         run.results.append(evaluate_methods(
-            methods, test, backend, robot, retargeter.robot_default, split.weights,
-            oracle_commands=oracle, label=f'Robot face ({face_label}): held-out test split',
+            methods, test, backend, robot, split.robot_default, split.weights,
+            oracle_commands=oracle,
+            label=f'Robot face ({face_label}): held-out test split of {_bag_names(split.source)}',
             progress=say))
         keys.append('robot')
         print_result(run.results[-1])
     for csv in humans:
         targets = human_targets(read_livelink_csv(csv), samples=args.human_samples)
         run.results.append(evaluate_methods(
-            methods, targets, backend, robot, retargeter.robot_default, split.weights,
+            methods, targets, backend, robot, split.robot_default, split.weights,
             label=f'Human take {Path(csv).name} on {face_label}', progress=say))
         keys.append(Path(csv).stem)
         print_result(run.results[-1])
@@ -286,6 +295,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument('--human', action='append', metavar='CSV',
                    help='a Live Link Face CSV take to retarget (repeatable); without it the '
                         "model's robot test split is evaluated")
+    p.add_argument('--targets', metavar='BAG', default=None,
+                   help="score on this collection's held-out test split, calibrated with its own "
+                        'robot default, whatever the model was trained on (compare models)')
+    p.add_argument('--targets-split-seed', type=int, default=0, metavar='N',
+                   help='split seed of --targets (default 0)')
     p.add_argument('--robot-split', action='store_true',
                    help='evaluate the robot test split as well when --human is given')
     add_evaluation_arguments(p)

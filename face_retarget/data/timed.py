@@ -42,38 +42,38 @@ from face_retarget.face.robot import RobotDescription
 Warn = Callable[[str], None]
 
 
-class _FrameReader:
-    """Calls `face.read()` in a thread of its own, so that a camera that never delivers is
-    noticed after `timeout` seconds instead of blocking the collection forever."""
+class _Watchdog:
+    """Runs jobs in a thread of its own and waits for each with a timeout, so that a camera
+    whose `read()` never returns is noticed instead of blocking the collection forever. One
+    job per sample (not per frame) keeps the hand-overs cheap."""
 
-    def __init__(self, face: TimedFace, timeout: float) -> None:
-        self.face, self.timeout = face, timeout
-        self._requests: queue.SimpleQueue[bool] = queue.SimpleQueue()
-        self._frames: queue.SimpleQueue[tuple[bool, object]] = queue.SimpleQueue()
-        self._thread = threading.Thread(target=self._run, daemon=True, name='face-reader')
+    def __init__(self, face: TimedFace) -> None:
+        self.face = face
+        self._jobs: queue.SimpleQueue[Callable[[], object] | None] = queue.SimpleQueue()
+        self._results: queue.SimpleQueue[tuple[bool, object]] = queue.SimpleQueue()
+        self._thread = threading.Thread(target=self._run, daemon=True, name='face-watchdog')
         self._thread.start()
 
     def _run(self) -> None:
-        while self._requests.get():
+        while (job := self._jobs.get()) is not None:
             try:
-                self._frames.put((True, self.face.read()))
-            except Exception as exc:  # the face's own error: handed to the collecting thread
-                self._frames.put((False, exc))
+                self._results.put((True, job()))
+            except BaseException as exc:  # handed to the waiting thread, raised there
+                self._results.put((False, exc))
 
-    def read(self) -> tuple[float, np.ndarray]:
-        self._requests.put(True)
+    def run(self, job: Callable[[], object], timeout: float) -> object:
+        self._jobs.put(job)
         try:
-            ok, value = self._frames.get(timeout=self.timeout)
+            ok, value = self._results.get(timeout=timeout)
         except queue.Empty:
             raise SettleError(f'{face_name(self.face)}: the camera stalled: no frame within '
-                              f'{self.timeout:.1f} s') from None
+                              f'{timeout:.1f} s') from None
         if not ok:
-            raise value  # type: ignore[misc]  # an exception raised by face.read()
-        t, frame = value  # type: ignore[misc]
-        return float(t), np.asarray(frame, dtype=np.float64)
+            raise value  # type: ignore[misc]  # the job's own exception
+        return value
 
     def close(self) -> None:
-        self._requests.put(False)
+        self._jobs.put(None)
 
 
 @dataclass
@@ -114,7 +114,7 @@ class TimedSampler:
         self.warn = warn or (lambda text: None)
         self.stats = SettleStats(settle)
         self._stall = 2.0 * self.cap
-        self._reader = _FrameReader(face, timeout=self._stall + 1.0)
+        self._watchdog = _Watchdog(face)
         self._last_t: float | None = None
         self._detector: SettleDetector | None = None
         self._before: np.ndarray | None = None
@@ -127,7 +127,11 @@ class TimedSampler:
         """The next valid frame; SettleError if the clock goes backwards or frames stop."""
         waited_since = time.monotonic()
         while True:
-            t, frame = self._reader.read()
+            t_raw, raw = self.face.read()
+            t, frame = float(t_raw), np.asarray(raw, dtype=np.float64)
+            if time.monotonic() - waited_since > self._stall:
+                raise SettleError(f'{face_name(self.face)}: the camera stalled: no frame within '
+                                  f'{self._stall:.1f} s')
             if self._last_t is not None:
                 if t <= self._last_t:
                     raise SettleError(f'{face_name(self.face)}: the face clock went backwards or '
@@ -174,6 +178,10 @@ class TimedSampler:
     def start(self) -> np.ndarray:
         """Rest, wait settle_time, then REST_FRAMES frames: the robot default (the mean of the
         first DEFAULT_FRAMES) and the camera noise."""
+        budget = self.cap + self._stall * (REST_FRAMES + 2) + 1.0
+        return self._watchdog.run(self._start, budget)  # type: ignore[return-value]
+
+    def _start(self) -> np.ndarray:
         sent_at = self._send(self.robot.rest)
         self._read_for(sent_at, self.cap)
         rest = np.stack([self._frame()[1] for _ in range(REST_FRAMES)])
@@ -188,24 +196,30 @@ class TimedSampler:
         """One settled reading (52,) per command row, in order."""
         if self._detector is None:
             self.start()
-        assert self._detector is not None and self._before is not None
+        # A sample reads for at most settle_time, then a frame; any more is a stall.
+        budget = self.cap + self._stall + 1.0
         for row in np.atleast_2d(commands):
-            sent_at = self._send(row)
-            calibrating = self.stats.mode == 'auto' and self._samples < CALIBRATION_SAMPLES
-            if self.stats.mode == 'fixed' or calibrating:
-                times, frames = self._read_for(sent_at, self.cap)
-                reading = frames[-1]
-                if calibrating:
-                    self._calibrate(np.array(times), np.stack(frames), sent_at)
-            else:
-                self._detector.start(sent_at, self._before)
-                times, _ = self._read_until(self._detector.feed)
-                reading = self._detector.reading()
-                self.stats.capped += int(self._detector.capped)
-            self.stats.settle_times.append(times[-1] - sent_at)
-            self._before = reading
-            self._samples += 1
-            yield reading
+            yield self._watchdog.run(lambda row=row: self._sample(row), budget)  # type: ignore[misc]
+
+    def _sample(self, row: np.ndarray) -> np.ndarray:
+        """Apply one command and read the face until it settles; the reading recorded."""
+        assert self._detector is not None and self._before is not None
+        sent_at = self._send(row)
+        calibrating = self.stats.mode == 'auto' and self._samples < CALIBRATION_SAMPLES
+        if self.stats.mode == 'fixed' or calibrating:
+            times, frames = self._read_for(sent_at, self.cap)
+            reading = frames[-1]
+            if calibrating:
+                self._calibrate(np.array(times), np.stack(frames), sent_at)
+        else:
+            self._detector.start(sent_at, self._before)
+            times, _ = self._read_until(self._detector.feed)
+            reading = self._detector.reading()
+            self.stats.capped += int(self._detector.capped)
+        self.stats.settle_times.append(times[-1] - sent_at)
+        self._before = reading
+        self._samples += 1
+        return reading
 
     def _calibrate(self, times: np.ndarray, frames: np.ndarray, sent_at: float) -> None:
         """Learn the dead time and the time scale from a sample read for the full cap."""
@@ -230,7 +244,7 @@ class TimedSampler:
             self.stats.window = self._detector.window
 
     def close(self) -> None:
-        self._reader.close()
+        self._watchdog.close()
 
 
 class SettledFace:

@@ -19,6 +19,7 @@ from face_retarget.evaluation.closed_loop import (
     human_targets,
     measure,
     model_split,
+    targets_split,
 )
 from face_retarget.evaluation.machine import machine_info, machine_markdown
 from face_retarget.evaluation.methods import (
@@ -50,6 +51,6 @@ __all__ = [
     'EvaluationContext', 'EvaluationResult', 'MeanCI', 'Method', 'MethodResult', 'RobotSplit',
     'best_solver', 'blendshape_distance', 'build_methods', 'closed_loop', 'compare_solvers',
     'default_methods', 'evaluate_methods', 'human_targets', 'machine_info', 'machine_markdown',
-    'mean_ci', 'measure', 'model_split', 'register_method', 'steps_sweep', 'wbd_weights',
+    'mean_ci', 'measure', 'model_split', 'register_method', 'steps_sweep', 'targets_split', 'wbd_weights',
     'weighted_blendshape_distance',
 ]

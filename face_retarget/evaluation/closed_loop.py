@@ -36,13 +36,16 @@ DEFAULT_HUMAN_SAMPLES = 300
 
 @dataclass
 class RobotSplit:
-    """The model's held-out test split of its collection: targets and ground-truth commands."""
+    """A collection's held-out test split: targets and ground-truth commands, and what the
+    face's readings are calibrated with (the robot default the targets were calibrated with)."""
 
     context: EvaluationContext
     test_targets: np.ndarray
     test_commands: np.ndarray
     val_targets: np.ndarray
     weights: np.ndarray             # wBD weights over robot.blendshape_indices
+    robot_default: np.ndarray       # (52,)
+    source: str = ''
 
 
 def model_split(retargeter: Retargeter, data: CollectionData, seed: int = 0) -> RobotSplit:
@@ -64,7 +67,30 @@ def model_split(retargeter: Retargeter, data: CollectionData, seed: int = 0) -> 
     targets = calibrate(data.observed, retargeter.robot_default)
     context = EvaluationContext(retargeter, data.commands[train], targets[train], seed=seed)
     weights = wbd_weights(targets[train], robot.blendshape_indices)
-    return RobotSplit(context, targets[test], data.commands[test], targets[val], weights)
+    return RobotSplit(context, targets[test], data.commands[test], targets[val], weights,
+                      retargeter.robot_default, ', '.join(data.sources))
+
+
+def targets_split(retargeter: Retargeter, trained_on: CollectionData, targets_from: CollectionData,
+                  split_seed: int = 0, seed: int = 0) -> RobotSplit:
+    """Another collection's held-out split as the targets, whatever the model was trained on.
+
+    Targets, wBD weights and the readings of the face are calibrated with `targets_from`'s
+    own robot default, so every model scored on it meets the same settled targets. The
+    baselines still learn from the model's own training split (`trained_on`).
+    """
+    for data in (trained_on, targets_from):
+        if data.robot.fingerprint() != retargeter.robot.fingerprint():
+            raise ValueError(f'{data.sources[0]}: collected on robot {data.robot.name!r} '
+                             f'({data.robot.fingerprint()}), the model is for '
+                             f'{retargeter.robot.name!r} ({retargeter.robot.fingerprint()})')
+    own = model_split(retargeter, trained_on, seed=seed)
+    train, val, test = split_indices(len(targets_from), split_seed)
+    default = targets_from.robot_default
+    targets = calibrate(targets_from.observed, default)
+    weights = wbd_weights(targets[train], retargeter.robot.blendshape_indices)
+    return RobotSplit(own.context, targets[test], targets_from.commands[test], targets[val],
+                      weights, default, ', '.join(targets_from.sources))
 
 
 def human_targets(

@@ -153,7 +153,11 @@ class ActuatorState:
         self._rate = np.where(limited, dynamics.rate_limit, 0.0) * span   # units per second
         self._limited = limited
         self._play = 0.5 * dynamics.hysteresis * span                     # backlash half-width
+        self._has_play = bool((self._play > 0).any())
         self._tau = dynamics.time_constant
+        with np.errstate(divide='ignore'):
+            self._inv_tau = np.where(self._tau > 0, 1.0 / np.where(self._tau > 0, self._tau, 1.0), np.inf)
+        self._limited_index = np.flatnonzero(limited)
         self.time = float(time)
         self.position = np.array(robot.rest if start is None else start, dtype=np.float64)
         self.skin = self.position.copy()
@@ -205,20 +209,24 @@ class ActuatorState:
         dt = t - self.time
         if dt <= 0:
             return
-        u, p, tau = self._input, self.position, self._tau
-        gap = np.abs(u - p)
-        # Rate-limited (a straight line) while the first-order slope gap / tau exceeds the
-        # limit, then the exponential approach; without a limit, only the exponential.
-        with np.errstate(invalid='ignore', divide='ignore'):
-            to_exponential = np.where(tau > 0, np.maximum(gap - self._rate * tau, 0.0), gap)
-            t_linear = np.where(self._limited, to_exponential / self._rate, 0.0)
+        u, p = self._input, self.position
+        # The first-order approach; tau = 0 follows at once (exp(-inf) = 0).
+        p = u + (p - u) * np.exp(-dt * self._inv_tau)
+        if self._limited_index.size:
+            # Rate-limited actuators move in a straight line while the first-order slope
+            # gap / tau would exceed the limit, then approach exponentially.
+            i = self._limited_index
+            ui, pi, tau, rate = u[i], self.position[i], self._tau[i], self._rate[i]
+            gap = np.abs(ui - pi)
+            t_linear = np.maximum(gap - rate * tau, 0.0) / rate
             linear = np.minimum(dt, t_linear)
-            p = p + np.sign(u - p) * self._rate * linear
-            remaining = dt - linear
-            decay = np.where(tau > 0, np.exp(-remaining / tau), 0.0)
-        p = np.where(remaining > 0, u + (p - u) * decay, p)
+            pi = pi + np.sign(ui - pi) * rate * linear
+            with np.errstate(divide='ignore'):
+                decay = np.exp(-(dt - linear) / tau) if (tau > 0).all() else np.where(
+                    tau > 0, np.exp(-(dt - linear) / np.where(tau > 0, tau, 1.0)), 0.0)
+            p[i] = ui + (pi - ui) * decay
         self.position = p
         # The skin follows with play; p moves monotonically within one segment, so clamping at
         # the segment's end is exact.
-        self.skin = np.clip(self.skin, p - self._play, p + self._play)
+        self.skin = np.clip(self.skin, p - self._play, p + self._play) if self._has_play else p
         self.time = t

@@ -228,27 +228,36 @@ class VirtualFace:
         self._lo, self._hi, self._rest = robot.lower, robot.upper, robot.rest
         self._span_up = np.where(self._hi > self._rest, self._hi - self._rest, 1.0)
         self._span_down = np.where(self._rest > self._lo, self._rest - self._lo, 1.0)
+        # Constants of the response, once (the timed protocol evaluates it every frame).
+        d, k = params.dead_zone, params.curvature
+        self._inv_open = 1.0 / (1.0 - d)
+        self._inv_norm = 1.0 / (1.0 - np.exp(-k))
+        self._bidirectional = np.flatnonzero(np.abs(params.weights_below).sum(axis=1) > 0)
         self.dynamics = params.dynamics or instant_dynamics(robot)
         self.clock = 0.0
         self._state = ActuatorState(self.dynamics, robot)
 
-    def _response(self, s: np.ndarray) -> np.ndarray:
-        d, k = self.params.dead_zone, self.params.curvature
-        s = np.maximum(0.0, (s - d) / (1.0 - d))
-        return (1.0 - np.exp(-k * s)) / (1.0 - np.exp(-k))
+    def _response(self, s: np.ndarray, columns: np.ndarray | slice = slice(None)) -> np.ndarray:
+        d, k = self.params.dead_zone[columns], self.params.curvature[columns]
+        s = np.maximum(0.0, (s - d) * self._inv_open[columns])
+        return (1.0 - np.exp(-k * s)) * self._inv_norm[columns]
 
     def expected(self, commands: np.ndarray) -> np.ndarray:
         """The noise-free read-out: what the face does, before the camera's jitter."""
         u = np.clip(np.atleast_2d(np.asarray(commands, dtype=np.float64)), self._lo, self._hi)
-        above = self._response(np.clip((u - self._rest) / self._span_up, 0.0, 1.0))
-        below = self._response(np.clip((self._rest - u) / self._span_down, 0.0, 1.0))
         p = self.params
-        z = above @ p.weights + below @ p.weights_below
+        above = self._response(np.clip((u - self._rest) / self._span_up, 0.0, 1.0))
+        z = above @ p.weights
+        if self._bidirectional.size:   # only actuators whose rest lies inside the range
+            b = self._bidirectional
+            below = self._response(np.clip((self._rest[b] - u[:, b]) / self._span_down[b], 0.0, 1.0), b)
+            z += below @ p.weights_below[b]
         if p.interaction_driver.size:
             gate = above[:, p.interaction_driver] * above[:, p.interaction_actuator]
             z += gate @ p.interaction_weights
+        # y0 + (1 - y0) tanh(z) for z > 0, y0 + y0 tanh(z) below: saturating both ways.
         y0 = p.default_readout
-        return y0 + (1.0 - y0) * np.tanh(np.maximum(z, 0.0)) - y0 * np.tanh(np.maximum(-z, 0.0))
+        return y0 + np.tanh(z) * np.where(z > 0.0, 1.0 - y0, y0)
 
     def observe(self, commands: np.ndarray) -> np.ndarray:
         commands = np.atleast_2d(np.asarray(commands, dtype=np.float64))

@@ -151,3 +151,32 @@ def test_demo_writes_a_generated_report_with_plots(tmp_path):
         png = tmp_path / 'plots' / f'{name}.png'
         assert png.read_bytes()[:4] == b'\x89PNG'
         assert f'({Path("plots") / png.name})' in text
+
+
+def test_targets_of_another_collection_score_every_model_on_the_same_targets(model, tmp_path):
+    """`evaluate --targets BAG`: BAG's held-out split, whatever the model was trained on."""
+    from face_retarget.data.collection import collect
+    from face_retarget.evaluation.closed_loop import targets_split
+
+    robot = load_robot()
+    other = tmp_path / 'other'
+    collect(make_virtual_face(robot, seed=2), robot, other, 90, seed=11)
+    r = load_retargeter(model)
+    own = model_split(r, load_collections([BAG]))
+    theirs = targets_split(r, load_collections([BAG]), load_collections([other]))
+    other_data = load_collections([other])
+    assert theirs.test_targets.shape == (9, 52) and theirs.source == str(other)
+    np.testing.assert_array_equal(theirs.robot_default, other_data.robot_default)
+    assert not np.array_equal(theirs.test_targets, own.test_targets[:9])
+    # the baselines still learn from the model's own training split
+    np.testing.assert_array_equal(theirs.context.train_commands, own.context.train_commands)
+    runs = []
+    for _ in range(2):
+        out = tmp_path / f'eval{len(runs)}.json'
+        rc = main(['evaluate', '--model', str(model), '--targets', str(other), '--methods',
+                   'nearest_neighbour', '--json', str(out), '--quiet'])
+        assert rc == 0
+        runs.append(json.loads(out.read_text()))
+    # the same targets every time: the oracle (BAG's own commands) scores alike on one face seed
+    assert runs[0]['methods']['oracle'] == runs[1]['methods']['oracle']
+    assert 'held-out test split of other' in runs[0]['evaluations'][0]['label']
