@@ -15,18 +15,25 @@ import shutil
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import yaml
+from numpy.typing import ArrayLike, NDArray
 from rosbags.rosbag2 import Reader, ReaderError, StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
+from rosbags.typesys.stores.ros2_jazzy import (
+    std_msgs__msg__Float32MultiArray as Float32MultiArray,
+)
+from rosbags.typesys.stores.ros2_jazzy import (
+    std_msgs__msg__MultiArrayDimension as MultiArrayDimension,
+)
+from rosbags.typesys.stores.ros2_jazzy import (
+    std_msgs__msg__MultiArrayLayout as MultiArrayLayout,
+)
 
-TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+TYPESTORE = get_typestore(Stores.ROS2_JAZZY)   # its classes are the typed ones imported above
 FLOAT32_MULTIARRAY = 'std_msgs/msg/Float32MultiArray'
-_Float32MultiArray = TYPESTORE.types[FLOAT32_MULTIARRAY]
-_Layout = TYPESTORE.types['std_msgs/msg/MultiArrayLayout']
-_Dim = TYPESTORE.types['std_msgs/msg/MultiArrayDimension']
 
 METADATA = 'metadata.yaml'
 
@@ -35,16 +42,18 @@ class BagError(RuntimeError):
     """A bag that is missing, malformed or does not hold what was expected."""
 
 
-def encode_multiarray(values: np.ndarray, label: str) -> bytes:
+def encode_multiarray(values: ArrayLike, label: str) -> bytes:
     """A 1-D float vector as a serialised std_msgs/Float32MultiArray with one labelled dim."""
     data = np.asarray(values, dtype=np.float32).reshape(-1)
-    layout = _Layout(dim=[_Dim(label=label, size=data.size, stride=data.size)], data_offset=0)
-    msg = _Float32MultiArray(layout=layout, data=data)
+    dim = MultiArrayDimension(label=label, size=data.size, stride=data.size)
+    msg = Float32MultiArray(layout=MultiArrayLayout(dim=[dim], data_offset=0), data=data)
     return bytes(TYPESTORE.serialize_cdr(msg, FLOAT32_MULTIARRAY))
 
 
-def decode_multiarray(raw: bytes | memoryview) -> np.ndarray:
-    msg = TYPESTORE.deserialize_cdr(raw, FLOAT32_MULTIARRAY)
+def decode_multiarray(raw: bytes | memoryview) -> NDArray[np.float32]:
+    """The float32 data of a serialised std_msgs/Float32MultiArray."""
+    # deserialize_cdr is typed as returning object; for this type name it is this class
+    msg = cast(Float32MultiArray, TYPESTORE.deserialize_cdr(raw, FLOAT32_MULTIARRAY))
     return np.asarray(msg.data, dtype=np.float32)
 
 
@@ -70,7 +79,8 @@ def read_metadata(path: Path) -> dict[str, Any]:
     meta_path = Path(path) / METADATA
     try:
         data = yaml.safe_load(meta_path.read_text())
-        return data['rosbag2_bagfile_information']
+        info: dict[str, Any] = data['rosbag2_bagfile_information']
+        return info
     except OSError as exc:
         raise BagError(f'{path}: not a bag: cannot read {METADATA}: {exc.strerror or exc}') from None
     except (yaml.YAMLError, KeyError, TypeError) as exc:
@@ -269,7 +279,9 @@ def bag_custom_data(path: str | Path) -> dict[str, str]:
     return dict(read_metadata(Path(path)).get('custom_data') or {})
 
 
-def read_multiarray_topic(path: str | Path, topic: str) -> tuple[np.ndarray, np.ndarray]:
+def read_multiarray_topic(
+    path: str | Path, topic: str
+) -> tuple[NDArray[np.int64], NDArray[np.float32]]:
     """All Float32MultiArray messages of one topic: (timestamps (N,), values (N, D))."""
     stamps, rows = [], []
     for _, stamp, raw in iter_messages(path, [topic]):

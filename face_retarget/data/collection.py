@@ -12,6 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from numpy.typing import NDArray
 
 from face_retarget.data.bagio import (
     BagError,
@@ -30,7 +31,9 @@ COLLECTION_TOPICS = (Topic(COMMANDS_TOPIC), Topic(OBSERVED_TOPIC), Topic(ROBOT_D
 DEFAULT_READS = 10
 
 
-def sample_commands_at(robot: RobotDescription, seed: int, start: int, count: int) -> np.ndarray:
+def sample_commands_at(
+    robot: RobotDescription, seed: int, start: int, count: int
+) -> NDArray[np.float64]:
     """Commands of samples start..start+count-1, each drawn from generator (seed, index)."""
     rows = [
         robot.sample_commands(np.random.default_rng([seed, index]), 1)[0]
@@ -39,10 +42,13 @@ def sample_commands_at(robot: RobotDescription, seed: int, start: int, count: in
     return np.array(rows).reshape(count, robot.num_actuators)
 
 
-def read_robot_default(backend: FaceBackend, robot: RobotDescription, reads: int = DEFAULT_READS):
+def read_robot_default(
+    backend: FaceBackend, robot: RobotDescription, reads: int = DEFAULT_READS
+) -> NDArray[np.float64]:
     """The robot's resting read-out: mean of `reads` reads at the rest pose."""
     rest = np.repeat(robot.rest[None, :], reads, axis=0)
-    return observe_checked(backend, rest).mean(axis=0)
+    default: NDArray[np.float64] = observe_checked(backend, rest).mean(axis=0)
+    return default
 
 
 @dataclass

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from numpy.typing import NDArray
 
 from face_retarget.data.bagio import BagError, bag_custom_data, read_multiarray_topic
 from face_retarget.data.collection import COMMANDS_TOPIC, OBSERVED_TOPIC, ROBOT_DEFAULT_TOPIC
@@ -17,20 +18,20 @@ from face_retarget.face.robot import RobotDescription, RobotDescriptionError, ro
 
 @dataclass
 class CollectionData:
-    commands: np.ndarray        # (N, C) actuator units
-    observed: np.ndarray        # (N, 52) raw readings
-    robot_default: np.ndarray   # (52,) resting read-out
+    commands: NDArray[np.float64]        # (N, C) actuator units
+    observed: NDArray[np.float64]        # (N, 52) raw readings
+    robot_default: NDArray[np.float64]   # (52,) resting read-out
     robot: RobotDescription
     sources: tuple[str, ...]
     seed: int | None = None
 
     @property
-    def targets(self) -> np.ndarray:
+    def targets(self) -> NDArray[np.float64]:
         """Calibrated readings: what the surrogate learns to predict."""
         return calibrate(self.observed, self.robot_default)
 
     def __len__(self) -> int:
-        return self.commands.shape[0]
+        return int(self.commands.shape[0])
 
 
 def load_collection_bag(path: str | Path) -> CollectionData:
@@ -109,7 +110,7 @@ def load_collections(paths: Sequence[str | Path]) -> CollectionData:
 
 def split_indices(
     n: int, seed: int, ratios: tuple[float, float, float] = (8, 1, 1)
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]:
     """Reproducible random train/validation/test index split (the paper's 8:1:1)."""
     if n < 3:
         raise ValueError(f'need at least 3 samples to split, got {n}')

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from face_retarget.face import arkit
 
@@ -41,8 +42,8 @@ def parse_timecode(text: str, fps: float = LIVELINK_FPS) -> float:
 class Recording:
     """Frames of a take: times in seconds from the first frame, (N, 52) canonical values."""
 
-    times: np.ndarray
-    blendshapes: np.ndarray
+    times: NDArray[np.float64]
+    blendshapes: NDArray[np.float64]
     source: str = ''
 
 
@@ -71,7 +72,7 @@ def read_livelink_csv(path: str | Path, fps: float = LIVELINK_FPS) -> Recording:
         except KeyError as exc:
             raise LiveLinkFormatError(f'{path}: {exc.args[0]}') from None
         times: list[float] = []
-        rows: list[np.ndarray] = []
+        rows: list[NDArray[np.float64]] = []
         seen_stamps: set[str] = set()
         try:
             for line_no, row in enumerate(reader, start=2):
@@ -110,8 +111,9 @@ def read_livelink_csv(path: str | Path, fps: float = LIVELINK_FPS) -> Recording:
             raise LiveLinkFormatError(f'{path}: malformed CSV: {exc}') from None
     if not rows:
         raise LiveLinkFormatError(f'{path}: no frames')
-    t = np.array(times)
-    return Recording(times=t - t[0], blendshapes=np.clip(np.stack(rows), 0.0, 1.0), source=str(path))
+    stamps = np.array(times)
+    return Recording(times=stamps - stamps[0], blendshapes=np.clip(np.stack(rows), 0.0, 1.0),
+                     source=str(path))
 
 
 # ---- UDP ---------------------------------------------------------------------------------
@@ -124,14 +126,14 @@ class LiveLinkPacket:
     sub_frame: float = 0.0
     fps_numerator: int = 60
     fps_denominator: int = 1
-    values: np.ndarray | None = None  # (61,) raw floats, or None for a packet without a face
+    values: NDArray[np.float64] | None = None  # (61,) raw floats, or None for a packet without a face
 
     @property
     def has_face(self) -> bool:
         return self.values is not None
 
     @property
-    def blendshapes(self) -> np.ndarray:
+    def blendshapes(self) -> NDArray[np.float64]:
         """The 52 shapes, clamped to [0, 1] (the app sends up to ~1.05)."""
         if self.values is None:
             raise LiveLinkFormatError('packet carries no face')
@@ -188,14 +190,14 @@ def parse_livelink_packet(data: bytes) -> LiveLinkPacket:
 
 
 def encode_livelink_packet(
-    blendshapes: np.ndarray,
+    blendshapes: ArrayLike,
     *,
     frame: int,
     device_id: str = 'FACE-RETARGET-STREAM',
     subject: str = 'face_retarget',
     fps: int = 60,
     sub_frame: float = 0.0,
-    rotations: np.ndarray | None = None,
+    rotations: ArrayLike | None = None,
     version: int = 6,
 ) -> bytes:
     """Build a packet the way the app does (61 values: 52 shapes then 9 rotations)."""

@@ -8,9 +8,10 @@ input is mapped *by name*, case-insensitively, never by position.
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Iterable, Mapping
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 # The canonical order used by Unreal's Live Link and the Live Link Face UDP stream.
 ARKIT_NAMES: tuple[str, ...] = (
@@ -71,7 +72,7 @@ def from_mapping(
     *,
     require_all: bool = True,
     fill: float = 0.0,
-) -> np.ndarray:
+) -> NDArray[np.float64]:
     """A name -> value mapping (ARKit, Live Link, MediaPipe spelling) to a canonical vector.
 
     Unknown names raise KeyError; non-blendshape channels are ignored. With `require_all`,
@@ -92,7 +93,7 @@ def from_mapping(
     return out
 
 
-def to_mapping(vector: Sequence[float] | np.ndarray) -> dict[str, float]:
+def to_mapping(vector: ArrayLike) -> dict[str, float]:
     """Canonical vector -> {ARKit name: value}."""
     vector = np.asarray(vector, dtype=float).reshape(-1)
     if vector.shape[0] != NUM_BLENDSHAPES:
@@ -116,7 +117,7 @@ def column_indices(header: Iterable[str]) -> dict[int, int]:
     return mapping
 
 
-def calibrate(raw: np.ndarray, neutral: np.ndarray) -> np.ndarray:
+def calibrate(raw: ArrayLike, neutral: ArrayLike) -> NDArray[np.float64]:
     """Calibrated blendshapes: raw minus a neutral (robot default or user), clipped to [0, 1].
 
     The paper (III-B, III-D): the surrogate learns calibrated robot readings, and a person's
@@ -125,7 +126,7 @@ def calibrate(raw: np.ndarray, neutral: np.ndarray) -> np.ndarray:
     return np.clip(np.asarray(raw, dtype=np.float64) - np.asarray(neutral, dtype=np.float64), 0, 1)
 
 
-def checked_blendshapes(values: np.ndarray, what: str = 'targets') -> np.ndarray:
+def checked_blendshapes(values: ArrayLike, what: str = 'targets') -> NDArray[np.float32]:
     """(N, 52) float32 blendshape rows in canonical order, clipped to [0, 1].
 
     The one check every solver and network input goes through: ValueError naming `what` for a

@@ -24,6 +24,7 @@ from importlib.metadata import entry_points
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from face_retarget.face import arkit
 from face_retarget.face.robot import RobotDescription
@@ -71,14 +72,15 @@ def _named_factory(spec: str) -> FaceFactory | None:
         return _REGISTRY[spec]
     for ep in entry_points(group=FACE_ENTRY_POINTS, name=spec):
         try:
-            return ep.load()
+            factory: FaceFactory = ep.load()
         except Exception as exc:  # a plugin's own import error: say which and why
             raise FaceBackendError(f'--face {spec}: the backend {ep.value} cannot be loaded: '
                                    f'{exc}') from None
+        return factory
     return None
 
 
-def _call_factory(factory: FaceFactory, robot: RobotDescription, seed: int) -> Any:
+def _call_factory(factory: FaceFactory, robot: RobotDescription, seed: int) -> object:
     """Call a factory with what it asks for: ``robot=`` and ``seed=`` if it names them, else
     the description as its one required positional argument, else nothing."""
     try:
@@ -104,10 +106,8 @@ def resolve_face(spec: str, robot: RobotDescription, seed: int = 0) -> FaceBacke
     """Build the backend named by a ``--face`` value: a registered name or MODULE:ATTR."""
     factory = _named_factory(spec)
     if factory is not None:
-        backend = _call_factory(factory, robot, seed)
-        if not callable(getattr(backend, 'observe', None)):
-            raise FaceBackendError(f'--face {spec}: the backend has no observe()')
-        return backend
+        return _checked_backend(_call_factory(factory, robot, seed),
+                                f'--face {spec}: the backend has no observe()')
     module_name, sep, attr = spec.partition(':')
     if not sep or not module_name or not attr:
         known = ', '.join(repr(n) for n in sorted(registered_faces()))
@@ -125,13 +125,18 @@ def resolve_face(spec: str, robot: RobotDescription, seed: int = 0) -> FaceBacke
         raise FaceBackendError(f'--face {spec!r}: module {module_name!r} has no {attr!r}') from None
     if not callable(factory):
         raise FaceBackendError(f'--face {spec!r}: {attr!r} is not callable')
-    backend = _call_factory(factory, robot, seed)
-    if not callable(getattr(backend, 'observe', None)):
-        raise FaceBackendError(f'--face {spec!r}: {attr}() returned an object without observe()')
+    return _checked_backend(_call_factory(factory, robot, seed),
+                            f'--face {spec!r}: {attr}() returned an object without observe()')
+
+
+def _checked_backend(backend: object, problem: str) -> FaceBackend:
+    """`backend` if it has a callable observe(), else FaceBackendError(problem)."""
+    if not isinstance(backend, FaceBackend) or not callable(backend.observe):
+        raise FaceBackendError(problem)
     return backend
 
 
-def observe_checked(backend: FaceBackend, commands: np.ndarray) -> np.ndarray:
+def observe_checked(backend: FaceBackend, commands: ArrayLike) -> NDArray[np.float64]:
     """Call a backend and check what it returned: (N, 52), finite, clamped to [0, 1]."""
     commands = np.atleast_2d(np.asarray(commands, dtype=np.float64))
     result = np.asarray(backend.observe(commands), dtype=np.float64)

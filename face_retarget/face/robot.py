@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 import yaml
+from numpy.typing import ArrayLike, NDArray
 
 from face_retarget.face import arkit
 
@@ -59,24 +60,24 @@ class RobotDescription:
         return tuple(a.name for a in self.actuators)
 
     @property
-    def lower(self) -> np.ndarray:
+    def lower(self) -> NDArray[np.float64]:
         return np.array([a.min for a in self.actuators], dtype=np.float64)
 
     @property
-    def upper(self) -> np.ndarray:
+    def upper(self) -> NDArray[np.float64]:
         return np.array([a.max for a in self.actuators], dtype=np.float64)
 
     @property
-    def rest(self) -> np.ndarray:
+    def rest(self) -> NDArray[np.float64]:
         return np.array([a.rest for a in self.actuators], dtype=np.float64)
 
     @property
-    def blendshape_indices(self) -> np.ndarray:
+    def blendshape_indices(self) -> NDArray[np.int64]:
         """Canonical indices of the blendshapes this robot is judged on."""
         return np.array([arkit.blendshape_index(n) for n in self.blendshapes], dtype=np.int64)
 
     @property
-    def blendshape_mask(self) -> np.ndarray:
+    def blendshape_mask(self) -> NDArray[np.float32]:
         """(52,) float32: 1 on the blendshapes this robot is judged on, 0 elsewhere."""
         mask = np.zeros(arkit.NUM_BLENDSHAPES, dtype=np.float32)
         mask[self.blendshape_indices] = 1.0
@@ -108,19 +109,19 @@ class RobotDescription:
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
     # ---- command-space maths -------------------------------------------------------------
-    def normalise(self, commands: np.ndarray) -> np.ndarray:
+    def normalise(self, commands: ArrayLike) -> NDArray[np.float64]:
         """Actuator units -> [-1, 1] (the paper's eq. 1, generalised to any range)."""
         lo, hi = self.lower, self.upper
         return 2.0 * (np.asarray(commands, dtype=np.float64) - lo) / (hi - lo) - 1.0
 
-    def denormalise(self, normalised: np.ndarray) -> np.ndarray:
+    def denormalise(self, normalised: ArrayLike) -> NDArray[np.float64]:
         lo, hi = self.lower, self.upper
         return (np.asarray(normalised, dtype=np.float64) + 1.0) * 0.5 * (hi - lo) + lo
 
-    def clip(self, commands: np.ndarray) -> np.ndarray:
+    def clip(self, commands: ArrayLike) -> NDArray[np.float64]:
         return np.clip(commands, self.lower, self.upper)
 
-    def skin_constraint(self, commands: np.ndarray) -> np.ndarray:
+    def skin_constraint(self, commands: ArrayLike) -> NDArray[np.float64]:
         """Never both sides of an antagonistic pair active.
 
         For each pair the smaller activation (above `min`) is subtracted from the larger and
@@ -138,22 +139,22 @@ class RobotDescription:
             flat[:, j] = np.where(both, lo[j] + np.maximum(-diff, 0.0), flat[:, j])
         return out
 
-    def make_safe(self, commands: np.ndarray) -> np.ndarray:
+    def make_safe(self, commands: ArrayLike) -> NDArray[np.float64]:
         """Round, clip to range and apply the skin constraint: what may be sent to a face."""
         commands = np.asarray(commands, dtype=np.float64)
         return self.skin_constraint(self.clip(np.rint(commands)))
 
-    def violations(self, commands: np.ndarray) -> np.ndarray:
+    def violations(self, commands: ArrayLike) -> NDArray[np.bool_]:
         """Boolean (N,) mask of rows that break a range or an antagonistic pair."""
         c = np.atleast_2d(np.asarray(commands, dtype=np.float64))
-        bad = ~np.isfinite(c).all(axis=1)
+        bad = ~np.isfinite(c).all(axis=1, keepdims=False)
         bad |= ((c < self.lower) | (c > self.upper)).any(axis=1)
         lo = self.lower
         for i, j in self.antagonistic_pairs:
             bad |= (c[:, i] > lo[i]) & (c[:, j] > lo[j])
-        return bad
+        return np.asarray(bad, dtype=np.bool_)   # `all(axis=1)` is typed as maybe a scalar
 
-    def sample_commands(self, rng: np.random.Generator, n: int) -> np.ndarray:
+    def sample_commands(self, rng: np.random.Generator, n: int) -> NDArray[np.float64]:
         """The paper's collection rule: uniform in range, one side of every pair zeroed."""
         lo, hi = self.lower, self.upper
         commands = np.rint(rng.uniform(lo, hi, size=(n, self.num_actuators)))
@@ -192,7 +193,7 @@ def robot_from_dict(data: Any, source: str = '<robot description>') -> RobotDesc
         where = f'actuators[{k}] ({a_name})'
         if a_name in seen:
             raise _fail(source, f'{where}.name', f'duplicate actuator name {a_name!r}')
-        values = {}
+        values: dict[str, float] = {}
         for key, default in (('min', 0), ('max', 255), ('rest', None)):
             value = item.get(key, default)
             if value is None:

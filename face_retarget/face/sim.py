@@ -35,6 +35,7 @@ from typing import Any
 
 import numpy as np
 import yaml
+from numpy.typing import ArrayLike, NDArray
 
 from face_retarget.face import arkit
 from face_retarget.face.robot import RobotDescription
@@ -48,14 +49,14 @@ class SimParameterError(ValueError):
 class SimParameters:
     """Arrays of the model above, in robot actuator order and canonical blendshape order."""
 
-    default_readout: np.ndarray    # (B,)
-    dead_zone: np.ndarray          # (C,)
-    curvature: np.ndarray          # (C,)
-    weights: np.ndarray            # (C, B) drives above rest
-    weights_below: np.ndarray      # (C, B) drives below rest
-    interaction_driver: np.ndarray     # (K,) actuator indices
-    interaction_actuator: np.ndarray   # (K,)
-    interaction_weights: np.ndarray    # (K, B)
+    default_readout: NDArray[np.float64]    # (B,)
+    dead_zone: NDArray[np.float64]          # (C,)
+    curvature: NDArray[np.float64]          # (C,)
+    weights: NDArray[np.float64]            # (C, B) drives above rest
+    weights_below: NDArray[np.float64]      # (C, B) drives below rest
+    interaction_driver: NDArray[np.int64]     # (K,) actuator indices
+    interaction_actuator: NDArray[np.int64]   # (K,)
+    interaction_weights: NDArray[np.float64]    # (K, B)
     noise_std: float = 0.01
 
 
@@ -72,7 +73,7 @@ def sim_parameters_from_dict(
     names = {n: i for i, n in enumerate(robot.actuator_names)}
     num_c, num_b = robot.num_actuators, arkit.NUM_BLENDSHAPES
 
-    def shape_vector(mapping: Any, where: str) -> np.ndarray:
+    def shape_vector(mapping: Any, where: str) -> NDArray[np.float64]:
         vec = np.zeros(num_b)
         if not mapping:
             return vec
@@ -206,12 +207,12 @@ class VirtualFace:
         self._span_up = np.where(self._hi > self._rest, self._hi - self._rest, 1.0)
         self._span_down = np.where(self._rest > self._lo, self._rest - self._lo, 1.0)
 
-    def _response(self, s: np.ndarray) -> np.ndarray:
+    def _response(self, s: NDArray[np.float64]) -> NDArray[np.float64]:
         d, k = self.params.dead_zone, self.params.curvature
         s = np.maximum(0.0, (s - d) / (1.0 - d))
         return (1.0 - np.exp(-k * s)) / (1.0 - np.exp(-k))
 
-    def expected(self, commands: np.ndarray) -> np.ndarray:
+    def expected(self, commands: ArrayLike) -> NDArray[np.float64]:
         """The noise-free read-out: what the face does, before the camera's jitter."""
         u = np.clip(np.atleast_2d(np.asarray(commands, dtype=np.float64)), self._lo, self._hi)
         above = self._response(np.clip((u - self._rest) / self._span_up, 0.0, 1.0))
@@ -224,7 +225,7 @@ class VirtualFace:
         y0 = p.default_readout
         return y0 + (1.0 - y0) * np.tanh(np.maximum(z, 0.0)) - y0 * np.tanh(np.maximum(-z, 0.0))
 
-    def observe(self, commands: np.ndarray) -> np.ndarray:
+    def observe(self, commands: ArrayLike) -> NDArray[np.float64]:
         commands = np.atleast_2d(np.asarray(commands, dtype=np.float64))
         if commands.ndim != 2 or commands.shape[1] != self.robot.num_actuators:
             raise ValueError(
