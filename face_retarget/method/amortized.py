@@ -13,19 +13,18 @@ from __future__ import annotations
 
 import weakref
 from collections.abc import Callable
-from typing import TYPE_CHECKING
+from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import torch
+from numpy.typing import ArrayLike, NDArray
 from torch import nn
 
 from face_retarget.face import arkit
 from face_retarget.face.arkit import checked_blendshapes
-from face_retarget.method.model import ModelBundle, ModelFileError, SurrogateMLP
+from face_retarget.method.model import ModelBundle, ModelFileError, SurrogateConfig, SurrogateMLP
 from face_retarget.method.solver.retargeter import Retargeter
-
-if TYPE_CHECKING:
-    from face_retarget.method.amortized_training import AmortizedTraining
 
 AMORTIZED_KEY = 'amortized'
 DEFAULT_REFINE_STEPS = 10
@@ -51,7 +50,7 @@ class InverseMLP(nn.Module):
         depth: int = 3, activation: str = 'silu',
     ) -> None:
         super().__init__()
-        self.config = {
+        self.config: SurrogateConfig = {
             'num_actuators': num_actuators, 'num_blendshapes': num_blendshapes,
             'hidden': hidden, 'depth': depth, 'activation': activation,
         }
@@ -59,6 +58,7 @@ class InverseMLP(nn.Module):
                                  activation=activation)
 
     def forward(self, targets: torch.Tensor) -> torch.Tensor:
+        """Normalised commands (N, C) in (-1, 1) for calibrated targets (N, 52)."""
         return torch.tanh(self.body.logits(targets))
 
 
@@ -76,8 +76,17 @@ def skin_constraint_normalised(x: torch.Tensor, pairs: tuple[tuple[int, int], ..
     return torch.stack(cols, dim=1) - 1.0
 
 
+@dataclass
+class AmortizedTraining:
+    """The result of `method.amortized_training.train_amortized`: the network and what its
+    training did."""
+
+    net: InverseMLP
+    info: dict[str, Any] = field(default_factory=dict)
+
+
 def attach_amortized(bundle: ModelBundle, training: AmortizedTraining) -> None:
-    """Put the network into the bundle (save it with core.model.save_model)."""
+    """Put the network into the bundle (save it with method.model.save_model)."""
     bundle.extra_state[AMORTIZED_KEY] = {
         k: v.detach().cpu() for k, v in training.net.state_dict().items()
     }
@@ -85,7 +94,10 @@ def attach_amortized(bundle: ModelBundle, training: AmortizedTraining) -> None:
     _NETS.pop(id(bundle), None)
 
 
-_NETS: dict[int, tuple[weakref.ref, dict, InverseMLP, torch.device]] = {}
+# Built networks per bundle id: (a weak reference to the bundle, the state they were built
+# from, the network, its device); an entry goes when its bundle does.
+_NetState = dict[str, torch.Tensor]
+_NETS: dict[int, tuple[weakref.ref[ModelBundle], _NetState | None, InverseMLP, torch.device]] = {}
 
 
 def load_amortized(bundle: ModelBundle) -> InverseMLP:
@@ -97,7 +109,9 @@ def load_amortized(bundle: ModelBundle) -> InverseMLP:
     return _load_amortized(bundle, state)[0]
 
 
-def _load_amortized(bundle: ModelBundle, state: dict | None) -> tuple[InverseMLP, torch.device]:
+def _load_amortized(
+    bundle: ModelBundle, state: _NetState | None
+) -> tuple[InverseMLP, torch.device]:
     meta = bundle.metadata.get(AMORTIZED_KEY)
     if state is None or not isinstance(meta, dict):
         raise AmortizedError(
@@ -118,16 +132,21 @@ def _load_amortized(bundle: ModelBundle, state: dict | None) -> tuple[InverseMLP
     net = net.to(device).eval()
     for p in net.parameters():
         p.requires_grad_(False)
-    _NETS[id(bundle)] = (weakref.ref(bundle, lambda _r, key=id(bundle): _NETS.pop(key, None)),
-                         state, net, device)
+    key = id(bundle)
+
+    def forget(_ref: weakref.ref[ModelBundle]) -> None:
+        _NETS.pop(key, None)
+
+    _NETS[key] = (weakref.ref(bundle, forget), state, net, device)
     return net, device
 
 
 def has_amortized(bundle: ModelBundle) -> bool:
+    """Whether the model file carries an amortized network."""
     return AMORTIZED_KEY in bundle.extra_state and AMORTIZED_KEY in bundle.metadata
 
 
-def _net_pass(bundle: ModelBundle, targets: np.ndarray) -> np.ndarray:
+def _net_pass(bundle: ModelBundle, targets: NDArray[np.float32]) -> NDArray[np.float32]:
     state = bundle.extra_state.get(AMORTIZED_KEY)
     cached = _NETS.get(id(bundle))
     if cached is not None and cached[0]() is bundle and cached[1] is state:
@@ -137,36 +156,39 @@ def _net_pass(bundle: ModelBundle, targets: np.ndarray) -> np.ndarray:
     with torch.inference_mode():
         x = skin_constraint_normalised(net(torch.from_numpy(targets).to(device)),
                                        bundle.robot.antagonistic_pairs)
-    return x.cpu().numpy()
+    commands: NDArray[np.float32] = x.cpu().numpy()
+    return commands
 
 
-def amortized_solve(bundle: ModelBundle, targets: np.ndarray) -> np.ndarray:
+def amortized_solve(bundle: ModelBundle, targets: ArrayLike) -> NDArray[np.float64]:
     """One network pass: calibrated targets (N, 52) -> normalised commands (N, C) in [-1, 1]."""
     return _net_pass(bundle, checked_blendshapes(targets)).astype(np.float64)
 
 
 def amortized_refine_solve(
-    bundle: ModelBundle, targets: np.ndarray, steps: int = DEFAULT_REFINE_STEPS,
+    bundle: ModelBundle, targets: ArrayLike, steps: int = DEFAULT_REFINE_STEPS,
     lr: float = DEFAULT_REFINE_LR, kernel: str = 'auto',
-) -> np.ndarray:
+) -> NDArray[np.float64]:
     """The network's commands refined by `steps` steps of the Retargeter's own solver (its
     skin-aware phase included), warm-started from the network: normalised (N, C)."""
-    targets = checked_blendshapes(targets)
+    checked = checked_blendshapes(targets)
     retargeter = Retargeter(bundle, steps=steps, lr=lr, kernel=kernel)
-    return retargeter.solve_normalised(targets, _net_pass(bundle, targets), steps=steps)
+    return retargeter.solve_normalised(checked, _net_pass(bundle, checked), steps=steps)
 
 
 def amortized_methods(
     bundle: ModelBundle, refine_steps: int = DEFAULT_REFINE_STEPS
-) -> dict[str, Callable[[np.ndarray], np.ndarray]]:
+) -> dict[str, Callable[[NDArray[np.float64]], NDArray[np.int64]]]:
     """Evaluation methods `amortized` and `amortized_refine`: targets -> safe integer commands."""
     robot = bundle.robot
 
-    def safe(normalised: np.ndarray) -> np.ndarray:
+    def safe(normalised: NDArray[np.float64]) -> NDArray[np.int64]:
         return robot.make_safe(robot.denormalise(normalised)).astype(np.int64)
 
-    return {
-        'amortized': lambda targets: safe(amortized_solve(bundle, targets)),
-        'amortized_refine': lambda targets: safe(
-            amortized_refine_solve(bundle, targets, steps=refine_steps)),
-    }
+    def amortized(targets: NDArray[np.float64]) -> NDArray[np.int64]:
+        return safe(amortized_solve(bundle, targets))
+
+    def amortized_refine(targets: NDArray[np.float64]) -> NDArray[np.int64]:
+        return safe(amortized_refine_solve(bundle, targets, steps=refine_steps))
+
+    return {'amortized': amortized, 'amortized_refine': amortized_refine}

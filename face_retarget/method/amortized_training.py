@@ -20,16 +20,21 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 import torch
+from numpy.typing import NDArray
 from torch import nn
 
 from face_retarget.data.dataset import CollectionData, split_indices
 from face_retarget.face import arkit
-from face_retarget.method.amortized import InverseMLP, attach_amortized, skin_constraint_normalised
+from face_retarget.method.amortized import (
+    AmortizedTraining,
+    InverseMLP,
+    attach_amortized,
+    skin_constraint_normalised,
+)
 from face_retarget.method.model import ModelBundle
 from face_retarget.method.solver.objective import loss_weights
 
@@ -78,15 +83,8 @@ def human_like_targets(
             mirrored = sparse[row, shapes] * rng.uniform(0.8, 1.2, count[row])
             sparse[row, _MIRROR[shapes]] = np.maximum(sparse[row, _MIRROR[shapes]], mirrored)
     out = np.concatenate([blends, partial, sparse])
-    return np.clip(out, 0.0, 1.0)[rng.permutation(n)]
-
-
-@dataclass
-class AmortizedTraining:
-    """The result of `train_amortized`: the network and what its training did."""
-
-    net: InverseMLP
-    info: dict[str, Any] = field(default_factory=dict)
+    shuffled: NDArray[np.float64] = np.clip(out, 0.0, 1.0)[rng.permutation(n)]
+    return shuffled
 
 
 def _surrogate_distance(surrogate: nn.Module, net: nn.Module, targets: torch.Tensor,
@@ -99,7 +97,8 @@ def _surrogate_distance(surrogate: nn.Module, net: nn.Module, targets: torch.Ten
     changes the face it found.
     """
     x = skin_constraint_normalised(net(targets), pairs)
-    return ((surrogate(x) - targets).abs() * weight).sum(dim=1)
+    prediction: torch.Tensor = surrogate(x)
+    return ((prediction - targets).abs() * weight).sum(dim=1)
 
 
 def train_amortized(

@@ -10,7 +10,7 @@ import numpy as np
 import torch
 
 from face_retarget.face.robot import RobotDescription
-from face_retarget.method.model import SurrogateMLP
+from face_retarget.method.model import SurrogateConfig, SurrogateMLP
 from face_retarget.method.solver.objective import nearest_neighbour_index
 
 
@@ -81,7 +81,9 @@ class InverseNetworkBaseline:
         return self.robot.make_safe(self.robot.denormalise(2.0 * out.numpy() - 1.0))
 
 
-def inverse_network_from_state(config: dict, state: dict[str, torch.Tensor]) -> SurrogateMLP:
+def inverse_network_from_state(
+    config: SurrogateConfig, state: dict[str, torch.Tensor]
+) -> SurrogateMLP:
     """Rebuild the inverse network stored in a model file's extra state."""
     net = SurrogateMLP(**config)
     net.load_state_dict(state)

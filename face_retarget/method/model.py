@@ -12,10 +12,11 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, TypedDict, cast
 
 import numpy as np
 import torch
+from numpy.typing import NDArray
 from torch import nn
 
 from face_retarget.face.robot import RobotDescription, RobotDescriptionError, robot_from_yaml
@@ -27,6 +28,16 @@ ACTIVATIONS: dict[str, type[nn.Module]] = {'silu': nn.SiLU, 'relu': nn.ReLU, 'el
 
 class ModelFileError(ValueError):
     """A model file that is corrupt, not ours, or made for another robot."""
+
+
+class SurrogateConfig(TypedDict):
+    """A SurrogateMLP's constructor arguments, as model files record them ('architecture')."""
+
+    num_actuators: int
+    num_blendshapes: int
+    hidden: int
+    depth: int
+    activation: str
 
 
 class SurrogateMLP(nn.Module):
@@ -43,7 +54,7 @@ class SurrogateMLP(nn.Module):
         super().__init__()
         if activation not in ACTIVATIONS:
             raise ValueError(f'unknown activation {activation!r}; choose from {sorted(ACTIVATIONS)}')
-        self.config = {
+        self.config: SurrogateConfig = {
             'num_actuators': num_actuators,
             'num_blendshapes': num_blendshapes,
             'hidden': hidden,
@@ -55,17 +66,25 @@ class SurrogateMLP(nn.Module):
         self.output = nn.Linear(hidden, num_blendshapes)
         self.act = ACTIVATIONS[activation]()
 
+    @property
+    def hidden_layers(self) -> list[nn.Linear]:
+        """The residual hidden layers in order (a ModuleList is typed as holding any Module)."""
+        return [cast(nn.Linear, layer) for layer in self.hidden]
+
     def features(self, x: torch.Tensor) -> torch.Tensor:
-        h = self.act(self.input(x))
+        """The last hidden layer's activations h_L (N, hidden)."""
+        h: torch.Tensor = self.act(self.input(x))
         for layer in self.hidden:
             h = h + self.act(layer(h))  # skip connection: stable gradients (paper, ref. [21])
         return h
 
     def logits(self, x: torch.Tensor) -> torch.Tensor:
         """Pre-activation output; Hardsigmoid(logits) is the prediction."""
-        return self.output(self.features(x))
+        z: torch.Tensor = self.output(self.features(x))
+        return z
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """Predicted calibrated blendshapes (N, B) in [0, 1]."""
         return nn.functional.hardsigmoid(self.logits(x))
 
 
@@ -75,12 +94,13 @@ class ModelBundle:
 
     surrogate: SurrogateMLP
     robot: RobotDescription
-    robot_default: np.ndarray                          # (52,) raw resting read-out
+    robot_default: NDArray[np.float64]                 # (52,) raw resting read-out
     metadata: dict[str, Any] = field(default_factory=dict)
     extra_state: dict[str, dict[str, torch.Tensor]] = field(default_factory=dict)
 
     @property
     def blendshape_names(self) -> list[str]:
+        """The blendshape order the model file was written with."""
         return list(self.metadata.get('blendshape_names', []))
 
 

@@ -13,20 +13,25 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Generic, TypeVar
 
 import numpy as np
 import torch
+from numpy.typing import NDArray
 from torch import nn
 
 from face_retarget.data.dataset import CollectionData, split_indices
 from face_retarget.method.model import ModelBundle, SurrogateMLP
+from face_retarget.method.solver.settings import SolverSettings, default_solver_settings
 
 Progress = Callable[[str, int, int, float], None]   # (label, epoch, max_epochs, val_loss)
+Net = TypeVar('Net', bound=nn.Module)
 
 
 @dataclass(frozen=True)
 class TrainConfig:
+    """One training run's architecture and optimiser settings (a grid point)."""
+
     hidden: int = 256
     depth: int = 3
     lr: float = 1e-3
@@ -38,6 +43,7 @@ class TrainConfig:
     plateau_factor: float = 0.1
 
     def label(self) -> str:
+        """Short name for progress lines: width, depth, learning rate, batch."""
         return f'h{self.hidden} d{self.depth} lr{self.lr:g} b{self.batch}'
 
 
@@ -74,8 +80,10 @@ def grid_configs(name: str, base: TrainConfig | None = None, inverse: bool = Fal
 
 
 @dataclass
-class TrainResult:
-    model: nn.Module            # best-validation weights loaded, eval mode, on CPU
+class TrainResult(Generic[Net]):
+    """A trained network and how its training went."""
+
+    model: Net                  # best-validation weights loaded, eval mode, on CPU
     config: TrainConfig
     val_loss: float
     best_epoch: int
@@ -84,6 +92,7 @@ class TrainResult:
     history: list[tuple[float, float]] = field(default_factory=list)  # (train, val) per epoch
 
     def summary(self) -> dict[str, Any]:
+        """What a model file records about this run."""
         return {
             'config': asdict(self.config),
             'val_loss': self.val_loss,
@@ -105,7 +114,7 @@ def _loss(model: nn.Module, x: torch.Tensor, y: torch.Tensor, batch: int = 4096)
 
 
 def train_network(
-    model: nn.Module,
+    model: Net,
     x_train: np.ndarray,
     y_train: np.ndarray,
     x_val: np.ndarray,
@@ -115,7 +124,7 @@ def train_network(
     seed: int = 0,
     device: str = 'cpu',
     progress: Progress | None = None,
-) -> TrainResult:
+) -> TrainResult[Net]:
     """Fit `model` (x -> y in [0, 1]) with Smooth L1; returns it with its best weights."""
     if x_train.shape[0] == 0 or x_val.shape[0] == 0:
         raise ValueError('training and validation sets must not be empty')
@@ -131,7 +140,8 @@ def train_network(
         optimiser, mode='min', factor=config.plateau_factor, patience=config.plateau_patience)
     best = float('inf')
     best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
-    best_epoch, history = 0, []
+    best_epoch = 0
+    history: list[tuple[float, float]] = []
     epoch = 0
     for epoch in range(1, config.max_epochs + 1):
         model.train()
@@ -161,13 +171,13 @@ def train_network(
 
 def grid_search(
     configs: Sequence[TrainConfig],
-    build: Callable[[TrainConfig], nn.Module],
+    build: Callable[[TrainConfig], Net],
     data: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
     *,
     seed: int = 0,
     device: str = 'cpu',
     progress: Progress | None = None,
-) -> tuple[TrainResult, list[TrainResult]]:
+) -> tuple[TrainResult[Net], list[TrainResult[Net]]]:
     """Train every config (same seed); the best is the lowest validation loss."""
     if not configs:
         raise ValueError('empty grid')
@@ -184,15 +194,16 @@ def grid_search(
 class SplitData:
     """A collection's normalised commands and calibrated targets, split 8:1:1 by seed."""
 
-    x: np.ndarray           # (N, C) normalised commands
-    y: np.ndarray           # (N, 52) calibrated targets
-    train: np.ndarray
-    val: np.ndarray
-    test: np.ndarray
+    x: NDArray[np.float64]           # (N, C) normalised commands
+    y: NDArray[np.float64]           # (N, 52) calibrated targets
+    train: NDArray[np.int64]
+    val: NDArray[np.int64]
+    test: NDArray[np.int64]
     seed: int
 
     @classmethod
     def from_collection(cls, data: CollectionData, seed: int) -> SplitData:
+        """Normalise and calibrate a collection and split it with `seed`."""
         train, val, test = split_indices(len(data), seed)
         return cls(data.robot.normalise(data.commands), data.targets, train, val, test, seed)
 
@@ -200,7 +211,7 @@ class SplitData:
 def train_surrogate(
     split: SplitData, configs: Sequence[TrainConfig], *, seed: int = 0, device: str = 'cpu',
     progress: Progress | None = None,
-) -> tuple[TrainResult, list[TrainResult]]:
+) -> tuple[TrainResult[SurrogateMLP], list[TrainResult[SurrogateMLP]]]:
     """Grid-search the surrogate: normalised commands -> calibrated blendshapes."""
     c = split.x.shape[1]
     return grid_search(
@@ -214,7 +225,7 @@ def train_surrogate(
 def train_inverse(
     split: SplitData, configs: Sequence[TrainConfig], *, seed: int = 0, device: str = 'cpu',
     progress: Progress | None = None,
-) -> tuple[TrainResult, list[TrainResult]]:
+) -> tuple[TrainResult[SurrogateMLP], list[TrainResult[SurrogateMLP]]]:
     """Grid-search the inverse baseline: calibrated blendshapes -> commands.
 
     The same MLP class with inputs and outputs swapped; it predicts (x~ + 1) / 2 in [0, 1] so
@@ -240,10 +251,10 @@ def surrogate_val_mae(model: nn.Module, split: SplitData, indices: np.ndarray) -
 def build_bundle(
     data: CollectionData,
     split: SplitData,
-    surrogate: TrainResult,
-    surrogate_grid: list[TrainResult],
-    inverse: TrainResult | None,
-    solver: dict[str, Any],
+    surrogate: TrainResult[SurrogateMLP],
+    surrogate_grid: list[TrainResult[SurrogateMLP]],
+    inverse: TrainResult[SurrogateMLP] | None,
+    solver: SolverSettings,
 ) -> ModelBundle:
     """Everything the model file carries: weights, provenance, solver defaults, NN index."""
     robot = data.robot
@@ -281,12 +292,10 @@ def fit_model(
     *,
     seed: int = 0,
     device: str = 'cpu',
-    solver: dict[str, Any] | None = None,
+    solver: SolverSettings | None = None,
     progress: Progress | None = None,
 ) -> ModelBundle:
     """Collection -> model bundle: split, grid-search surrogate (and inverse baseline)."""
-    from face_retarget.method.solver.settings import default_solver_settings
-
     split = SplitData.from_collection(data, seed)
     best, grid = train_surrogate(split, configs, seed=seed, device=device, progress=progress)
     inverse = None

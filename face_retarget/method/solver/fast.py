@@ -25,21 +25,22 @@ to the gradient: they are dropped before solving.
 
 from __future__ import annotations
 
-import weakref
-from dataclasses import dataclass
+from collections.abc import Callable
 
 import numpy as np
 import torch
+from numpy.typing import ArrayLike, NDArray
 
 from face_retarget.method.model import SurrogateMLP
 from face_retarget.method.solver.objective import loss_weights
 from face_retarget.method.solver.settings import DEFAULT_LR, DEFAULT_STEPS, FAST_KERNELS, PROJECTIONS
 from face_retarget.method.solver.torch_kernel import BETA1, BETA2, solve_torch
+from face_retarget.method.solver.weights import SurrogateWeights, surrogate_weights
 
 try:  # the compiled kernel is optional: without numba the torch kernel does everything
     import numba
 except ImportError:  # pragma: no cover - numba is in requirements.txt
-    numba = None
+    numba = None  # type: ignore[assignment]  # the optional-module idiom: None = not installed
 
 ACTIVATION_CODES = {'silu': 0, 'relu': 1, 'elu': 2}
 # Up to this many rows the compiled row-by-row kernel wins; above it BLAS matrix products do.
@@ -48,67 +49,7 @@ NUMBA_MAX_ROWS = 16
 _F32 = np.float32
 
 
-@dataclass(frozen=True)
-class SurrogateWeights:
-    """A SurrogateMLP's parameters as contiguous float32 numpy arrays (torch layout: out x in)."""
-
-    w_in: np.ndarray        # (H, C)
-    b_in: np.ndarray        # (H,)
-    w_hidden: np.ndarray    # (D, H, H)
-    b_hidden: np.ndarray    # (D, H)
-    w_out: np.ndarray       # (B, H)
-    b_out: np.ndarray       # (B,)
-    activation: str
-
-    @classmethod
-    def from_module(cls, surrogate: SurrogateMLP) -> SurrogateWeights:
-        def arr(t: torch.Tensor) -> np.ndarray:
-            return np.ascontiguousarray(t.detach().cpu().numpy(), dtype=_F32)
-
-        hidden = list(surrogate.hidden)
-        width = surrogate.input.out_features
-        return cls(
-            w_in=arr(surrogate.input.weight),
-            b_in=arr(surrogate.input.bias),
-            w_hidden=(np.stack([arr(layer.weight) for layer in hidden]) if hidden
-                      else np.zeros((0, width, width), _F32)),
-            b_hidden=(np.stack([arr(layer.bias) for layer in hidden]) if hidden
-                      else np.zeros((0, width), _F32)),
-            w_out=arr(surrogate.output.weight),
-            b_out=arr(surrogate.output.bias),
-            activation=surrogate.config['activation'],
-        )
-
-    def masked(self, keep: np.ndarray) -> SurrogateWeights:
-        """Only the output rows in `keep` (indices): the others carry zero loss weight."""
-        return SurrogateWeights(
-            self.w_in, self.b_in, self.w_hidden, self.b_hidden,
-            np.ascontiguousarray(self.w_out[keep]), np.ascontiguousarray(self.b_out[keep]),
-            self.activation,
-        )
-
-
-# Converted weights per module; refreshed when any parameter changes (torch bumps _version
-# on every in-place update, e.g. an optimiser step) so a retrained surrogate is never stale.
-_WEIGHT_CACHE: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
-
-
-def surrogate_weights(surrogate: SurrogateMLP) -> SurrogateWeights:
-    """Cached float32 numpy copy of a SurrogateMLP's parameters."""
-    if not isinstance(surrogate, SurrogateMLP):
-        raise TypeError(f'the fast solver needs a SurrogateMLP, got {type(surrogate).__name__}')
-    cached = _WEIGHT_CACHE.get(surrogate)
-    if cached is not None:
-        params, stamp, weights = cached
-        if tuple(p._version for p in params) == stamp:   # per-frame path: no module walk
-            return weights
-    params = list(surrogate.parameters())
-    weights = SurrogateWeights.from_module(surrogate)
-    _WEIGHT_CACHE[surrogate] = (params, tuple(p._version for p in params), weights)
-    return weights
-
-
-def adam_schedule(steps: int, lr: float) -> tuple[np.ndarray, np.ndarray]:
+def adam_schedule(steps: int, lr: float) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
     """Per-step -lr / (1 - b1^k) and sqrt(1 - b2^k), in double as torch computes them, then
     rounded to float32 as torch applies them to float32 tensors."""
     k = np.arange(1, steps + 1, dtype=np.float64)
@@ -120,7 +61,7 @@ def adam_schedule(steps: int, lr: float) -> tuple[np.ndarray, np.ndarray]:
 _KERNEL_ERROR: list[str] = []
 
 
-def _compiled_kernel():
+def _compiled_kernel() -> Callable[..., None] | None:
     """The numba row kernel (compiled at first use, then cached on disk by numba), or None
     where it cannot be had; the reason is kept for the error message."""
     if numba is None:
@@ -142,17 +83,17 @@ def numba_available() -> bool:
 # ---- public API -----------------------------------------------------------------------------
 def solve_normalised_np(
     weights: SurrogateWeights,
-    targets: np.ndarray,
-    x0: np.ndarray,
+    targets: ArrayLike,
+    x0: ArrayLike,
     *,
     steps: int = DEFAULT_STEPS,
     lr: float = DEFAULT_LR,
     projection: str = 'final',
-    blendshape_mask: np.ndarray | None = None,
+    blendshape_mask: ArrayLike | None = None,
     kernel: str = 'auto',
     device: str = 'cpu',
-    keep: np.ndarray | None = None,
-) -> np.ndarray:
+    keep: ArrayLike | None = None,
+) -> NDArray[np.float32]:
     """adam_solve on numpy arrays: targets (N, B), x0 (N, C) -> normalised commands (N, C).
 
     `keep` (N, C) bool, optional: where False the actuator is held at its min, i.e. the

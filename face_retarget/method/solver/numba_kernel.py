@@ -1,4 +1,4 @@
-"""The compiled row kernel of core/fast_solver.py (imported only when numba is installed).
+"""The compiled row kernel of `solver.fast` (imported only when numba is installed).
 
 One call runs every Adam step for every row, so Python is entered once per solve. Everything
 is float32 like the surrogate; `reassoc` lets LLVM vectorise the dot products, `contract`
@@ -8,13 +8,18 @@ code is cached on disk (numba's cache) so a new process does not recompile.
 
 import numba
 import numpy as np
+from numpy.typing import NDArray
 
+# numba compiles from the argument types at the first call; the annotations are for readers
+# and mypy only.
+F32 = NDArray[np.float32]
 _jit = numba.njit(fastmath={'reassoc', 'contract', 'nsz'}, nogil=True, cache=True)
 
 
 @_jit
-def _solve_rows(x, keep, targets, w6, w_in, b_in, w_hid, b_hid, w_out, b_out,
-                neg_step, bc2_sqrt, steps, act, step_projection):
+def _solve_rows(x: F32, keep: NDArray[np.bool_], targets: F32, w6: F32, w_in: F32, b_in: F32,
+                w_hid: F32, b_hid: F32, w_out: F32, b_out: F32, neg_step: F32, bc2_sqrt: F32,
+                steps: int, act: int, step_projection: bool) -> None:
     """All steps for every row, in place on x (N, C); float32 throughout.
 
     keep (N, C) bool: where False the surrogate sees -1 (actuator held at its min) and that
@@ -96,7 +101,7 @@ def _solve_rows(x, keep, targets, w6, w_in, b_in, w_hid, b_hid, w_out, b_out,
 
 
 @_jit
-def _activate(a, f, d, act):
+def _activate(a: F32, f: F32, d: F32, act: int) -> None:
     one = np.float32(1.0)
     zero = np.float32(0.0)
     for i in range(a.shape[0]):
@@ -123,7 +128,7 @@ def _activate(a, f, d, act):
 
 
 @_jit
-def _matvec(w, v, b, out):
+def _matvec(w: F32, v: F32, b: F32, out: F32) -> None:
     """out = w @ v + b, four rows at a time so each load of v feeds four accumulators."""
     rows, cols = w.shape
     o = 0
@@ -152,7 +157,7 @@ def _matvec(w, v, b, out):
 
 
 @_jit
-def _matvec_t(w, g, out):
+def _matvec_t(w: F32, g: F32, out: F32) -> None:
     """out = w.T @ g."""
     for i in range(out.shape[0]):
         out[i] = np.float32(0.0)
@@ -160,7 +165,7 @@ def _matvec_t(w, g, out):
 
 
 @_jit
-def _matvec_t_add(w, g, out):
+def _matvec_t_add(w: F32, g: F32, out: F32) -> None:
     """out += w.T @ g, streaming four rows of w per pass over out."""
     rows, cols = w.shape
     o = 0

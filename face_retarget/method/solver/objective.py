@@ -6,11 +6,12 @@ from __future__ import annotations
 
 import numpy as np
 import torch
+from numpy.typing import ArrayLike, NDArray
 
 _F32 = np.float32
 
 
-def loss_weights(num_blendshapes: int, blendshape_mask: np.ndarray | None) -> np.ndarray:
+def loss_weights(num_blendshapes: int, blendshape_mask: ArrayLike | None) -> NDArray[np.float32]:
     """Per-blendshape weights mask / mask.sum(), float32 (uniform 1/B without a mask).
 
     With the robot's blendshape mask this makes the loss the mean absolute distance over the
@@ -23,13 +24,14 @@ def loss_weights(num_blendshapes: int, blendshape_mask: np.ndarray | None) -> np
         raise ValueError(f'blendshape_mask has {mask.shape[0]} entries, targets have {num_blendshapes}')
     if not mask.sum() > 0:
         raise ValueError('blendshape_mask selects no blendshape')
-    return (mask / mask.sum()).astype(_F32)
+    weights: NDArray[np.float32] = (mask / mask.sum()).astype(_F32)
+    return weights
 
 
 def surrogate_distance(
-    surrogate: torch.nn.Module, x: np.ndarray, targets: np.ndarray,
-    blendshape_mask: np.ndarray | None = None,
-) -> np.ndarray:
+    surrogate: torch.nn.Module, x: ArrayLike, targets: ArrayLike,
+    blendshape_mask: ArrayLike | None = None,
+) -> NDArray[np.float32]:
     """Per-target objective (N,): weighted mean |surrogate(x) - target| (weights: loss_weights).
 
     `x` are normalised commands (N, C), `targets` calibrated blendshapes (N, B).
@@ -38,14 +40,16 @@ def surrogate_distance(
     weight = loss_weights(targets.shape[1], blendshape_mask)
     device = next(surrogate.parameters()).device
     with torch.no_grad():
-        pred = surrogate(torch.as_tensor(np.atleast_2d(x), dtype=torch.float32, device=device))
-    return (np.abs(pred.cpu().numpy() - targets) * weight).sum(axis=1)
+        pred: torch.Tensor = surrogate(
+            torch.as_tensor(np.atleast_2d(x), dtype=torch.float32, device=device))
+    distance: NDArray[np.float32] = (np.abs(pred.cpu().numpy() - targets) * weight).sum(axis=1)
+    return distance
 
 
 def nearest_neighbour_index(
-    reference: np.ndarray, queries: np.ndarray, indices: np.ndarray | None = None,
+    reference: ArrayLike, queries: ArrayLike, indices: ArrayLike | None = None,
     chunk: int = 512,
-) -> np.ndarray:
+) -> NDArray[np.int64]:
     """Index of each query's L1-nearest row of `reference` over the blendshapes `indices`."""
     ref = torch.as_tensor(np.asarray(reference, dtype=_F32))
     q = torch.as_tensor(np.asarray(queries, dtype=_F32))

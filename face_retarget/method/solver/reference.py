@@ -63,4 +63,6 @@ class HeldActuators(torch.nn.Module):
         self.keep = keep
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.surrogate(torch.where(self.keep, x, torch.full_like(x, -1.0)))
+        """The surrogate's prediction with the held actuators at -1."""
+        y: torch.Tensor = self.surrogate(torch.where(self.keep, x, torch.full_like(x, -1.0)))
+        return y

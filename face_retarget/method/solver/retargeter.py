@@ -9,9 +9,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any, NamedTuple
 
 import numpy as np
 import torch
+from numpy.typing import ArrayLike, NDArray
 
 from face_retarget.face.arkit import checked_blendshapes
 from face_retarget.face.robot import RobotDescription
@@ -25,6 +27,16 @@ from face_retarget.method.solver.settings import (
     PAPER_SETTINGS,
     PROJECTIONS,
 )
+
+
+class _Effective(NamedTuple):
+    """The settings a solve runs with (every one set: __post_init__ filled the gaps)."""
+
+    steps: int
+    lr: float
+    projection: str
+    init: str
+    skin_refine: float
 
 
 @dataclass
@@ -50,12 +62,18 @@ class Retargeter:
     def __post_init__(self) -> None:
         # Unset settings come from the model file; a file without them is solved the paper's
         # way (rest start, 200 steps, clipping at the end, no skin refinement).
-        recorded = self.bundle.metadata.get('solver') or {}
+        recorded: dict[str, Any] = self.bundle.metadata.get('solver') or {}
         paper = PAPER_SETTINGS
-        for key, cast in (('steps', int), ('lr', float), ('projection', str), ('init', str),
-                          ('skin_refine', float)):
-            if getattr(self, key) is None:
-                setattr(self, key, cast(recorded.get(key, paper[key])))
+        if self.steps is None:
+            self.steps = int(recorded.get('steps', paper['steps']))
+        if self.lr is None:
+            self.lr = float(recorded.get('lr', paper['lr']))
+        if self.projection is None:
+            self.projection = str(recorded.get('projection', paper['projection']))
+        if self.init is None:
+            self.init = str(recorded.get('init', paper['init']))
+        if self.skin_refine is None:
+            self.skin_refine = float(recorded.get('skin_refine', paper['skin_refine']))
         if not 0.0 <= self.skin_refine <= 1.0:
             raise ValueError(f'skin_refine must be in [0, 1], got {self.skin_refine}')
         if self.init not in INIT_STRATEGIES:
@@ -67,8 +85,17 @@ class Retargeter:
         if self.kernel not in KERNELS:
             raise ValueError(f'kernel must be one of {KERNELS}, got {self.kernel!r}')
 
+    def _effective(self) -> _Effective:
+        """The settings now; ValueError if one was set back to None after construction."""
+        steps, lr, projection, init, refine = (
+            self.steps, self.lr, self.projection, self.init, self.skin_refine)
+        if steps is None or lr is None or projection is None or init is None or refine is None:
+            raise ValueError('a Retargeter setting was set to None after construction')
+        return _Effective(steps, lr, projection, init, refine)
+
     @property
     def robot(self) -> RobotDescription:
+        """The robot description of the model file."""
         return self.bundle.robot
 
     @property
@@ -77,16 +104,20 @@ class Retargeter:
         return self.bundle.surrogate
 
     @property
-    def robot_default(self) -> np.ndarray:
+    def robot_default(self) -> NDArray[np.float64]:
+        """(52,) the robot's raw resting read-out recorded in the model file."""
         return self.bundle.robot_default
 
-    def initial_guess(self, targets: np.ndarray | int, strategy: str | None = None) -> np.ndarray:
+    def initial_guess(
+        self, targets: ArrayLike | int, strategy: str | None = None
+    ) -> NDArray[np.float64]:
         """Normalised start (N, C) for one strategy ('rest', 'mid' or 'nearest').
 
         `targets` may be a count N for the target-independent 'rest' and 'mid' starts.
         """
-        strategy = self.init if strategy is None else strategy
-        n = targets if isinstance(targets, (int, np.integer)) else np.atleast_2d(targets).shape[0]
+        strategy = self._effective().init if strategy is None else strategy
+        n = (int(targets) if isinstance(targets, (int, np.integer))
+             else int(np.atleast_2d(targets).shape[0]))
         c = self.robot.num_actuators
         if strategy == 'rest':
             return np.repeat(self.robot.normalise(self.robot.rest)[None, :], n, axis=0)
@@ -100,37 +131,42 @@ class Retargeter:
                 raise ValueError("this model file has no training set: use init 'rest' or 'mid'")
             idx = nearest_neighbour_index(
                 train['y'].numpy(), checked_blendshapes(targets), self.robot.blendshape_indices)
-            return train['x'].numpy()[idx].astype(np.float64)
+            start: NDArray[np.float64] = train['x'].numpy()[idx].astype(np.float64)
+            return start
         raise ValueError(f"no single start for strategy {strategy!r}; use 'rest', 'mid' or 'nearest'")
 
     @property
     def device(self) -> torch.device:
         return next(self.surrogate.parameters()).device
 
-    def _adam(self, targets: np.ndarray, start: np.ndarray, steps: int,
-              keep: np.ndarray | None = None) -> np.ndarray:
+    def _adam(self, targets: NDArray[np.float32], start: NDArray[np.float64], steps: int,
+              keep: NDArray[np.bool_] | None = None) -> NDArray[np.float64]:
         """Adam from `start`; where `keep` is False the actuator is held at its min (x~ = -1).
 
         The fast kernels run the same update rules as the `adam_solve` reference loop
         without per-step framework overhead.
         """
         dev = self.device
-        args = dict(steps=steps, lr=self.lr, projection=self.projection,
-                    blendshape_mask=torch.as_tensor(self.robot.blendshape_mask, device=dev))
+        settings = self._effective()
+        mask = torch.as_tensor(self.robot.blendshape_mask, device=dev)
         targets_t = torch.as_tensor(targets, device=dev)
         start_t = torch.as_tensor(start, dtype=torch.float32, device=dev)
         if self.kernel != 'reference':
             keep_t = None if keep is None else torch.as_tensor(keep)
-            x = fast_adam_solve(self.surrogate, targets_t, start_t, keep=keep_t,
-                                kernel=self.kernel, **args)
+            x = fast_adam_solve(self.surrogate, targets_t, start_t, steps=steps, lr=settings.lr,
+                                projection=settings.projection, blendshape_mask=mask,
+                                keep=keep_t, kernel=self.kernel)
         else:
             surrogate = self.surrogate if keep is None else HeldActuators(
                 self.surrogate, torch.as_tensor(keep, device=dev))
             with torch.enable_grad():
-                x = adam_solve(surrogate, targets_t, start_t, **args)
+                x = adam_solve(surrogate, targets_t, start_t, steps=steps, lr=settings.lr,
+                               projection=settings.projection, blendshape_mask=mask)
         return x.cpu().numpy().astype(np.float64)
 
-    def _solve_from(self, targets: np.ndarray, start: np.ndarray, steps: int) -> np.ndarray:
+    def _solve_from(
+        self, targets: NDArray[np.float32], start: NDArray[np.float64], steps: int
+    ) -> NDArray[np.float64]:
         """Adam from `start`, then (skin_refine) again with each pair's smaller side held at min.
 
         Without the second phase the optimiser freely uses both sides of an antagonistic pair
@@ -138,7 +174,8 @@ class Retargeter:
         the face it found. Holding the losing side at its min and re-optimising the rest lets
         the winner and the other actuators compensate; the skin constraint is then a no-op.
         """
-        refine = int(round(steps * self.skin_refine)) if self.robot.antagonistic_pairs else 0
+        skin_refine = self._effective().skin_refine
+        refine = int(round(steps * skin_refine)) if self.robot.antagonistic_pairs else 0
         x = self._adam(targets, start, steps - refine)
         if refine == 0:
             return x
@@ -151,14 +188,15 @@ class Retargeter:
         return np.where(keep, x, -1.0)
 
     def solve_normalised(
-        self, targets: np.ndarray, x0: np.ndarray | None = None, steps: int | None = None
-    ) -> np.ndarray:
+        self, targets: ArrayLike, x0: ArrayLike | None = None, steps: int | None = None
+    ) -> NDArray[np.float64]:
         """Unrounded normalised commands (N, C); x0 normalised (N, C) for warm starts."""
+        settings = self._effective()
         targets = checked_blendshapes(targets)
-        steps = self.steps if steps is None else steps
+        steps = settings.steps if steps is None else steps
         if x0 is not None:
             return self._solve_from(targets, np.atleast_2d(x0), steps)
-        if self.init != 'multi':
+        if settings.init != 'multi':
             return self._solve_from(targets, self.initial_guess(targets), steps)
         # Several starts solved in one batch (rows are independent problems, so stacking them
         # changes nothing but the batch size), then per target the lowest surrogate distance.
@@ -171,13 +209,14 @@ class Retargeter:
         )
         dist = surrogate_distance(self.surrogate, x, np.tile(targets, (k, 1)),
                                   self.robot.blendshape_mask).reshape(k, n)
-        return x.reshape(k, n, -1)[dist.argmin(axis=0), np.arange(n)]
+        best: NDArray[np.float64] = x.reshape(k, n, -1)[dist.argmin(axis=0), np.arange(n)]
+        return best
 
-    def to_commands(self, normalised: np.ndarray) -> np.ndarray:
+    def to_commands(self, normalised: ArrayLike) -> NDArray[np.int64]:
         """Un-normalise, round, clip and apply the skin constraint: integer commands."""
         return self.robot.make_safe(self.robot.denormalise(normalised)).astype(np.int64)
 
-    def solve(self, targets: np.ndarray, init: np.ndarray | None = None) -> np.ndarray:
+    def solve(self, targets: ArrayLike, init: ArrayLike | None = None) -> NDArray[np.int64]:
         """(N, 52) calibrated targets -> (N, C) integer commands, safe to send.
 
         `init` (N, C) in actuator units is a warm start (e.g. the previous frame's commands).

@@ -11,6 +11,8 @@ a bidirectional actuator, so the default tries rest, mid-range and the nearest t
 
 from __future__ import annotations
 
+from typing import TypedDict
+
 DEFAULT_STEPS = 200
 DEFAULT_LR = 0.05
 PROJECTIONS = ('final', 'step')
@@ -25,14 +27,26 @@ DEFAULT_INIT = 'multi'
 DEFAULT_PROJECTION = 'step'
 DEFAULT_SKIN_REFINE = 0.5
 
+
+
+class SolverSettings(TypedDict):
+    """A model file's metadata['solver']: the defaults its Retargeter solves with."""
+
+    init: str
+    lr: float
+    steps: int
+    projection: str
+    skin_refine: float
+
+
 # What a model file without recorded settings is solved with: the paper's recipe.
-PAPER_SETTINGS: dict[str, object] = {
+PAPER_SETTINGS: SolverSettings = {
     'init': 'rest', 'lr': DEFAULT_LR, 'steps': DEFAULT_STEPS, 'projection': 'final',
     'skin_refine': 0.0,
 }
 
 
-def default_solver_settings() -> dict[str, object]:
+def default_solver_settings() -> SolverSettings:
     """What a new model file records in metadata['solver'] unless told otherwise."""
     return {'init': DEFAULT_INIT, 'lr': DEFAULT_LR, 'steps': DEFAULT_STEPS,
             'projection': DEFAULT_PROJECTION, 'skin_refine': DEFAULT_SKIN_REFINE}

@@ -6,13 +6,11 @@ and the fallback when numba is not installed); see `solver.fast` for the maths.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import numpy as np
 import torch
+from numpy.typing import NDArray
 
-if TYPE_CHECKING:
-    from face_retarget.method.solver.fast import SurrogateWeights
+from face_retarget.method.solver.weights import SurrogateWeights
 
 BETA1, BETA2, EPS = 0.9, 0.999, 1e-8     # torch.optim.Adam defaults, as adam_solve uses them
 BLOCK_ROWS = 256                          # rows per block, so activations stay in cache
@@ -48,7 +46,7 @@ class _TorchBlock:
     """
 
     def __init__(self, w: SurrogateWeights, rows: int, device: torch.device) -> None:
-        def t(a: np.ndarray) -> torch.Tensor:
+        def t(a: NDArray[np.float32]) -> torch.Tensor:
             return torch.from_numpy(np.ascontiguousarray(a)).to(device)
 
         self.activation = w.activation
@@ -73,7 +71,7 @@ class _TorchBlock:
         self.xe = buf(n_cmd)
 
     def run(self, x: torch.Tensor, targets: torch.Tensor, weight: torch.Tensor, steps: int,
-            neg_step: np.ndarray, bc2_sqrt: np.ndarray, step_projection: bool,
+            neg_step: NDArray[np.float32], bc2_sqrt: NDArray[np.float32], step_projection: bool,
             keep: torch.Tensor | None = None) -> None:
         n = x.shape[0]
         kind = self.activation
@@ -119,9 +117,10 @@ class _TorchBlock:
                 x.clamp_(-1.0, 1.0)
 
 
-def solve_torch(w: SurrogateWeights, x: np.ndarray, targets: np.ndarray, weight: np.ndarray,
-                steps: int, neg_step: np.ndarray, bc2_sqrt: np.ndarray, step_projection: bool,
-                device: str, keep: np.ndarray | None = None) -> np.ndarray:
+def solve_torch(w: SurrogateWeights, x: NDArray[np.float32], targets: NDArray[np.float32],
+                weight: NDArray[np.float32], steps: int, neg_step: NDArray[np.float32],
+                bc2_sqrt: NDArray[np.float32], step_projection: bool, device: str,
+                keep: NDArray[np.bool_] | None = None) -> NDArray[np.float32]:
     """All steps for every row of x (N, C) float32, blocks of BLOCK_ROWS rows at a time."""
     dev = torch.device(device)
     xt = torch.from_numpy(x).to(dev)
