@@ -8,10 +8,22 @@ tool in `cli`; `benchmarks` and `reliability` measure it, `testing` starts node 
 them and the tests. docs/ARCHITECTURE.md draws the layers.
 """
 
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from pathlib import Path
+
+    from face_retarget.face.robot import RobotDescription
+    from face_retarget.method.solver.retargeter import Retargeter
+
 __version__ = '0.1.0'
 
 
-def load_retargeter(path, robot=None, device='cpu'):
+def load_retargeter(
+    path: str | Path, robot: RobotDescription | None = None, device: str = 'cpu'
+) -> Retargeter:
     """Load a model file: `r.solve(targets)` maps (N, 52) calibrated targets to commands.
 
     Imported lazily so that `import face_retarget` does not pull in torch.

@@ -25,7 +25,7 @@ import time
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -33,6 +33,10 @@ from face_retarget.benchmarks.solver import timing_stats
 from face_retarget.live.ingest import decode_answers, encode_json_frame
 from face_retarget.testing.observer import ros_context, spin_until
 from face_retarget.testing.processes import DomainLock, node_processes
+
+if TYPE_CHECKING:
+    from rclpy.executors import Executor
+    from rclpy.node import Node
 
 WARM_UP_FRAMES = 120   # two seconds of the take, sent once before measuring
 
@@ -68,7 +72,7 @@ class _Connection:
         self.sock.close()
 
 
-def _calibrate(port: int, neutral: np.ndarray, node, executor) -> str:
+def _calibrate(port: int, neutral: np.ndarray, node: Node, executor: Executor) -> str:
     """Hold the neutral face in front of the graph while calling the calibrate service."""
     from std_srvs.srv import Trigger
 
@@ -161,7 +165,8 @@ def _stream(port: int, frames: np.ndarray, rate: float = 60.0) -> tuple[list[flo
             while len(latencies) < len(frames):
                 answer = conn.read_answer()
                 at = time.perf_counter()
-                start = sent.pop(answer.get('ack'), None)
+                ack = answer.get('ack')
+                start = None if ack is None else sent.pop(ack, None)
                 if start is not None:
                     latencies.append(at - start)
                 without[0] += answer.get('commands') is None
@@ -214,7 +219,10 @@ def measure_end_to_end(
                 ros_context(lock.domain_id) as (node, executor):
             ingest = procs['blendshape_ingest']
             ingest.wait_for_output('listening for tcp_json', timeout=30)
-            port = int(re.search(r'listening for tcp_json on [\d.]+:(\d+)', ingest.output()).group(1))
+            said = re.search(r'listening for tcp_json on [\d.]+:(\d+)', ingest.output())
+            if said is None:
+                raise RuntimeError('blendshape_ingest did not print the port it listens on')
+            port = int(said.group(1))
             _calibrate(port, neutral, node, executor)
             half = len(frames) // 2
             _warm_up(port, frames)

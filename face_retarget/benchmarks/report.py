@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import shlex
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -183,5 +184,5 @@ def goals(results: dict[str, Any]) -> list[str]:
     return out
 
 
-def _load(value) -> str:
+def _load(value: Sequence[float] | None) -> str:
     return 'n/a' if value is None else '/'.join(f'{v:.2f}' for v in value)

@@ -14,7 +14,8 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from functools import partial
+from typing import Any, TypeVar
 
 import numpy as np
 import torch
@@ -28,11 +29,12 @@ from face_retarget.face.sim import make_virtual_face
 from face_retarget.live.calibration import take_neutral
 from face_retarget.method import amortized as amz
 from face_retarget.method.model import ModelBundle
-from face_retarget.method.solver.fast import numba_available, solve_normalised_np, surrogate_weights
+from face_retarget.method.solver.fast import numba_available, solve_normalised_np
 from face_retarget.method.solver.objective import surrogate_distance
 from face_retarget.method.solver.reference import adam_solve
 from face_retarget.method.solver.retargeter import Retargeter
 from face_retarget.method.solver.settings import DEFAULT_LR, DEFAULT_STEPS
+from face_retarget.method.solver.weights import surrogate_weights
 
 
 @dataclass
@@ -63,7 +65,12 @@ def timing_stats(seconds: np.ndarray | list[float]) -> dict[str, float]:
     return {'median_ms': float(np.median(s)), 'p99_ms': float(np.percentile(s, 99)), 'n': int(s.size)}
 
 
-def _timed(fn: Callable[[], Any]) -> tuple[float, Any]:
+_Result = TypeVar('_Result')
+# A live-stream method: (frame (1, 52), the previous frame's normalised commands) -> commands.
+SequenceMethod = Callable[[np.ndarray, np.ndarray | None], np.ndarray]
+
+
+def _timed(fn: Callable[[], _Result]) -> tuple[float, _Result]:
     start = time.perf_counter()
     out = fn()
     return time.perf_counter() - start, out
@@ -147,11 +154,11 @@ def bench_latency(bundle: ModelBundle, targets: np.ndarray, sizes: BenchSizes) -
     mask = bundle.robot.blendshape_mask
     for i in range(sizes.latency_plain):
         t = targets[i % len(targets)][None, :]
-        dt, xp = _timed(lambda t=t: plain_solve(bundle, t, sizes.steps))
+        dt, xp = _timed(partial(plain_solve, bundle, t, sizes.steps))
         plain_t.append(dt)
         plain_d.append(surrogate_distance(bundle.surrogate, xp, t, mask)[0])
         for _ in range(fast_per_plain):
-            dt, xf = _timed(lambda t=t: fast_solve(bundle, t, sizes.steps))
+            dt, xf = _timed(partial(fast_solve, bundle, t, sizes.steps))
             fast_t.append(dt)
         fast_d.append(surrogate_distance(bundle.surrogate, xf, t, mask)[0])
     plain, fast = timing_stats(plain_t), timing_stats(fast_t)
@@ -212,7 +219,7 @@ def bench_amortized(bundle: ModelBundle, face_robot: RobotDescription, sets: dic
         for name, solve in methods.items():
             for i in range(first, min(first + block, sizes.amortized_frames)):
                 frame = frames[i % len(frames)][None, :]
-                times[name].append(_timed(lambda f=solve, t=frame: f(t))[0])
+                times[name].append(_timed(partial(solve, frame))[0])
     for name, solve in methods.items():
         row: dict[str, Any] = {'latency': timing_stats(times[name])}
         for set_name, targets in sets.items():
@@ -230,13 +237,13 @@ def bench_sequence(bundle: ModelBundle, face_robot: RobotDescription, frames: np
     against temporal warm starts from the previous frame's solution, and the amortized methods."""
     retargeter = Retargeter(bundle, steps=sizes.steps)
 
-    def cold(t, prev):
+    def cold(t: np.ndarray, prev: np.ndarray | None) -> np.ndarray:
         return retargeter.solve_normalised(t)
 
-    def warm(steps):
+    def warm(steps: int) -> SequenceMethod:
         return lambda t, prev: retargeter.solve_normalised(t, x0=prev, steps=steps)
 
-    methods: dict[str, Callable] = {
+    methods: dict[str, SequenceMethod] = {
         f'surrogate_adam, cold start ({sizes.steps} steps)': cold,
         f'surrogate_adam, warm start ({sizes.steps} steps)': warm(sizes.steps),
         f'surrogate_adam, warm start ({sizes.warm_steps} steps)': warm(sizes.warm_steps),
@@ -248,9 +255,11 @@ def bench_sequence(bundle: ModelBundle, face_robot: RobotDescription, frames: np
     rows: dict[str, dict[str, Any]] = {}
     for name, solve in methods.items():
         solve(frames[:1], None)                          # warm up
-        prev, out, times = None, [], []
+        prev: np.ndarray | None = None
+        out: list[np.ndarray] = []
+        times: list[float] = []
         for i in range(len(frames)):
-            dt, x = _timed(lambda i=i, f=solve, p=prev: f(frames[i:i + 1], p))
+            dt, x = _timed(partial(solve, frames[i:i + 1], prev))
             times.append(dt)
             out.append(x[0])
             prev = x.astype(np.float32)

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from face_retarget.cli.common import CliError
+from face_retarget.cli.common import CliError, Subparsers
 from face_retarget.data.dataset import load_collections, split_indices
 from face_retarget.face.robot import load_robot
 from face_retarget.method.amortized import has_amortized
@@ -52,7 +52,7 @@ def cmd_train_amortized(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+def register(subparsers: Subparsers) -> None:
     p = subparsers.add_parser(
         'train-amortized',
         help='train the one-pass inverse network through the frozen surrogate; store it in the model')

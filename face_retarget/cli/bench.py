@@ -12,7 +12,7 @@ from pathlib import Path
 
 from face_retarget.benchmarks.report import render
 from face_retarget.benchmarks.run import run_bench
-from face_retarget.cli.common import CliError
+from face_retarget.cli.common import CliError, Subparsers
 
 
 def _argv(args: argparse.Namespace) -> list[str]:
@@ -44,7 +44,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+def register(subparsers: Subparsers) -> None:
     p = subparsers.add_parser(
         'bench', help='measure solver, amortized and throughput speed; write BENCHMARKS.md')
     p.add_argument('--model', required=True, metavar='MODEL', help='model file')

@@ -11,6 +11,7 @@ from tqdm import tqdm
 
 from face_retarget.cli.common import (
     CliError,
+    Subparsers,
     add_face_arguments,
     face_from_args,
     robot_from_args,
@@ -112,7 +113,7 @@ def cmd_bag_info(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+def register(subparsers: Subparsers) -> None:
     p = subparsers.add_parser(
         'collect', help='sample random commands, read the face, record a collection bag')
     add_face_arguments(p)

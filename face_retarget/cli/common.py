@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Callable
+from typing import TypeAlias
 
 from face_retarget.data.bagio import BagError
 from face_retarget.data.livelink import LiveLinkFormatError
@@ -23,6 +24,10 @@ USER_ERRORS: tuple[type[BaseException], ...] = (
     SimParameterError,
     ValueError,
 )
+
+
+# What each subcommand module's register() adds its subcommands to (argparse's own class).
+Subparsers: TypeAlias = 'argparse._SubParsersAction[argparse.ArgumentParser]'
 
 
 class CliError(Exception):
@@ -63,12 +68,13 @@ def face_from_args(args: argparse.Namespace, robot: RobotDescription) -> FaceBac
 
 def run_guarded(func: Callable[[argparse.Namespace], int | None], args: argparse.Namespace) -> int:
     """Run a subcommand; user errors become one line on stderr and exit status 2."""
+    user_errors: tuple[type[BaseException], ...] = (CliError, *USER_ERRORS)
     try:
         return int(func(args) or 0)
     except KeyboardInterrupt:
         print('face-retarget: interrupted', file=sys.stderr)
         return 130
-    except (CliError, *USER_ERRORS) as exc:
+    except user_errors as exc:
         message = exc.args[0] if len(exc.args) == 1 else str(exc)
         print(f'face-retarget {args.command}: error: {message}', file=sys.stderr)
         return 2

@@ -12,7 +12,7 @@ from pathlib import Path
 import torch
 from tqdm import tqdm
 
-from face_retarget.cli.common import CliError, add_face_arguments, face_from_args, robot_from_args
+from face_retarget.cli.common import CliError, Subparsers, add_face_arguments, face_from_args, robot_from_args
 from face_retarget.cli.evaluate import (
     acceptance_markdown,
     add_evaluation_arguments,
@@ -157,7 +157,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+def register(subparsers: Subparsers) -> None:
     p = subparsers.add_parser(
         'demo', help='collect, train and evaluate on the virtual face; writes EVALUATION.md')
     add_face_arguments(p)

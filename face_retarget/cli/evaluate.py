@@ -13,6 +13,7 @@ import numpy as np
 
 from face_retarget.cli.common import (
     CliError,
+    Subparsers,
     add_face_arguments,
     face_from_args,
     register_user_error,
@@ -276,7 +277,7 @@ def _cmd(args: argparse.Namespace) -> int:
     return cmd_evaluate(args)
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+def register(subparsers: Subparsers) -> None:
     p = subparsers.add_parser(
         'evaluate', help='closed-loop BD / wBD of the method and baselines (Tables I and II)')
     p.add_argument('--model', required=True, metavar='MODEL', help='model file from `train`')

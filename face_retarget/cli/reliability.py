@@ -7,7 +7,7 @@ import shutil
 import tempfile
 from pathlib import Path
 
-from face_retarget.cli.common import CliError
+from face_retarget.cli.common import CliError, Subparsers
 from face_retarget.evaluation.machine import machine_markdown
 from face_retarget.reliability import CHECKS, load_checks, render_report, run_checks
 
@@ -35,7 +35,7 @@ def cmd_reliability(args: argparse.Namespace) -> int:
     return 0 if all(r.survived for r in results) else 1
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+def register(subparsers: Subparsers) -> None:
     p = subparsers.add_parser('reliability', help='fault injection checks; writes RELIABILITY.md')
     p.add_argument('--quick', action='store_true', help='short versions of every check')
     p.add_argument('--only', nargs='+', metavar='CHECK', help='run only these checks')

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from face_retarget.cli.common import CliError
+from face_retarget.cli.common import CliError, Subparsers
 from face_retarget.data.bagio import read_multiarray_topic
 from face_retarget.data.collection import RAW_TOPIC
 from face_retarget.data.livelink import encode_livelink_packet, read_livelink_csv
@@ -36,7 +36,9 @@ def load_take(args: argparse.Namespace) -> tuple[np.ndarray, np.ndarray]:
     return (stamps - stamps[0]) / 1e9, frames.astype(np.float64)
 
 
-def schedule(times: np.ndarray, frames: np.ndarray, hold_first: float, fps: float = 60.0):
+def schedule(
+    times: np.ndarray, frames: np.ndarray, hold_first: float, fps: float = 60.0
+) -> tuple[np.ndarray, np.ndarray]:
     """Prepend `hold_first` seconds of the first frame (time to calibrate on a still face)."""
     if hold_first <= 0:
         return times, frames
@@ -73,7 +75,8 @@ class TcpJsonSender:
             answers, self.buffer = decode_answers(self.buffer + data)
             for answer in answers:
                 self.stats['answered'] += 1
-                sent = self.outstanding.pop(answer.get('ack'), None)
+                ack = answer.get('ack')
+                sent = None if ack is None else self.outstanding.pop(ack, None)
                 if sent is not None:
                     self.round_trips.append(time.monotonic() - sent)
                 if answer.get('error'):
@@ -122,6 +125,7 @@ def cmd_stream(args: argparse.Namespace) -> int:
         raise CliError('--speed must be positive')
     times, frames = load_take(args)
     times, frames = schedule(times, frames, args.hold_first)
+    sender: TcpJsonSender | UdpSender
     if args.protocol == 'tcp_json':
         sender = TcpJsonSender(args.host, args.port, not args.no_wait, args.timeout)
     else:
@@ -143,7 +147,7 @@ def cmd_stream(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+def register(subparsers: Subparsers) -> None:
     p = subparsers.add_parser(
         'stream', help='play a Live Link Face CSV or a raw-blendshape bag to blendshape_ingest')
     source = p.add_mutually_exclusive_group(required=True)

@@ -11,10 +11,15 @@ from pathlib import Path
 import torch
 from tqdm import tqdm
 
-from face_retarget.cli.common import CliError, register_user_error
+from face_retarget.cli.common import CliError, Subparsers, register_user_error
 from face_retarget.data.dataset import load_collections
 from face_retarget.method.model import ModelBundle, ModelFileError, save_model
-from face_retarget.method.solver.settings import INIT_STRATEGIES, PROJECTIONS, default_solver_settings
+from face_retarget.method.solver.settings import (
+    INIT_STRATEGIES,
+    PROJECTIONS,
+    SolverSettings,
+    default_solver_settings,
+)
 from face_retarget.method.training import GRIDS, TrainConfig, fit_model, grid_configs
 
 register_user_error(ModelFileError)
@@ -67,13 +72,19 @@ def add_training_arguments(p: argparse.ArgumentParser) -> None:
                         f"(default {default_solver_settings()['skin_refine']})")
 
 
-def solver_from_args(args: argparse.Namespace) -> dict:
+def solver_from_args(args: argparse.Namespace) -> SolverSettings:
+    """The solver defaults to record: the package's, overridden by the --solver-* options."""
     solver = default_solver_settings()
-    for key, value in (('init', args.solver_init), ('projection', args.solver_projection),
-                       ('steps', args.solver_steps), ('lr', args.solver_lr),
-                       ('skin_refine', args.solver_skin_refine)):
-        if value is not None:
-            solver[key] = value
+    if args.solver_init is not None:
+        solver['init'] = args.solver_init
+    if args.solver_projection is not None:
+        solver['projection'] = args.solver_projection
+    if args.solver_steps is not None:
+        solver['steps'] = args.solver_steps
+    if args.solver_lr is not None:
+        solver['lr'] = args.solver_lr
+    if args.solver_skin_refine is not None:
+        solver['skin_refine'] = args.solver_skin_refine
     if solver['steps'] < 0 or solver['lr'] <= 0 or not 0 <= solver['skin_refine'] <= 1:
         raise CliError('--solver-steps must be >= 0, --solver-lr > 0, --solver-skin-refine in [0, 1]')
     return solver
@@ -92,12 +103,13 @@ def train_from_args(args: argparse.Namespace, bags: list[str], quiet: bool = Fal
     inverse = [] if args.inverse_grid == 'none' else grid_configs(args.inverse_grid, base, inverse=True)
     total = (len(configs) + len(inverse)) * args.max_epochs
     bar = tqdm(total=total, desc='train', unit='epoch', file=sys.stderr, disable=quiet)
-    wrapped_state = {'last': None}
+    wrapped_state: dict[str, int | None] = {'last': None}
 
     def tracked(label: str, epoch: int, max_epochs: int, val: float) -> None:
         # a new config starts at epoch 1: credit the skipped epochs of the previous one
-        if epoch == 1 and wrapped_state['last'] is not None:
-            bar.update(max_epochs - wrapped_state['last'])
+        last = wrapped_state['last']
+        if epoch == 1 and last is not None:
+            bar.update(max_epochs - last)
         wrapped_state['last'] = epoch
         bar.update(1)
         bar.set_postfix_str(f'{label} val {val:.5f}')
@@ -141,7 +153,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+def register(subparsers: Subparsers) -> None:
     p = subparsers.add_parser('train', help='train the surrogate (and inverse baseline) from bags')
     p.add_argument('bags', nargs='+', metavar='BAG', help='collection bag(s) of one robot')
     p.add_argument('--out', required=True, metavar='MODEL', help='model file to write')

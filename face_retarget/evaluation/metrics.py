@@ -19,6 +19,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 SIGMA_FLOOR_FRACTION = 0.1
 CI_Z = 1.96
@@ -26,6 +27,8 @@ CI_Z = 1.96
 
 @dataclass(frozen=True)
 class MeanCI:
+    """A mean with the half-width of its 95% confidence interval, over n values."""
+
     mean: float
     ci: float       # half-width of the 95% confidence interval: 1.96 s / sqrt(n)
     n: int
@@ -34,42 +37,43 @@ class MeanCI:
         return f'{self.mean:.3f} ± {self.ci:.3f}'
 
 
-def mean_ci(values: np.ndarray) -> MeanCI:
+def mean_ci(values: ArrayLike) -> MeanCI:
     """Mean and 1.96 s / sqrt(n) with s the sample standard deviation (ddof=1)."""
-    values = np.asarray(values, dtype=np.float64).ravel()
-    if values.size == 0:
+    flat = np.asarray(values, dtype=np.float64).ravel()
+    if flat.size == 0:
         raise ValueError('no values to average')
-    if not np.isfinite(values).all():
+    if not np.isfinite(flat).all():
         raise ValueError('values contain NaN or inf')
-    n = values.size
-    s = float(values.std(ddof=1)) if n > 1 else 0.0
-    return MeanCI(float(values.mean()), CI_Z * s / np.sqrt(n), n)
+    n = flat.size
+    s = float(flat.std(ddof=1)) if n > 1 else 0.0
+    return MeanCI(float(flat.mean()), float(CI_Z * s / np.sqrt(n)), n)
 
 
-def _check_pair(observed: np.ndarray, targets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    observed = np.atleast_2d(np.asarray(observed, dtype=np.float64))
-    targets = np.atleast_2d(np.asarray(targets, dtype=np.float64))
-    if observed.shape != targets.shape:
-        raise ValueError(f'observed {observed.shape} and targets {targets.shape} differ in shape')
-    return observed, targets
+def _check_pair(observed: ArrayLike, targets: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    obs = np.atleast_2d(np.asarray(observed, dtype=np.float64))
+    tgt = np.atleast_2d(np.asarray(targets, dtype=np.float64))
+    if obs.shape != tgt.shape:
+        raise ValueError(f'observed {obs.shape} and targets {tgt.shape} differ in shape')
+    return obs, tgt
 
 
-def _select(a: np.ndarray, indices: np.ndarray | None) -> np.ndarray:
+def _select(a: NDArray[np.float64], indices: ArrayLike | None) -> NDArray[np.float64]:
     return a if indices is None else a[:, np.asarray(indices, dtype=np.int64)]
 
 
 def blendshape_distance(
-    observed: np.ndarray, targets: np.ndarray, indices: np.ndarray | None = None
-) -> np.ndarray:
+    observed: ArrayLike, targets: ArrayLike, indices: ArrayLike | None = None
+) -> NDArray[np.float64]:
     """BD per sample (N,): sum of |observed - target| over the blendshapes in `indices`."""
-    observed, targets = _check_pair(observed, targets)
-    return np.abs(_select(observed, indices) - _select(targets, indices)).sum(axis=1)
+    obs, tgt = _check_pair(observed, targets)
+    distance: NDArray[np.float64] = np.abs(_select(obs, indices) - _select(tgt, indices)).sum(axis=1)
+    return distance
 
 
 def wbd_weights(
-    train_targets: np.ndarray, indices: np.ndarray | None = None,
+    train_targets: ArrayLike, indices: ArrayLike | None = None,
     floor_fraction: float = SIGMA_FLOOR_FRACTION,
-) -> np.ndarray:
+) -> NDArray[np.float64]:
     """Weights mean(sigma) / max(sigma_i, floor * mean(sigma)) over the selected blendshapes."""
     sel = _select(np.atleast_2d(np.asarray(train_targets, dtype=np.float64)), indices)
     if sel.shape[0] < 2:
@@ -78,17 +82,19 @@ def wbd_weights(
     mean_sigma = float(sigma.mean())
     if mean_sigma <= 0:
         raise ValueError('training targets do not vary: cannot weight blendshapes')
-    return mean_sigma / np.maximum(sigma, floor_fraction * mean_sigma)
+    weights: NDArray[np.float64] = mean_sigma / np.maximum(sigma, floor_fraction * mean_sigma)
+    return weights
 
 
 def weighted_blendshape_distance(
-    observed: np.ndarray, targets: np.ndarray, weights: np.ndarray,
-    indices: np.ndarray | None = None,
-) -> np.ndarray:
+    observed: ArrayLike, targets: ArrayLike, weights: ArrayLike,
+    indices: ArrayLike | None = None,
+) -> NDArray[np.float64]:
     """wBD per sample (N,): sum of weights_i |observed_i - target_i| (weights from wbd_weights)."""
-    observed, targets = _check_pair(observed, targets)
-    err = np.abs(_select(observed, indices) - _select(targets, indices))
-    weights = np.asarray(weights, dtype=np.float64)
-    if weights.shape != (err.shape[1],):
-        raise ValueError(f'{weights.shape[0]} weights for {err.shape[1]} blendshapes')
-    return err @ weights
+    obs, tgt = _check_pair(observed, targets)
+    err = np.abs(_select(obs, indices) - _select(tgt, indices))
+    w = np.asarray(weights, dtype=np.float64)
+    if w.shape != (err.shape[1],):
+        raise ValueError(f'{w.shape[0]} weights for {err.shape[1]} blendshapes')
+    distance: NDArray[np.float64] = err @ w
+    return distance

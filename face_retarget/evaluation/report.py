@@ -65,18 +65,18 @@ def steps_table(rows: Sequence[Mapping[str, Any]]) -> str:
     return '\n'.join(lines)
 
 
-def _pyplot():
+def _use_agg() -> None:
+    """matplotlib on the file-only Agg backend, imported only when a plot is made."""
     import matplotlib
 
     matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
-
-    return plt
 
 
 def plot_methods(results: Sequence[EvaluationResult], path: str | Path) -> Path:
     """Per-method bars of BD and wBD with 95% CI, one group per evaluation."""
-    plt = _pyplot()
+    _use_agg()
+    import matplotlib.pyplot as plt
+
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
     names = list(dict.fromkeys(n for r in results for n in r.methods))
     width = 0.8 / max(1, len(results))
@@ -101,7 +101,9 @@ def plot_methods(results: Sequence[EvaluationResult], path: str | Path) -> Path:
 def plot_per_blendshape(result: EvaluationResult, path: str | Path,
                         methods: Sequence[str] | None = None) -> Path:
     """Mean absolute error per blendshape for some methods (52 bars each)."""
-    plt = _pyplot()
+    _use_agg()
+    import matplotlib.pyplot as plt
+
     methods = [m for m in (methods or result.methods) if m in result.methods]
     fig, ax = plt.subplots(figsize=(14, 4))
     x = np.arange(arkit.NUM_BLENDSHAPES)
@@ -123,7 +125,9 @@ def plot_per_blendshape(result: EvaluationResult, path: str | Path,
 
 def plot_steps(rows: Sequence[Mapping[str, Any]], path: str | Path) -> Path:
     """The paper's Fig. 4: error against optimisation steps, time per target annotated."""
-    plt = _pyplot()
+    _use_agg()
+    import matplotlib.pyplot as plt
+
     fig, ax = plt.subplots(figsize=(7, 4))
     steps = [r['steps'] for r in rows]
     for metric in ('bd', 'wbd'):
