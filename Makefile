@@ -18,8 +18,10 @@ $(STAMP): requirements.txt setup.py setup.cfg package.xml
 	$(PY) -m pip install -q --no-deps -e .
 	touch $(STAMP)
 
+# ruff (ruff.toml) and types (setup.cfg [mypy]).
 lint: $(STAMP)
 	$(VENV)/bin/ruff check face_retarget test launch setup.py
+	$(VENV)/bin/mypy
 
 test: $(STAMP) lint
 	$(VENV)/bin/pytest -q -n $(PYTEST_WORKERS) test
