@@ -18,10 +18,11 @@ $(STAMP): requirements.txt setup.py setup.cfg package.xml
 	$(PY) -m pip install -q --no-deps -e .
 	touch $(STAMP)
 
-# ruff (ruff.toml) and types (setup.cfg [mypy]).
+# ruff (ruff.toml), types (setup.cfg [mypy]) and the layer contracts (setup.cfg [importlinter]).
 lint: $(STAMP)
 	$(VENV)/bin/ruff check face_retarget test launch setup.py
 	$(VENV)/bin/mypy
+	$(VENV)/bin/lint-imports
 
 test: $(STAMP) lint
 	$(VENV)/bin/pytest -q -n $(PYTEST_WORKERS) test
