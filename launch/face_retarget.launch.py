@@ -23,6 +23,7 @@ PARAMS_FILE = 'face_retarget_params.yaml'
 
 
 def generate_launch_description():
+    """The live graph's nodes with the package's parameter file; `model:=` and `backend:=`."""
     params = os.path.join(get_package_share_directory(PACKAGE), 'config', PARAMS_FILE)
     model = LaunchConfiguration('model')
     backend = LaunchConfiguration('backend')

@@ -34,6 +34,7 @@ def _ms(stats: dict[str, float]) -> str:
 
 
 def render(results: dict[str, Any]) -> str:
+    """BENCHMARKS.md from the results of `run_bench`."""
     ctx = results['context']
     lat = results['latency']
     load = ctx.get('load_before'), ctx.get('load_after')

@@ -53,6 +53,7 @@ class BenchSizes:
 
     @classmethod
     def quick(cls) -> BenchSizes:
+        """Sizes that keep a test run to seconds."""
         return cls(latency_plain=3, latency_fast=5, throughput_batch=40, bd_targets=12,
                    amortized_frames=10, sequence_frames=8, warm_steps=3, steps=20, refine_steps=3)
 
@@ -137,6 +138,7 @@ def plain_solve(bundle: ModelBundle, targets: np.ndarray, steps: int, device: st
 
 def fast_solve(bundle: ModelBundle, targets: np.ndarray, steps: int, kernel: str = 'auto',
                device: str = 'cpu', x0: np.ndarray | None = None) -> np.ndarray:
+    """The fast solver from the paper's rest start (or `x0`), on numpy arrays: normalised (N, C)."""
     return solve_normalised_np(
         surrogate_weights(bundle.surrogate), np.clip(targets, 0, 1),
         _start(bundle, len(targets)) if x0 is None else x0,

@@ -25,6 +25,7 @@ SUBCOMMAND_MODULES = (
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The `face-retarget` parser with every module's subcommands."""
     parser = argparse.ArgumentParser(
         prog='face-retarget',
         description='Retarget human facial expressions (ARKit blendshapes) to a robot face.',
@@ -36,6 +37,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run `face-retarget ARGV`; the exit status (2 for a user error)."""
     args = build_parser().parse_args(argv)
     return run_guarded(args.func, args)
 

@@ -19,6 +19,7 @@ from face_retarget.method.solver.objective import surrogate_distance
 
 
 def cmd_train_amortized(args: argparse.Namespace) -> int:
+    """`train-amortized`: train the inverse network through the model's surrogate and store it."""
     robot = load_robot(args.robot) if args.robot else None
     bundle = load_model(args.model, robot=robot)
     if has_amortized(bundle) and not args.replace:
@@ -53,6 +54,7 @@ def cmd_train_amortized(args: argparse.Namespace) -> int:
 
 
 def register(subparsers: Subparsers) -> None:
+    """Add `train-amortized`."""
     p = subparsers.add_parser(
         'train-amortized',
         help='train the one-pass inverse network through the frozen surrogate; store it in the model')

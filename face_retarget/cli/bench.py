@@ -29,6 +29,7 @@ def _argv(args: argparse.Namespace) -> list[str]:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
+    """`bench`: run the measurements and write BENCHMARKS.md."""
     say = (lambda *a: None) if args.quiet else (lambda *a: print(*a, file=sys.stderr))
     try:
         results = run_bench(args.model, _argv(args), robot=args.robot, human=args.human,
@@ -45,6 +46,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 
 def register(subparsers: Subparsers) -> None:
+    """Add `bench`."""
     p = subparsers.add_parser(
         'bench', help='measure solver, amortized and throughput speed; write BENCHMARKS.md')
     p.add_argument('--model', required=True, metavar='MODEL', help='model file')

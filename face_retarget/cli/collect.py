@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import shutil
 import sys
 from pathlib import Path
@@ -30,6 +31,7 @@ from face_retarget.data.livelink import read_livelink_csv
 
 
 def cmd_collect(args: argparse.Namespace) -> int:
+    """`collect`: record a (resumable) collection bag from the face."""
     robot = robot_from_args(args)
     out = Path(args.out)
     if out.exists() and not args.resume:
@@ -38,10 +40,9 @@ def cmd_collect(args: argparse.Namespace) -> int:
     with tqdm(total=args.samples, desc='collect', unit='sample', file=sys.stderr,
               disable=args.quiet) as bar:
         if args.resume and out.exists():
-            try:
+            # a bag interrupted before its first checkpoint has no metadata: it starts from zero
+            with contextlib.suppress(BagError):
                 bar.update(int(bag_custom_data(out).get('samples_committed', 0)))
-            except BagError:
-                pass  # interrupted before its first checkpoint: starts from zero
         result = collect(
             backend, robot, out, args.samples, args.seed,
             resume=args.resume, checkpoint_every=args.checkpoint_every,
@@ -57,6 +58,7 @@ def cmd_collect(args: argparse.Namespace) -> int:
 
 
 def summarise_collection(path: Path) -> None:
+    """Print what a collection bag holds: sizes, and how many blendshapes move."""
     data = load_collection_bag(path)
     targets = data.targets
     moving = targets.std(axis=0) > 0.02
@@ -69,6 +71,7 @@ def summarise_collection(path: Path) -> None:
 
 
 def cmd_import_csv(args: argparse.Namespace) -> int:
+    """`import-csv`: a Live Link Face CSV take as a bag of raw blendshapes."""
     recording = read_livelink_csv(args.csv)
     out = Path(args.out)
     if out.exists():
@@ -87,7 +90,7 @@ def cmd_import_csv(args: argparse.Namespace) -> int:
     base_ns = int(args.base_time * 1e9)
     write_bag(
         out,
-        ((RAW_TOPIC, base_ns + int(round(t * 1e9)), encode_multiarray(f, 'blendshapes'))
+        ((RAW_TOPIC, base_ns + round(t * 1e9), encode_multiarray(f, 'blendshapes'))
          for t, f in zip(times, frames)),
         custom_data={'source': Path(args.csv).name, 'format': 'live link face csv'},
     )
@@ -96,6 +99,7 @@ def cmd_import_csv(args: argparse.Namespace) -> int:
 
 
 def cmd_bag_info(args: argparse.Namespace) -> int:
+    """`bag-info`: a bag's files, duration, topics with counts, and its custom data."""
     path = Path(args.bag)
     meta = read_metadata(path)
     duration = meta['duration']['nanoseconds'] / 1e9
@@ -114,6 +118,7 @@ def cmd_bag_info(args: argparse.Namespace) -> int:
 
 
 def register(subparsers: Subparsers) -> None:
+    """Add `collect`, `import-csv` and `bag-info`."""
     p = subparsers.add_parser(
         'collect', help='sample random commands, read the face, record a collection bag')
     add_face_arguments(p)

@@ -41,6 +41,7 @@ def register_user_error(*types: type[BaseException]) -> None:
 
 
 def add_robot_argument(parser: argparse.ArgumentParser) -> None:
+    """Add --robot."""
     parser.add_argument(
         '--robot', metavar='PATH', default=None,
         help="robot description YAML (default: the package's config/nikola.yaml)",
@@ -48,6 +49,7 @@ def add_robot_argument(parser: argparse.ArgumentParser) -> None:
 
 
 def add_face_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add --robot, --face and --face-seed."""
     add_robot_argument(parser)
     parser.add_argument(
         '--face', default='sim', metavar='SPEC',
@@ -59,10 +61,12 @@ def add_face_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def robot_from_args(args: argparse.Namespace) -> RobotDescription:
+    """The robot description --robot names (the package's Nikola without one)."""
     return load_robot(args.robot)
 
 
 def face_from_args(args: argparse.Namespace, robot: RobotDescription) -> FaceBackend:
+    """The face backend --face names, for `robot`."""
     return resolve_face(args.face, robot, seed=args.face_seed)
 
 

@@ -45,6 +45,7 @@ HUMAN_TAKES = ('alex_rom_3.csv', 'alex_rom_4.csv')
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
+    """`demo`: collect, train and evaluate on the virtual face; write EVALUATION.md."""
     check_evaluation_arguments(args)
     threads = set_threads(args.threads)
     out = Path(args.out)
@@ -141,9 +142,9 @@ def cmd_demo(args: argparse.Namespace) -> int:
     training = (f'Smooth L1 (delta 1), Adam, lr x0.1 after 40 epochs without validation '
                 f'improvement, early stopping, at most {args.max_epochs} epochs; surrogate '
                 f'validation MAE per blendshape {t["val_mae"]:.4f}.\n\n' + '\n'.join(grid_rows))
-    sections = ([('How to read this', notes)] + run.sections()
-                + [('Acceptance checks (computed)', acceptance_markdown(run.results)),
-                   ('Training', training)])
+    sections = [('How to read this', notes), *run.sections(),
+                ('Acceptance checks (computed)', acceptance_markdown(run.results)),
+                ('Training', training)]
     if run.plots:
         report_dir = Path(args.report).resolve().parent
         links = '\n'.join(f'![{p.stem}]({os.path.relpath(p.resolve(), report_dir)})'
@@ -158,6 +159,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 
 def register(subparsers: Subparsers) -> None:
+    """Add `demo`."""
     p = subparsers.add_parser(
         'demo', help='collect, train and evaluate on the virtual face; writes EVALUATION.md')
     add_face_arguments(p)

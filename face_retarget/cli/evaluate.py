@@ -68,6 +68,7 @@ class EvaluationRun:
     plots: list[Path] = field(default_factory=list)
 
     def to_json(self) -> dict[str, Any]:
+        """The run as plain data for the results JSON."""
         out: dict[str, Any] = {}
         if self.results:
             out['methods'] = self.results[0].to_json()['methods']
@@ -79,6 +80,7 @@ class EvaluationRun:
         return out
 
     def sections(self) -> list[tuple[str, str]]:
+        """(title, Markdown) sections of the report, in order."""
         out = [(r.label, f'{r.n_targets} targets.\n\n{methods_table(r)}') for r in self.results]
         if self.solver_rows:
             best = best_solver(self.solver_rows)
@@ -133,11 +135,13 @@ def acceptance_markdown(results: list[EvaluationResult], method: str = 'surrogat
 
 
 def print_result(result: EvaluationResult) -> None:
+    """Print one evaluation's table."""
     print(f'\n{result.label} ({result.n_targets} targets)')
     print(methods_table(result))
 
 
 def load_model_and_data(args: argparse.Namespace) -> tuple[Retargeter, RobotSplit]:
+    """The model's Retargeter and its robot data split (from --data or its own training bags)."""
     # The face is built from the description *file* (its `<stem>_sim.yaml` makes the virtual
     # face); the model must be for that same robot.
     retargeter = load_retargeter(args.model, robot=load_robot(args.robot), device='cpu')
@@ -222,6 +226,7 @@ def run_evaluation(
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
+    """`evaluate`: closed-loop BD / wBD of the method and baselines."""
     set_threads(args.threads)
     retargeter, split = load_model_and_data(args)
     backend = face_from_args(args, robot_from_args(args))
@@ -243,6 +248,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 
 def add_evaluation_arguments(p: argparse.ArgumentParser) -> None:
+    """Add the options `evaluate` and `demo` share."""
     p.add_argument('--methods', nargs='+', default=None, metavar='NAME',
                    help=f'methods to run (default: all of {", ".join(DEFAULT_METHODS)}, and '
                         'amortized, amortized_refine when the model has that network); '
@@ -263,6 +269,7 @@ def add_evaluation_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def check_evaluation_arguments(args: argparse.Namespace) -> None:
+    """CliError for evaluation options out of range, before any work is done."""
     if args.human_samples < 1 or args.solver_samples < 1:
         raise CliError('--human-samples and --solver-samples must be at least 1')
     if any(k < 0 for k in args.steps_list):
@@ -278,6 +285,7 @@ def _cmd(args: argparse.Namespace) -> int:
 
 
 def register(subparsers: Subparsers) -> None:
+    """Add `evaluate`."""
     p = subparsers.add_parser(
         'evaluate', help='closed-loop BD / wBD of the method and baselines (Tables I and II)')
     p.add_argument('--model', required=True, metavar='MODEL', help='model file from `train`')

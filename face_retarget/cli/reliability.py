@@ -13,6 +13,7 @@ from face_retarget.reliability import CHECKS, load_checks, render_report, run_ch
 
 
 def cmd_reliability(args: argparse.Namespace) -> int:
+    """`reliability`: run the fault-injection checks and write RELIABILITY.md."""
     load_checks()
     names = args.only or list(CHECKS)
     unknown = [n for n in names if n not in CHECKS]
@@ -36,6 +37,7 @@ def cmd_reliability(args: argparse.Namespace) -> int:
 
 
 def register(subparsers: Subparsers) -> None:
+    """Add `reliability`."""
     p = subparsers.add_parser('reliability', help='fault injection checks; writes RELIABILITY.md')
     p.add_argument('--quick', action='store_true', help='short versions of every check')
     p.add_argument('--only', nargs='+', metavar='CHECK', help='run only these checks')

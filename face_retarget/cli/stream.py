@@ -42,13 +42,15 @@ def schedule(
     """Prepend `hold_first` seconds of the first frame (time to calibrate on a still face)."""
     if hold_first <= 0:
         return times, frames
-    n = int(round(hold_first * fps))
+    n = round(hold_first * fps)
     lead = np.arange(n) / fps
     return (np.concatenate([lead, times + n / fps]),
             np.concatenate([np.repeat(frames[:1], n, axis=0), frames]))
 
 
 class TcpJsonSender:
+    """Frames as tcp_json lines over one connection, counting the answers and their round trips."""
+
     def __init__(self, host: str, port: int, wait_for_answer: bool, timeout: float) -> None:
         try:
             self.sock = socket.create_connection((host, port), timeout=timeout)
@@ -86,6 +88,7 @@ class TcpJsonSender:
                     self.stats['with_commands'] += 1
 
     def send(self, t: float, frame: np.ndarray) -> None:
+        """Send one frame (skipped while waiting for the previous answer, if asked to wait)."""
         self._read_answers()
         if self.wait_for_answer and self.outstanding:
             self.stats['skipped'] += 1
@@ -97,6 +100,7 @@ class TcpJsonSender:
         self.stats['sent'] += 1
 
     def finish(self, timeout: float) -> None:
+        """Wait up to `timeout` s for the outstanding answers, then close."""
         deadline = time.monotonic() + timeout
         while self.outstanding and time.monotonic() < deadline:
             self._read_answers()
@@ -105,6 +109,8 @@ class TcpJsonSender:
 
 
 class UdpSender:
+    """Frames as Live Link Face UDP packets (no answers)."""
+
     def __init__(self, host: str, port: int) -> None:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.address = (host, port)
@@ -112,15 +118,18 @@ class UdpSender:
         self.frame = 0
 
     def send(self, t: float, frame: np.ndarray) -> None:
+        """Send one frame as a packet."""
         self.sock.sendto(encode_livelink_packet(frame, frame=self.frame), self.address)
         self.frame += 1
         self.stats['sent'] += 1
 
     def finish(self, timeout: float) -> None:
+        """Close the socket (UDP has nothing to wait for)."""
         self.sock.close()
 
 
 def cmd_stream(args: argparse.Namespace) -> int:
+    """`stream`: play a take to blendshape_ingest in real time."""
     if args.speed <= 0:
         raise CliError('--speed must be positive')
     times, frames = load_take(args)
@@ -148,6 +157,7 @@ def cmd_stream(args: argparse.Namespace) -> int:
 
 
 def register(subparsers: Subparsers) -> None:
+    """Add `stream`."""
     p = subparsers.add_parser(
         'stream', help='play a Live Link Face CSV or a raw-blendshape bag to blendshape_ingest')
     source = p.add_mutually_exclusive_group(required=True)

@@ -37,6 +37,7 @@ def set_threads(threads: int) -> int:
 
 
 def resolve_device(device: str) -> str:
+    """The torch device to train on; CliError for one this machine lacks."""
     if device.startswith('cuda') and not torch.cuda.is_available():
         raise CliError(f'--device {device}: CUDA is not available on this machine')
     if device != 'cpu' and not device.startswith('cuda'):
@@ -45,6 +46,7 @@ def resolve_device(device: str) -> str:
 
 
 def add_common_arguments(p: argparse.ArgumentParser) -> None:
+    """Add --threads and --quiet."""
     p.add_argument('--threads', type=int, default=1,
                    help='torch CPU threads (default 1: small matrices; more threads only help '
                         'on an otherwise idle machine)')
@@ -52,9 +54,10 @@ def add_common_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def add_training_arguments(p: argparse.ArgumentParser) -> None:
+    """Add the training options `train` and `demo` share."""
     p.add_argument('--grid', default='small', choices=sorted(GRIDS),
                    help='surrogate hyper-parameter grid (default small: 2 configs; wide: 36)')
-    p.add_argument('--inverse-grid', default='small', choices=sorted(GRIDS) + ['none'],
+    p.add_argument('--inverse-grid', default='small', choices=[*sorted(GRIDS), 'none'],
                    help="grid for the inverse-network baseline ('none' skips it)")
     p.add_argument('--max-epochs', type=int, default=TrainConfig.max_epochs,
                    help=f'epochs per config at most (default {TrainConfig.max_epochs})')
@@ -125,6 +128,8 @@ def train_from_args(args: argparse.Namespace, bags: list[str], quiet: bool = Fal
 
 
 def print_training_summary(bundle: ModelBundle, out: Path) -> None:
+    """Print the grid with the chosen surrogate marked, its validation error, the baseline and
+    the recorded solver defaults."""
     t = bundle.metadata['training']
     print(f'{out}: surrogate for robot {bundle.robot.name!r}, {t["split_sizes"]} train/val/test, '
           f'{t["seconds"]} s on {t["threads"]} thread(s)')
@@ -141,6 +146,7 @@ def print_training_summary(bundle: ModelBundle, out: Path) -> None:
 
 
 def cmd_train(args: argparse.Namespace) -> int:
+    """`train`: the surrogate (and inverse baseline) from collection bags, into a model file."""
     out = Path(args.out)
     if out.exists() and not args.force:
         raise CliError(f'{out}: already exists (use --force to replace it)')
@@ -154,6 +160,7 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 
 def register(subparsers: Subparsers) -> None:
+    """Add `train`."""
     p = subparsers.add_parser('train', help='train the surrogate (and inverse baseline) from bags')
     p.add_argument('bags', nargs='+', metavar='BAG', help='collection bag(s) of one robot')
     p.add_argument('--out', required=True, metavar='MODEL', help='model file to write')

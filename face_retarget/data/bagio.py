@@ -76,6 +76,7 @@ def _atomic_write(path: Path, text: str) -> None:
 
 
 def read_metadata(path: Path) -> dict[str, Any]:
+    """The `rosbag2_bagfile_information` of a bag's metadata.yaml; BagError if it has none."""
     meta_path = Path(path) / METADATA
     try:
         data = yaml.safe_load(meta_path.read_text())
@@ -119,6 +120,8 @@ def _merge_metadata(base: dict[str, Any] | None, segment: dict[str, Any]) -> dic
 
 @dataclass(frozen=True)
 class Topic:
+    """A topic to write: its name and message type."""
+
     name: str
     msgtype: str = FLOAT32_MULTIARRAY
 
@@ -152,6 +155,7 @@ class SplitBagWriter:
 
     @property
     def existing_custom_data(self) -> dict[str, str]:
+        """The custom_data the bag's metadata held when it was opened."""
         return dict((self.metadata or {}).get('custom_data') or {})
 
     def _listed(self) -> set[str]:
@@ -168,12 +172,14 @@ class SplitBagWriter:
                 child.unlink()
 
     def write(self, topic: str, timestamp_ns: int, data: bytes) -> None:
+        """Buffer one serialised message; durable at the next `checkpoint()`."""
         if topic not in self.topics:
             raise BagError(f'{self.path}: topic {topic!r} was not declared')
         self._pending.append((topic, int(timestamp_ns), data))
 
     @property
     def pending(self) -> int:
+        """Number of messages buffered since the last checkpoint."""
         return len(self._pending)
 
     def checkpoint(self, custom_data: dict[str, str] | None = None) -> None:
@@ -225,6 +231,7 @@ class SplitBagWriter:
         self._pending.clear()
 
     def close(self) -> None:
+        """Checkpoint what is still buffered."""
         self.checkpoint()
 
 
@@ -276,6 +283,7 @@ def bag_topics(path: str | Path) -> dict[str, int]:
 
 
 def bag_custom_data(path: str | Path) -> dict[str, str]:
+    """The bag's custom_data (string keys and values), {} if it has none."""
     return dict(read_metadata(Path(path)).get('custom_data') or {})
 
 

@@ -53,6 +53,8 @@ def read_robot_default(
 
 @dataclass
 class CollectionResult:
+    """What `collect` did: the bag, its sample count, how many were new, whether it is complete."""
+
     path: Path
     samples: int          # total samples in the bag now
     new_samples: int      # collected by this call

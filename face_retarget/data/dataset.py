@@ -18,6 +18,8 @@ from face_retarget.face.robot import RobotDescription, RobotDescriptionError, ro
 
 @dataclass
 class CollectionData:
+    """A collection as arrays: commands, raw readings and the robot default, with provenance."""
+
     commands: NDArray[np.float64]        # (N, C) actuator units
     observed: NDArray[np.float64]        # (N, 52) raw readings
     robot_default: NDArray[np.float64]   # (52,) resting read-out
@@ -35,6 +37,7 @@ class CollectionData:
 
 
 def load_collection_bag(path: str | Path) -> CollectionData:
+    """One collection bag as arrays, commands paired with readings by timestamp; BagError saying why not."""
     path = Path(path)
     custom = bag_custom_data(path)
     text = custom.get('robot_description')
@@ -116,8 +119,8 @@ def split_indices(
         raise ValueError(f'need at least 3 samples to split, got {n}')
     order = np.random.default_rng(seed).permutation(n)
     total = float(sum(ratios))
-    n_val = max(1, int(round(n * ratios[1] / total)))
-    n_test = max(1, int(round(n * ratios[2] / total)))
+    n_val = max(1, round(n * ratios[1] / total))
+    n_test = max(1, round(n * ratios[2] / total))
     n_train = n - n_val - n_test
     return (
         np.sort(order[:n_train]),

@@ -51,7 +51,7 @@ def read_livelink_csv(path: str | Path, fps: float = LIVELINK_FPS) -> Recording:
     """Read a Live Link Face CSV export. Columns by name; repeated rows are dropped."""
     path = Path(path)
     try:
-        fh = open(path, newline='')
+        fh = open(path, newline='')  # noqa: SIM115 - `with fh` below: only open()'s error is 'cannot read'
     except OSError as exc:
         raise LiveLinkFormatError(f'{path}: cannot read: {exc.strerror or exc}') from None
     with fh:
@@ -119,6 +119,8 @@ def read_livelink_csv(path: str | Path, fps: float = LIVELINK_FPS) -> Recording:
 # ---- UDP ---------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class LiveLinkPacket:
+    """One Live Link Face UDP packet: header fields and, when it carries a face, the raw values."""
+
     version: int
     device_id: str
     subject: str
@@ -130,6 +132,7 @@ class LiveLinkPacket:
 
     @property
     def has_face(self) -> bool:
+        """Whether the packet carries a face (a packet without one is not an error)."""
         return self.values is not None
 
     @property
@@ -141,6 +144,7 @@ class LiveLinkPacket:
 
     @property
     def time(self) -> float:
+        """The frame's time in seconds (frame and sub-frame at the packet's frame rate; 0 without one)."""
         rate = self.fps_numerator / self.fps_denominator if self.fps_denominator else 0.0
         return (self.frame + self.sub_frame) / rate if rate else 0.0
 

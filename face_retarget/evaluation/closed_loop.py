@@ -90,27 +90,34 @@ def human_targets(
 # ---- closed-loop measurement ---------------------------------------------------------------
 @dataclass
 class MethodResult:
+    """One method's closed-loop result: BD and wBD with CIs, time per target, per-shape error."""
+
     bd: MeanCI
     wbd: MeanCI
     ms_per_target: float
     per_blendshape: np.ndarray      # (52,) mean absolute error (0 outside the robot's shapes)
 
     def to_json(self) -> dict[str, float]:
+        """The figures as plain floats for the results JSON."""
         return {'bd': self.bd.mean, 'bd_ci': self.bd.ci, 'wbd': self.wbd.mean,
                 'wbd_ci': self.wbd.ci, 'ms_per_target': self.ms_per_target}
 
 
 @dataclass
 class EvaluationResult:
+    """Every method's result on one set of targets (a robot test split or a human take)."""
+
     label: str
     n_targets: int
     methods: dict[str, MethodResult] = field(default_factory=dict)
 
     def to_json(self) -> dict[str, Any]:
+        """The result as plain data for the results JSON."""
         return {'label': self.label, 'targets': self.n_targets,
                 'methods': {name: r.to_json() for name, r in self.methods.items()}}
 
     def best(self, metric: str = 'bd', exclude: Sequence[str] = ('oracle',)) -> str:
+        """Name of the method with the lowest mean `metric`, leaving out `exclude`."""
         rows = {n: r for n, r in self.methods.items() if n not in exclude}
         return min(rows, key=lambda n: getattr(rows[n], metric).mean)
 

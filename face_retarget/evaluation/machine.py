@@ -12,6 +12,7 @@ from pathlib import Path
 
 
 def cpu_model() -> str:
+    """The CPU's model name (from /proc/cpuinfo, else what `platform` knows)."""
     try:
         for line in Path('/proc/cpuinfo').read_text().splitlines():
             if line.startswith('model name'):
@@ -22,6 +23,7 @@ def cpu_model() -> str:
 
 
 def git_commit(cwd: Path | None = None) -> str:
+    """The short commit of the checkout holding this package, or 'unknown'."""
     try:
         out = subprocess.run(['git', 'rev-parse', '--short', 'HEAD'], capture_output=True,
                              text=True, cwd=cwd or Path(__file__).resolve().parents[2], timeout=5)

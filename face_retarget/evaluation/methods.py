@@ -41,10 +41,12 @@ class EvaluationContext:
 
     @property
     def bundle(self) -> ModelBundle:
+        """The model file the retargeter solves with."""
         return self.retargeter.bundle
 
     @property
     def robot(self) -> RobotDescription:
+        """The model's robot description."""
         return self.retargeter.robot
 
 

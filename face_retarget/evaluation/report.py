@@ -43,6 +43,7 @@ def methods_table(result: EvaluationResult) -> str:
 
 
 def solver_table(rows: Sequence[Mapping[str, Any]], chosen: Mapping[str, Any] | None = None) -> str:
+    """Markdown table of the solver comparison (start x projection x skin phase), the chosen row marked."""
     lines = ['| start | projection | skin refine | BD ↓ | wBD ↓ | surrogate distance | ms / target |',
              '| --- | --- | --- | --- | --- | --- | --- |']
     for row in rows:
@@ -58,6 +59,7 @@ def solver_table(rows: Sequence[Mapping[str, Any]], chosen: Mapping[str, Any] | 
 
 
 def steps_table(rows: Sequence[Mapping[str, Any]]) -> str:
+    """Markdown table of error and time against optimisation steps."""
     lines = ['| steps | BD ↓ | wBD ↓ | ms / target |', '| --- | --- | --- | --- |']
     for row in rows:
         lines.append(f"| {row['steps']} | {row['bd']:.3f} ± {row['bd_ci']:.3f} "

@@ -55,6 +55,7 @@ def blendshape_index(name: str) -> int:
 
 
 def is_blendshape(name: str) -> bool:
+    """Whether `name` is one of the 52 ARKit blendshapes (any spelling)."""
     return normalise_name(name) in _INDEX
 
 
@@ -64,6 +65,7 @@ def is_ignored_name(name: str) -> bool:
 
 
 def canonical_name(name: str) -> str:
+    """The canonical ARKit spelling of a blendshape name; KeyError if it is not one."""
     return ARKIT_NAMES[blendshape_index(name)]
 
 
@@ -86,10 +88,9 @@ def from_mapping(
         idx = blendshape_index(name)
         out[idx] = float(value)
         missing[idx] = False
-    if missing.any():
-        if require_all:
-            names = [ARKIT_NAMES[i] for i in np.flatnonzero(missing)]
-            raise KeyError(f'missing blendshapes: {", ".join(names)}')
+    if require_all and missing.any():
+        names = [ARKIT_NAMES[i] for i in np.flatnonzero(missing)]
+        raise KeyError(f'missing blendshapes: {", ".join(names)}')
     return out
 
 

@@ -36,7 +36,11 @@ class FaceBackendError(RuntimeError):
 
 @runtime_checkable
 class FaceBackend(Protocol):
-    def observe(self, commands: np.ndarray) -> np.ndarray: ...
+    """Anything with `observe`: a virtual face, a user's simulator, a real robot."""
+
+    def observe(self, commands: np.ndarray) -> np.ndarray:
+        """Raw blendshapes (N, 52) in [0, 1] for commands (N, C) in actuator units."""
+        ...
 
 
 FACE_ENTRY_POINTS = 'face_retarget.faces'

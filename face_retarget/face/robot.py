@@ -35,6 +35,8 @@ class RobotDescriptionError(ValueError):
 
 @dataclass(frozen=True)
 class Actuator:
+    """One actuator: its name and command range, and its resting command."""
+
     name: str
     min: float
     max: float
@@ -43,6 +45,8 @@ class Actuator:
 
 @dataclass(frozen=True)
 class RobotDescription:
+    """A robot face: actuators in command order, antagonistic pairs, judged blendshapes, settle time."""
+
     name: str
     actuators: tuple[Actuator, ...]
     antagonistic_pairs: tuple[tuple[int, int], ...]
@@ -53,22 +57,27 @@ class RobotDescription:
     # ---- derived views -------------------------------------------------------------------
     @property
     def num_actuators(self) -> int:
+        """C, the length of a command vector."""
         return len(self.actuators)
 
     @property
     def actuator_names(self) -> tuple[str, ...]:
+        """Actuator names in command order."""
         return tuple(a.name for a in self.actuators)
 
     @property
     def lower(self) -> NDArray[np.float64]:
+        """(C,) each actuator's minimum command."""
         return np.array([a.min for a in self.actuators], dtype=np.float64)
 
     @property
     def upper(self) -> NDArray[np.float64]:
+        """(C,) each actuator's maximum command."""
         return np.array([a.max for a in self.actuators], dtype=np.float64)
 
     @property
     def rest(self) -> NDArray[np.float64]:
+        """(C,) each actuator's resting command."""
         return np.array([a.rest for a in self.actuators], dtype=np.float64)
 
     @property
@@ -84,6 +93,7 @@ class RobotDescription:
         return mask
 
     def to_dict(self) -> dict[str, Any]:
+        """The description as the mapping its YAML file holds."""
         return {
             'name': self.name,
             'actuators': [
@@ -101,6 +111,7 @@ class RobotDescription:
         }
 
     def to_yaml(self) -> str:
+        """The description as YAML text (what model files and collection bags carry)."""
         return yaml.safe_dump(self.to_dict(), sort_keys=False)
 
     def fingerprint(self) -> str:
@@ -115,10 +126,12 @@ class RobotDescription:
         return 2.0 * (np.asarray(commands, dtype=np.float64) - lo) / (hi - lo) - 1.0
 
     def denormalise(self, normalised: ArrayLike) -> NDArray[np.float64]:
+        """[-1, 1] -> actuator units (the inverse of `normalise`)."""
         lo, hi = self.lower, self.upper
         return (np.asarray(normalised, dtype=np.float64) + 1.0) * 0.5 * (hi - lo) + lo
 
     def clip(self, commands: ArrayLike) -> NDArray[np.float64]:
+        """Commands clipped to each actuator's range."""
         return np.clip(commands, self.lower, self.upper)
 
     def skin_constraint(self, commands: ArrayLike) -> NDArray[np.float64]:
@@ -261,6 +274,7 @@ def robot_from_dict(data: Any, source: str = '<robot description>') -> RobotDesc
 
 
 def robot_from_yaml(text: str, source: str = '<robot description>') -> RobotDescription:
+    """Parse and validate a description from YAML text; errors name `source` and the field."""
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:

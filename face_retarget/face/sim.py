@@ -63,6 +63,7 @@ class SimParameters:
 def sim_parameters_from_dict(
     data: Any, robot: RobotDescription, source: str = '<sim parameters>'
 ) -> SimParameters:
+    """Validate parsed virtual-face parameters for `robot`; errors name `source` and the field."""
     def fail(where: str, problem: str) -> SimParameterError:
         return SimParameterError(f'{source}: {where}: {problem}')
 
@@ -131,6 +132,7 @@ def sim_parameters_from_dict(
 
 
 def load_sim_parameters(path: str | Path, robot: RobotDescription) -> SimParameters:
+    """Read and validate a virtual-face parameter file for `robot`."""
     path = Path(path)
     try:
         data = yaml.safe_load(path.read_text())
@@ -226,6 +228,7 @@ class VirtualFace:
         return y0 + (1.0 - y0) * np.tanh(np.maximum(z, 0.0)) - y0 * np.tanh(np.maximum(-z, 0.0))
 
     def observe(self, commands: ArrayLike) -> NDArray[np.float64]:
+        """Noisy raw blendshapes (N, 52) for commands (N, C); counts skin tears."""
         commands = np.atleast_2d(np.asarray(commands, dtype=np.float64))
         if commands.ndim != 2 or commands.shape[1] != self.robot.num_actuators:
             raise ValueError(

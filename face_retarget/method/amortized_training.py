@@ -149,7 +149,7 @@ def train_amortized(
     optimiser = torch.optim.Adam(net.parameters(), lr=lr)
     schedule = torch.optim.lr_scheduler.LambdaLR(
         optimiser, lambda k: 0.05 + 0.95 * 0.5 * (1 + math.cos(math.pi * min(k, steps) / steps)))
-    n_syn = int(round(batch * synthetic_fraction))
+    n_syn = round(batch * synthetic_fraction)
     frozen = [p.requires_grad for p in surrogate.parameters()]
     was_training = surrogate.training
     surrogate.eval()

@@ -22,6 +22,7 @@ class RandomBaseline:
         self.rng = np.random.default_rng(seed)
 
     def __call__(self, targets: np.ndarray) -> np.ndarray:
+        """Random safe commands, one row per target."""
         n = np.atleast_2d(targets).shape[0]
         return self.robot.make_safe(self.robot.sample_commands(self.rng, n))
 
@@ -38,6 +39,7 @@ class NearestNeighbourBaseline:
         self.targets = np.asarray(train_targets, dtype=np.float64)
 
     def __call__(self, targets: np.ndarray) -> np.ndarray:
+        """The commands of each target's L1-nearest training target."""
         idx = nearest_neighbour_index(self.targets, np.atleast_2d(targets),
                                       self.robot.blendshape_indices)
         return self.robot.make_safe(self.commands[idx])
@@ -55,6 +57,7 @@ class LinearRegressionBaseline:
         self.coef, *_ = np.linalg.lstsq(design, robot.normalise(train_commands), rcond=None)
 
     def __call__(self, targets: np.ndarray) -> np.ndarray:
+        """The linear map's commands, clipped to range and made safe."""
         targets = np.atleast_2d(np.asarray(targets, dtype=np.float64))
         x = np.hstack([targets, np.ones((targets.shape[0], 1))]) @ self.coef
         return self.robot.make_safe(self.robot.denormalise(np.clip(x, -1.0, 1.0)))
@@ -76,6 +79,7 @@ class InverseNetworkBaseline:
         self.network = network.eval()
 
     def __call__(self, targets: np.ndarray) -> np.ndarray:
+        """The network's commands, made safe."""
         with torch.no_grad():
             out = self.network(torch.as_tensor(np.atleast_2d(targets), dtype=torch.float32))
         return self.robot.make_safe(self.robot.denormalise(2.0 * out.numpy() - 1.0))

@@ -137,6 +137,7 @@ class Retargeter:
 
     @property
     def device(self) -> torch.device:
+        """The torch device the surrogate lives on."""
         return next(self.surrogate.parameters()).device
 
     def _adam(self, targets: NDArray[np.float32], start: NDArray[np.float64], steps: int,
@@ -175,7 +176,7 @@ class Retargeter:
         the winner and the other actuators compensate; the skin constraint is then a no-op.
         """
         skin_refine = self._effective().skin_refine
-        refine = int(round(steps * skin_refine)) if self.robot.antagonistic_pairs else 0
+        refine = round(steps * skin_refine) if self.robot.antagonistic_pairs else 0
         x = self._adam(targets, start, steps - refine)
         if refine == 0:
             return x
