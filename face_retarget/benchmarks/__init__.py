@@ -4,4 +4,9 @@
   amortized methods, temporal warm starts on a human take (one process, one model);
 - `end_to_end`: response time through the real ROS graph, nodes in separate processes;
 - `report`: the Markdown report; `run`: all of it as one results dict.
+
+Its modules are its public face; none is imported here, so that importing one does not
+start ROS.
 """
+
+__all__ = ['end_to_end', 'report', 'run', 'solver']

@@ -12,6 +12,8 @@ import sys
 
 from face_retarget.cli.common import run_guarded
 
+__all__ = ['SUBCOMMAND_MODULES', 'build_parser', 'main']
+
 SUBCOMMAND_MODULES = (
     'face_retarget.cli.collect',
     'face_retarget.cli.reliability',

@@ -3,10 +3,13 @@
 - `settings`: the solver's options and defaults (start, projection, steps, lr, kernels);
 - `objective`: loss weights, the per-target surrogate distance, the nearest training target;
 - `reference`: the plain `torch.optim.Adam` loop, the yardstick;
-- `fast`, `torch_kernel`, `numba_kernel`: the same Adam without per-step framework overhead;
+- `fast`, `torch_kernel`, `numba_kernel`: the same Adam without per-step framework overhead,
+  on the surrogate's parameters as numpy arrays (`weights`);
 - `retargeter`: the Retargeter, target blendshapes -> safe integer commands.
 
-Dependencies point one way (retargeter -> fast -> kernels -> settings): no cycles.
+Dependencies point one way: retargeter -> reference and fast; fast -> torch_kernel and
+numba_kernel -> weights; settings and objective are leaves any of them may use. No cycles:
+setup.cfg's import-linter contract checks it.
 """
 
 from face_retarget.method.solver.fast import (
@@ -30,12 +33,13 @@ from face_retarget.method.solver.settings import (
     INIT_STRATEGIES,
     KERNELS,
     PROJECTIONS,
+    SolverSettings,
     default_solver_settings,
 )
 
 __all__ = [
     'DEFAULT_LR', 'DEFAULT_STEPS', 'INIT_STRATEGIES', 'KERNELS', 'PROJECTIONS', 'Retargeter',
-    'SurrogateWeights', 'adam_solve', 'default_solver_settings', 'fast_adam_solve',
+    'SolverSettings', 'SurrogateWeights', 'adam_solve', 'default_solver_settings', 'fast_adam_solve',
     'load_retargeter', 'loss_weights', 'nearest_neighbour_index', 'numba_available',
     'solve_normalised_np', 'surrogate_distance', 'surrogate_weights', 'warm_up',
 ]
