@@ -21,7 +21,7 @@ import importlib
 import inspect
 from collections.abc import Callable
 from importlib.metadata import entry_points
-from typing import Any, Protocol, runtime_checkable
+from typing import Any, Protocol, cast, runtime_checkable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -135,9 +135,11 @@ def resolve_face(spec: str, robot: RobotDescription, seed: int = 0) -> FaceBacke
 
 def _checked_backend(backend: object, problem: str) -> FaceBackend:
     """`backend` if it has a callable observe(), else FaceBackendError(problem)."""
-    if not isinstance(backend, FaceBackend) or not callable(backend.observe):
+    if not callable(getattr(backend, 'observe', None)):
         raise FaceBackendError(problem)
-    return backend
+    # getattr, not isinstance(FaceBackend): from Python 3.12 a runtime protocol check ignores
+    # an observe() that a proxy object provides through __getattr__.
+    return cast(FaceBackend, backend)
 
 
 def observe_checked(backend: FaceBackend, commands: ArrayLike) -> NDArray[np.float64]:
