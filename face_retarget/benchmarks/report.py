@@ -15,7 +15,7 @@ from face_retarget.method.solver.settings import DEFAULT_LR
 
 
 def machine_context(argv: list[str], device: str) -> dict[str, Any]:
-    """core.machine's description of the machine, plus what matters for timings here."""
+    """evaluation.machine's description of the machine, plus what matters for timings here."""
     ctx: dict[str, Any] = {'command': 'face-retarget ' + ' '.join(shlex.quote(a) for a in argv),
                            'machine': machine_markdown(), 'device': device,
                            'numpy': np.__version__}
@@ -51,7 +51,7 @@ def render(results: dict[str, Any]) -> str:
         '(the machine is shared: absolute times drift with its load, read the ratios)',
         f'- **model**: `{results["model"]}`, surrogate {results["architecture"]}; {results["provenance"]}',
         f'- **solver kernels** (section Solver): {results["steps"]} Adam steps, lr {DEFAULT_LR}, '
-        'projection final, from the rest pose; baseline = `core.solver.adam_solve` (the plain '
+        'projection final, from the rest pose; baseline = `method.solver.reference.adam_solve` (the plain '
         'torch.optim.Adam loop), same process, model, targets and thread count, samples '
         'interleaved. Elsewhere surrogate_adam is the method as shipped: the Retargeter with '
         "the model file's solver defaults (start, projection, skin-aware phase) on the fast kernel",

@@ -1,6 +1,6 @@
 """Solver-side measurements of `face-retarget bench`, in one process on one model.
 
-Everything is compared with the plain loop, `core.solver.adam_solve` (torch.optim.Adam on the
+Everything is compared with the plain loop, `method.solver.reference.adam_solve` (torch.optim.Adam on the
 surrogate, autograd every step, written the obvious way), on the same model, targets and
 thread count, in the same process. Samples of the two are interleaved so that a change in the
 machine's load hits both alike. BD is measured in closed loop: the commands are made safe,
@@ -123,7 +123,7 @@ def _start(bundle: ModelBundle, n: int) -> np.ndarray:
 
 
 def plain_solve(bundle: ModelBundle, targets: np.ndarray, steps: int, device: str = 'cpu') -> np.ndarray:
-    """The baseline: core.solver.adam_solve, the plain torch.optim.Adam loop."""
+    """The baseline: method.solver.reference.adam_solve, the plain torch.optim.Adam loop."""
     surrogate = bundle.surrogate.to(device)
     with torch.enable_grad():
         x = adam_solve(

@@ -1,7 +1,7 @@
 """`face-retarget`: the command-line tool, one module per group of subcommands.
 
 Each module in SUBCOMMAND_MODULES has ``register(subparsers)``, which adds its subcommands
-and sets ``func`` on them. The tool only parses arguments and calls the core.
+and sets ``func`` on them. The tool only parses arguments and calls the packages below it.
 """
 
 from __future__ import annotations

@@ -64,7 +64,7 @@ class LinearRegressionBaseline:
 
 
 class InverseNetworkBaseline:
-    """A network trained from blendshapes to commands (core.training.train_inverse).
+    """A network trained from blendshapes to commands (method.training.train_inverse).
 
     Its output in [0, 1] is (x~ + 1) / 2, so x~ = 2 out - 1.
     """

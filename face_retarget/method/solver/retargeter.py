@@ -48,7 +48,8 @@ class Retargeter:
     (the commands of the L1-nearest training target) or 'multi' (all three, keeping per
     target the result with the lowest surrogate distance). `skin_refine` is the fraction of
     the steps spent after holding each antagonistic pair's smaller side at its min. `kernel`
-    'fast' (default) uses core.fast_solver, 'torch' the plain reference loop: same result.
+    'auto' (default), 'numba' or 'torch' runs `solver.fast`'s kernels, 'reference' the plain
+    `solver.reference.adam_solve` loop: the same result up to float rounding.
     """
 
     bundle: ModelBundle
