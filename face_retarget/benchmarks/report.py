@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import shlex
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -14,7 +15,7 @@ from face_retarget.method.solver.settings import DEFAULT_LR
 
 
 def machine_context(argv: list[str], device: str) -> dict[str, Any]:
-    """core.machine's description of the machine, plus what matters for timings here."""
+    """evaluation.machine's description of the machine, plus what matters for timings here."""
     ctx: dict[str, Any] = {'command': 'face-retarget ' + ' '.join(shlex.quote(a) for a in argv),
                            'machine': machine_markdown(), 'device': device,
                            'numpy': np.__version__}
@@ -33,6 +34,7 @@ def _ms(stats: dict[str, float]) -> str:
 
 
 def render(results: dict[str, Any]) -> str:
+    """BENCHMARKS.md from the results of `run_bench`."""
     ctx = results['context']
     lat = results['latency']
     load = ctx.get('load_before'), ctx.get('load_after')
@@ -49,7 +51,7 @@ def render(results: dict[str, Any]) -> str:
         '(the machine is shared: absolute times drift with its load, read the ratios)',
         f'- **model**: `{results["model"]}`, surrogate {results["architecture"]}; {results["provenance"]}',
         f'- **solver kernels** (section Solver): {results["steps"]} Adam steps, lr {DEFAULT_LR}, '
-        'projection final, from the rest pose; baseline = `core.solver.adam_solve` (the plain '
+        'projection final, from the rest pose; baseline = `method.solver.reference.adam_solve` (the plain '
         'torch.optim.Adam loop), same process, model, targets and thread count, samples '
         'interleaved. Elsewhere surrogate_adam is the method as shipped: the Retargeter with '
         "the model file's solver defaults (start, projection, skin-aware phase) on the fast kernel",
@@ -183,5 +185,5 @@ def goals(results: dict[str, Any]) -> list[str]:
     return out
 
 
-def _load(value) -> str:
+def _load(value: Sequence[float] | None) -> str:
     return 'n/a' if value is None else '/'.join(f'{v:.2f}' for v in value)

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from face_retarget.cli.common import CliError
+from face_retarget.cli.common import CliError, Subparsers
 from face_retarget.data.bagio import read_multiarray_topic
 from face_retarget.data.collection import RAW_TOPIC
 from face_retarget.data.livelink import encode_livelink_packet, read_livelink_csv
@@ -36,17 +36,21 @@ def load_take(args: argparse.Namespace) -> tuple[np.ndarray, np.ndarray]:
     return (stamps - stamps[0]) / 1e9, frames.astype(np.float64)
 
 
-def schedule(times: np.ndarray, frames: np.ndarray, hold_first: float, fps: float = 60.0):
+def schedule(
+    times: np.ndarray, frames: np.ndarray, hold_first: float, fps: float = 60.0
+) -> tuple[np.ndarray, np.ndarray]:
     """Prepend `hold_first` seconds of the first frame (time to calibrate on a still face)."""
     if hold_first <= 0:
         return times, frames
-    n = int(round(hold_first * fps))
+    n = round(hold_first * fps)
     lead = np.arange(n) / fps
     return (np.concatenate([lead, times + n / fps]),
             np.concatenate([np.repeat(frames[:1], n, axis=0), frames]))
 
 
 class TcpJsonSender:
+    """Frames as tcp_json lines over one connection, counting the answers and their round trips."""
+
     def __init__(self, host: str, port: int, wait_for_answer: bool, timeout: float) -> None:
         try:
             self.sock = socket.create_connection((host, port), timeout=timeout)
@@ -73,7 +77,8 @@ class TcpJsonSender:
             answers, self.buffer = decode_answers(self.buffer + data)
             for answer in answers:
                 self.stats['answered'] += 1
-                sent = self.outstanding.pop(answer.get('ack'), None)
+                ack = answer.get('ack')
+                sent = None if ack is None else self.outstanding.pop(ack, None)
                 if sent is not None:
                     self.round_trips.append(time.monotonic() - sent)
                 if answer.get('error'):
@@ -83,6 +88,7 @@ class TcpJsonSender:
                     self.stats['with_commands'] += 1
 
     def send(self, t: float, frame: np.ndarray) -> None:
+        """Send one frame (skipped while waiting for the previous answer, if asked to wait)."""
         self._read_answers()
         if self.wait_for_answer and self.outstanding:
             self.stats['skipped'] += 1
@@ -94,6 +100,7 @@ class TcpJsonSender:
         self.stats['sent'] += 1
 
     def finish(self, timeout: float) -> None:
+        """Wait up to `timeout` s for the outstanding answers, then close."""
         deadline = time.monotonic() + timeout
         while self.outstanding and time.monotonic() < deadline:
             self._read_answers()
@@ -102,6 +109,8 @@ class TcpJsonSender:
 
 
 class UdpSender:
+    """Frames as Live Link Face UDP packets (no answers)."""
+
     def __init__(self, host: str, port: int) -> None:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.address = (host, port)
@@ -109,19 +118,23 @@ class UdpSender:
         self.frame = 0
 
     def send(self, t: float, frame: np.ndarray) -> None:
+        """Send one frame as a packet."""
         self.sock.sendto(encode_livelink_packet(frame, frame=self.frame), self.address)
         self.frame += 1
         self.stats['sent'] += 1
 
     def finish(self, timeout: float) -> None:
+        """Close the socket (UDP has nothing to wait for)."""
         self.sock.close()
 
 
 def cmd_stream(args: argparse.Namespace) -> int:
+    """`stream`: play a take to blendshape_ingest in real time."""
     if args.speed <= 0:
         raise CliError('--speed must be positive')
     times, frames = load_take(args)
     times, frames = schedule(times, frames, args.hold_first)
+    sender: TcpJsonSender | UdpSender
     if args.protocol == 'tcp_json':
         sender = TcpJsonSender(args.host, args.port, not args.no_wait, args.timeout)
     else:
@@ -143,7 +156,8 @@ def cmd_stream(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+def register(subparsers: Subparsers) -> None:
+    """Add `stream`."""
     p = subparsers.add_parser(
         'stream', help='play a Live Link Face CSV or a raw-blendshape bag to blendshape_ingest')
     source = p.add_mutually_exclusive_group(required=True)

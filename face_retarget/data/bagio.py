@@ -15,18 +15,25 @@ import shutil
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import yaml
+from numpy.typing import ArrayLike, NDArray
 from rosbags.rosbag2 import Reader, ReaderError, StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
+from rosbags.typesys.stores.ros2_jazzy import (
+    std_msgs__msg__Float32MultiArray as Float32MultiArray,
+)
+from rosbags.typesys.stores.ros2_jazzy import (
+    std_msgs__msg__MultiArrayDimension as MultiArrayDimension,
+)
+from rosbags.typesys.stores.ros2_jazzy import (
+    std_msgs__msg__MultiArrayLayout as MultiArrayLayout,
+)
 
-TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+TYPESTORE = get_typestore(Stores.ROS2_JAZZY)   # its classes are the typed ones imported above
 FLOAT32_MULTIARRAY = 'std_msgs/msg/Float32MultiArray'
-_Float32MultiArray = TYPESTORE.types[FLOAT32_MULTIARRAY]
-_Layout = TYPESTORE.types['std_msgs/msg/MultiArrayLayout']
-_Dim = TYPESTORE.types['std_msgs/msg/MultiArrayDimension']
 
 METADATA = 'metadata.yaml'
 
@@ -35,16 +42,18 @@ class BagError(RuntimeError):
     """A bag that is missing, malformed or does not hold what was expected."""
 
 
-def encode_multiarray(values: np.ndarray, label: str) -> bytes:
+def encode_multiarray(values: ArrayLike, label: str) -> bytes:
     """A 1-D float vector as a serialised std_msgs/Float32MultiArray with one labelled dim."""
     data = np.asarray(values, dtype=np.float32).reshape(-1)
-    layout = _Layout(dim=[_Dim(label=label, size=data.size, stride=data.size)], data_offset=0)
-    msg = _Float32MultiArray(layout=layout, data=data)
+    dim = MultiArrayDimension(label=label, size=data.size, stride=data.size)
+    msg = Float32MultiArray(layout=MultiArrayLayout(dim=[dim], data_offset=0), data=data)
     return bytes(TYPESTORE.serialize_cdr(msg, FLOAT32_MULTIARRAY))
 
 
-def decode_multiarray(raw: bytes | memoryview) -> np.ndarray:
-    msg = TYPESTORE.deserialize_cdr(raw, FLOAT32_MULTIARRAY)
+def decode_multiarray(raw: bytes | memoryview) -> NDArray[np.float32]:
+    """The float32 data of a serialised std_msgs/Float32MultiArray."""
+    # deserialize_cdr is typed as returning object; for this type name it is this class
+    msg = cast(Float32MultiArray, TYPESTORE.deserialize_cdr(raw, FLOAT32_MULTIARRAY))
     return np.asarray(msg.data, dtype=np.float32)
 
 
@@ -67,10 +76,12 @@ def _atomic_write(path: Path, text: str) -> None:
 
 
 def read_metadata(path: Path) -> dict[str, Any]:
+    """The `rosbag2_bagfile_information` of a bag's metadata.yaml; BagError if it has none."""
     meta_path = Path(path) / METADATA
     try:
         data = yaml.safe_load(meta_path.read_text())
-        return data['rosbag2_bagfile_information']
+        info: dict[str, Any] = data['rosbag2_bagfile_information']
+        return info
     except OSError as exc:
         raise BagError(f'{path}: not a bag: cannot read {METADATA}: {exc.strerror or exc}') from None
     except (yaml.YAMLError, KeyError, TypeError) as exc:
@@ -109,6 +120,8 @@ def _merge_metadata(base: dict[str, Any] | None, segment: dict[str, Any]) -> dic
 
 @dataclass(frozen=True)
 class Topic:
+    """A topic to write: its name and message type."""
+
     name: str
     msgtype: str = FLOAT32_MULTIARRAY
 
@@ -142,6 +155,7 @@ class SplitBagWriter:
 
     @property
     def existing_custom_data(self) -> dict[str, str]:
+        """The custom_data the bag's metadata held when it was opened."""
         return dict((self.metadata or {}).get('custom_data') or {})
 
     def _listed(self) -> set[str]:
@@ -158,12 +172,14 @@ class SplitBagWriter:
                 child.unlink()
 
     def write(self, topic: str, timestamp_ns: int, data: bytes) -> None:
+        """Buffer one serialised message; durable at the next `checkpoint()`."""
         if topic not in self.topics:
             raise BagError(f'{self.path}: topic {topic!r} was not declared')
         self._pending.append((topic, int(timestamp_ns), data))
 
     @property
     def pending(self) -> int:
+        """Number of messages buffered since the last checkpoint."""
         return len(self._pending)
 
     def checkpoint(self, custom_data: dict[str, str] | None = None) -> None:
@@ -215,6 +231,7 @@ class SplitBagWriter:
         self._pending.clear()
 
     def close(self) -> None:
+        """Checkpoint what is still buffered."""
         self.checkpoint()
 
 
@@ -266,10 +283,13 @@ def bag_topics(path: str | Path) -> dict[str, int]:
 
 
 def bag_custom_data(path: str | Path) -> dict[str, str]:
+    """The bag's custom_data (string keys and values), {} if it has none."""
     return dict(read_metadata(Path(path)).get('custom_data') or {})
 
 
-def read_multiarray_topic(path: str | Path, topic: str) -> tuple[np.ndarray, np.ndarray]:
+def read_multiarray_topic(
+    path: str | Path, topic: str
+) -> tuple[NDArray[np.int64], NDArray[np.float32]]:
     """All Float32MultiArray messages of one topic: (timestamps (N,), values (N, D))."""
     stamps, rows = [], []
     for _, stamp, raw in iter_messages(path, [topic]):

@@ -10,7 +10,7 @@ import numpy as np
 import torch
 
 from face_retarget.face.robot import RobotDescription
-from face_retarget.method.model import SurrogateMLP
+from face_retarget.method.model import SurrogateConfig, SurrogateMLP
 from face_retarget.method.solver.objective import nearest_neighbour_index
 
 
@@ -22,6 +22,7 @@ class RandomBaseline:
         self.rng = np.random.default_rng(seed)
 
     def __call__(self, targets: np.ndarray) -> np.ndarray:
+        """Random safe commands, one row per target."""
         n = np.atleast_2d(targets).shape[0]
         return self.robot.make_safe(self.robot.sample_commands(self.rng, n))
 
@@ -38,6 +39,7 @@ class NearestNeighbourBaseline:
         self.targets = np.asarray(train_targets, dtype=np.float64)
 
     def __call__(self, targets: np.ndarray) -> np.ndarray:
+        """The commands of each target's L1-nearest training target."""
         idx = nearest_neighbour_index(self.targets, np.atleast_2d(targets),
                                       self.robot.blendshape_indices)
         return self.robot.make_safe(self.commands[idx])
@@ -55,13 +57,14 @@ class LinearRegressionBaseline:
         self.coef, *_ = np.linalg.lstsq(design, robot.normalise(train_commands), rcond=None)
 
     def __call__(self, targets: np.ndarray) -> np.ndarray:
+        """The linear map's commands, clipped to range and made safe."""
         targets = np.atleast_2d(np.asarray(targets, dtype=np.float64))
         x = np.hstack([targets, np.ones((targets.shape[0], 1))]) @ self.coef
         return self.robot.make_safe(self.robot.denormalise(np.clip(x, -1.0, 1.0)))
 
 
 class InverseNetworkBaseline:
-    """A network trained from blendshapes to commands (core.training.train_inverse).
+    """A network trained from blendshapes to commands (method.training.train_inverse).
 
     Its output in [0, 1] is (x~ + 1) / 2, so x~ = 2 out - 1.
     """
@@ -76,12 +79,15 @@ class InverseNetworkBaseline:
         self.network = network.eval()
 
     def __call__(self, targets: np.ndarray) -> np.ndarray:
+        """The network's commands, made safe."""
         with torch.no_grad():
             out = self.network(torch.as_tensor(np.atleast_2d(targets), dtype=torch.float32))
         return self.robot.make_safe(self.robot.denormalise(2.0 * out.numpy() - 1.0))
 
 
-def inverse_network_from_state(config: dict, state: dict[str, torch.Tensor]) -> SurrogateMLP:
+def inverse_network_from_state(
+    config: SurrogateConfig, state: dict[str, torch.Tensor]
+) -> SurrogateMLP:
     """Rebuild the inverse network stored in a model file's extra state."""
     net = SurrogateMLP(**config)
     net.load_state_dict(state)
