@@ -36,7 +36,8 @@ def neutral_from_frames(
             f'face moved during calibration: variance of {name} is {variance[worst]:.2g} '
             f'(threshold {max_variance:.2g}); hold a neutral face and try again'
         )
-    return frames.mean(axis=0)
+    neutral: np.ndarray = frames.mean(axis=0)
+    return neutral
 
 
 def take_neutral(
@@ -60,7 +61,8 @@ def calibration_frame_indices(
         raise CalibrationError(
             f'recording too short for {count} calibration frames at {interval} s intervals'
         )
-    return np.abs(times[None, :] - wanted[:, None]).argmin(axis=1)
+    nearest: np.ndarray = np.abs(times[None, :] - wanted[:, None]).argmin(axis=1)
+    return nearest
 
 
 class NeutralTracker:

@@ -17,8 +17,9 @@ import ipaddress
 import json
 import math
 import time
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -70,7 +71,8 @@ def _check_values(values: np.ndarray, names: Iterable[str]) -> np.ndarray:
         raise IngestError(
             OUT_OF_RANGE, f'{names[i]} is {values[i]:g}, outside [0, 1] (tolerance {RANGE_TOLERANCE})'
         )
-    return np.clip(values, 0.0, 1.0)
+    clamped: np.ndarray = np.clip(values, 0.0, 1.0)
+    return clamped
 
 
 def decode_json_frame(line: bytes | str, max_bytes: int = MAX_FRAME_BYTES) -> Frame:
@@ -119,7 +121,7 @@ def decode_livelink_datagram(data: bytes) -> Frame | None:
         else:
             reason = BAD_PACKET
         raise IngestError(reason, message) from None
-    if not packet.has_face:
+    if packet.values is None:  # the app's packets without a face
         return None
     raw = np.asarray(packet.values[: arkit.NUM_BLENDSHAPES], dtype=np.float64)
     return Frame(packet.time, _check_values(raw, arkit.ARKIT_NAMES))
@@ -128,7 +130,7 @@ def decode_livelink_datagram(data: bytes) -> Frame | None:
 def encode_answer(t: float | None, commands: Iterable[float] | None, error: str | None = None,
                   note: str | None = None) -> bytes:
     """One answer line: ``{"ack": t, "commands": [ints] | null}`` plus "error" or "note"."""
-    answer: dict = {
+    answer: dict[str, Any] = {
         'ack': t,
         'commands': None if commands is None else [int(round(float(c))) for c in commands],
     }
@@ -139,7 +141,7 @@ def encode_answer(t: float | None, commands: Iterable[float] | None, error: str 
     return (json.dumps(answer) + '\n').encode()
 
 
-def decode_answers(buffer: bytes) -> tuple[list[dict], bytes]:
+def decode_answers(buffer: bytes) -> tuple[list[dict[str, Any]], bytes]:
     """The complete answer lines at the start of a client's receive buffer, decoded (the
     inverse of encode_answer), and the incomplete rest to keep for the next read."""
     *lines, rest = buffer.split(b'\n')
@@ -219,7 +221,7 @@ class ClientFilter:
 class WarningThrottle:
     """At most one warning per reason every `period` seconds, counting the ones held back."""
 
-    def __init__(self, period: float = 2.0, clock=time.monotonic) -> None:
+    def __init__(self, period: float = 2.0, clock: Callable[[], float] = time.monotonic) -> None:
         self.period = period
         self.clock = clock
         self._last: dict[str, float] = {}

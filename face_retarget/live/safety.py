@@ -113,6 +113,28 @@ class SafeSetpoints:
         self.safety = SkinSafetyFilter(robot)
         self.smoother = CommandSmoother(robot.rest, alpha=alpha, steps=steps)
 
+    @property
+    def alpha(self) -> float:
+        """The EMA weight of a new command; a new value applies from the next command."""
+        return self.smoother.ema.alpha
+
+    @alpha.setter
+    def alpha(self, value: float) -> None:
+        if not 0.0 < value <= 1.0:
+            raise ValueError(f'alpha must lie in (0, 1], got {value}')
+        self.smoother.ema.alpha = value
+
+    @property
+    def steps(self) -> int:
+        """Ticks from one command to the next; a new value applies from the next command."""
+        return self.smoother.steps
+
+    @steps.setter
+    def steps(self, value: int) -> None:
+        if value < 1:
+            raise ValueError(f'steps must be at least 1, got {value}')
+        self.smoother.steps = value
+
     def push(self, raw: object, what: str = 'commands') -> None:
         """A command to approach smoothly (EMA, then `steps` interpolated ticks)."""
         self.smoother.push(self.safety.enforce(self.safety.validate(raw, what)))

@@ -3,21 +3,47 @@
 The paper smooths solved commands with an exponential moving average and then steps linearly
 from the previous to the next command in 4 sub-steps, so a loop at ~5 Hz drives the face at
 20 Hz. Also here: per-step rate limiting and easing to rest when commands stop.
-All functions work on (C,) float vectors in actuator units.
+All functions work on (C,) float vectors in actuator units. `DriverSettings` holds the
+driver's defaults in one place: the node declares its parameters from it and the reliability
+checks read it.
 """
 
 from __future__ import annotations
 
 from collections import deque
+from dataclasses import dataclass
 
 import numpy as np
+
+
+@dataclass(frozen=True)
+class DriverSettings:
+    """How `nikola_driver` drives a face; the defaults are the paper's (4 steps at 20 Hz)."""
+
+    control_rate: float = 20.0        # setpoints per second
+    ema_alpha: float = 0.5            # weight of a new command (1: no smoothing)
+    interpolation_steps: int = 4      # ticks from one command to the next
+    watchdog_timeout: float = 1.0     # seconds without a command before easing to rest
+    rest_speed: float = 200.0         # easing to rest: actuator units per second
+
+    @property
+    def rest_step(self) -> float:
+        """Largest move toward rest per tick, in actuator units."""
+        return self.rest_speed / self.control_rate
+
+    def time_to_rest(self, distance: float) -> float:
+        """Worst case from the last command to the face at rest, for an actuator `distance`
+        units from its rest: the watchdog's silence, the easing, and three ticks (the tick that
+        notices the silence, rounding of the last step, delivery)."""
+        return self.watchdog_timeout + distance / self.rest_speed + 3.0 / self.control_rate
 
 
 def rate_limit(previous: np.ndarray, target: np.ndarray, max_step: float | np.ndarray) -> np.ndarray:
     """Move from `previous` toward `target` by at most `max_step` per actuator."""
     previous = np.asarray(previous, dtype=np.float64)
     step = np.clip(np.asarray(target, dtype=np.float64) - previous, -max_step, max_step)
-    return previous + step
+    limited: np.ndarray = previous + step
+    return limited
 
 
 def interpolate(previous: np.ndarray, target: np.ndarray, steps: int) -> np.ndarray:
@@ -27,7 +53,8 @@ def interpolate(previous: np.ndarray, target: np.ndarray, steps: int) -> np.ndar
     previous = np.asarray(previous, dtype=np.float64)
     target = np.asarray(target, dtype=np.float64)
     frac = np.arange(1, steps + 1, dtype=np.float64)[:, None] / steps
-    return previous[None, :] + frac * (target - previous)[None, :]
+    setpoints: np.ndarray = previous[None, :] + frac * (target - previous)[None, :]
+    return setpoints
 
 
 class ExponentialMovingAverage:
