@@ -6,7 +6,8 @@ or the face moved. The service is a coroutine that awaits one-shot timers, so th
 on the single-threaded executor and the 60 Hz subscription is never held up by it (rclpy's
 multi-threaded executor dropped about a third of a 60 Hz stream on two cores).
 The neutral is published latched on calibration/neutral. With `auto_neutral`,
-`core.calibration.NeutralTracker` follows the neutral without a button.
+`live.calibration.NeutralTracker` follows the neutral without a button. Every parameter takes
+effect when set at run time (a calibration under way finishes with the values it began with).
 Targets are published only once a neutral exists: uncalibrated targets would be wrong.
 """
 
@@ -16,9 +17,7 @@ import sys
 import time
 
 import numpy as np
-import rclpy
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.task import Future
 from std_msgs.msg import Float32MultiArray
@@ -39,9 +38,10 @@ from face_retarget.nodes.common import (
     LATCHED_QOS,
     SENSOR_QOS,
     ThrottledWarnings,
-    create_or_exit,
     declare,
     from_msg,
+    run_node,
+    setter,
     to_msg,
 )
 
@@ -50,16 +50,19 @@ class CalibrationNode(Node):
     def __init__(self) -> None:
         super().__init__('calibration')
         self.frames = declare(self, 'frames', CALIBRATION_FRAMES, 'frames per calibration',
-                              lo=2, hi=100, integer=True)
+                              lo=2, hi=100, integer=True, on_set=self._set_frames)
         self.interval = declare(self, 'interval', CALIBRATION_INTERVAL,
-                                'seconds between calibration frames', lo=0.0, hi=1.0)
+                                'seconds between calibration frames', lo=0.0, hi=1.0,
+                                on_set=self._set_interval)
         self.max_variance = declare(self, 'max_variance', MAX_NEUTRAL_VARIANCE,
-                                    'largest per-blendshape variance of a still face', lo=0.0, hi=1.0)
+                                    'largest per-blendshape variance of a still face', lo=0.0, hi=1.0,
+                                    on_set=self._set_max_variance)
         self.frame_timeout = declare(self, 'frame_timeout', 0.5,
                                      'seconds without a frame that count as frames stopping',
-                                     lo=0.01, hi=10.0)
+                                     lo=0.01, hi=10.0, on_set=setter(self, 'frame_timeout'))
         self.auto_neutral = declare(self, 'auto_neutral', False,
-                                    'track the neutral automatically (no button needed)')
+                                    'track the neutral automatically (no button needed)',
+                                    on_set=self._set_auto_neutral)
         self.tracker = NeutralTracker(self.frames, self.interval, self.max_variance)
         self.warnings = ThrottledWarnings(self)
         self._latest: tuple[float, np.ndarray] | None = None  # (arrival monotonic, raw)
@@ -74,6 +77,22 @@ class CalibrationNode(Node):
         self.create_service(Trigger, 'calibrate', self._on_calibrate,
                             callback_group=MutuallyExclusiveCallbackGroup())
 
+    # ---- parameters set at run time (a calibration under way keeps the values it began with)
+    def _set_frames(self, frames: int) -> None:
+        self.frames = self.tracker.window = frames
+
+    def _set_interval(self, interval: float) -> None:
+        self.interval = self.tracker.interval = interval
+
+    def _set_max_variance(self, max_variance: float) -> None:
+        self.max_variance = self.tracker.max_variance = max_variance
+
+    def _set_auto_neutral(self, on: bool) -> None:
+        if on and self.neutral is not None:
+            self.tracker.neutral = self.neutral.copy()  # tracking starts from the current neutral
+        self.auto_neutral = on
+
+    # ---- frames and the service ---------------------------------------------------------
     def _on_raw(self, msg: Float32MultiArray) -> None:
         try:
             raw = from_msg(msg, arkit.NUM_BLENDSHAPES, 'blendshapes/raw')
@@ -97,9 +116,11 @@ class CalibrationNode(Node):
         if announce:
             self.get_logger().info(f'neutral set (mean {self.neutral.mean():.3f})')
 
-    async def _on_calibrate(self, request, response):
+    async def _on_calibrate(self, request: Trigger.Request,
+                            response: Trigger.Response) -> Trigger.Response:
+        frames, interval, max_variance = self.frames, self.interval, self.max_variance
         try:
-            neutral = neutral_from_frames(await self._sample_frames(), self.max_variance)
+            neutral = neutral_from_frames(await self._sample_frames(frames, interval), max_variance)
         except CalibrationError as exc:
             response.success, response.message = False, str(exc)
             self.get_logger().warning(f'calibration refused: {exc}')
@@ -108,24 +129,23 @@ class CalibrationNode(Node):
         if self.auto_neutral:
             self.tracker.neutral = neutral.copy()  # tracking continues from the user's neutral
         response.success = True
-        response.message = (f'neutral from {self.frames} frames over '
-                            f'{(self.frames - 1) * self.interval:.1f} s')
+        response.message = f'neutral from {frames} frames over {(frames - 1) * interval:.1f} s'
         return response
 
-    async def _sample_frames(self) -> np.ndarray:
-        """The newest frame at each of `frames` instants `interval` apart."""
+    async def _sample_frames(self, count: int, interval: float) -> np.ndarray:
+        """The newest frame at each of `count` instants `interval` apart."""
         if self._latest is None:
             raise CalibrationError('no blendshape frames received yet on blendshapes/raw: '
                                    'is the phone streaming?')
         start = time.monotonic()
         frames = []
-        for k in range(self.frames):
-            await self._sleep(start + k * self.interval - time.monotonic())
+        for k in range(count):
+            await self._sleep(start + k * interval - time.monotonic())
             arrived, raw = self._latest
             age = time.monotonic() - arrived
             if age > self.frame_timeout:
                 raise CalibrationError(
-                    f'frames stopped coming: none for {age:.2f} s (frame {k + 1} of {self.frames})')
+                    f'frames stopped coming: none for {age:.2f} s (frame {k + 1} of {count})')
             frames.append(raw)
         return np.stack(frames)
 
@@ -146,17 +166,8 @@ class CalibrationNode(Node):
             self.destroy_timer(timer)
 
 
-def main(args=None) -> int:
-    rclpy.init(args=args)
-    node = create_or_exit(CalibrationNode, 'calibration')
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+def main(args: list[str] | None = None) -> int:
+    return run_node(CalibrationNode, 'calibration', args)
 
 
 if __name__ == '__main__':

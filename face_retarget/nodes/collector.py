@@ -5,7 +5,8 @@ blendshapes/observed, record the pair: this is `core.collection.collect` with th
 face (`RosFaceBackend`), written into a crash-safe split bag with rosbags. Started again on an
 unfinished bag it resumes where the last checkpoint left off (same robot and seed), drawing
 exactly the samples an uninterrupted run would have. When done it exits (or keeps idling with
-`exit_when_done: false`).
+`exit_when_done: false`; that one parameter may be changed at run time, the others are
+read-only).
 """
 
 from __future__ import annotations
@@ -15,33 +16,31 @@ import threading
 from pathlib import Path
 
 import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
 from face_retarget.data.bagio import BagError, bag_custom_data
 from face_retarget.data.collection import collect
 from face_retarget.face.backend import FaceBackendError
 from face_retarget.face.robot import RobotDescriptionError, load_robot
-from face_retarget.nodes.common import StartupError, create_or_exit, declare
+from face_retarget.nodes.common import StartupError, declare, run_node, setter
 from face_retarget.nodes.ros_face import RosFaceBackend
 
 
 class CollectorNode(Node):
     def __init__(self) -> None:
         super().__init__('collector')
-        robot_path = declare(self, 'robot', '', "robot description YAML (default: package's nikola)",
-                             read_only=True)
-        out = declare(self, 'out', '', 'collection bag folder (resumed if it exists)', read_only=True)
+        robot_path = declare(self, 'robot', '', "robot description YAML (default: package's nikola)")
+        out = declare(self, 'out', '', 'collection bag folder (resumed if it exists)')
         self.samples = declare(self, 'samples', 20000, 'samples to collect', lo=1, hi=10_000_000,
-                               integer=True, read_only=True)
-        self.seed = declare(self, 'seed', 0, 'sampling seed', lo=0, hi=2**31 - 1, integer=True,
-                            read_only=True)
+                               integer=True)
+        self.seed = declare(self, 'seed', 0, 'sampling seed', lo=0, hi=2**31 - 1, integer=True)
         settle = declare(self, 'settle_time', -1.0,
                          'seconds to wait before reading (negative: the robot description)',
-                         lo=-1.0, hi=60.0, read_only=True)
+                         lo=-1.0, hi=60.0)
         self.checkpoint_every = declare(self, 'checkpoint_every', 100, 'samples per durable checkpoint',
-                                        lo=1, hi=100000, integer=True, read_only=True)
-        self.exit_when_done = declare(self, 'exit_when_done', True, 'shut down when the bag is complete')
+                                        lo=1, hi=100000, integer=True)
+        self.exit_when_done = declare(self, 'exit_when_done', True, 'shut down when the bag is complete',
+                                      on_set=setter(self, 'exit_when_done'))
         if not out:
             raise StartupError('parameter out (the collection bag folder) is required')
         try:
@@ -81,23 +80,18 @@ class CollectorNode(Node):
         if self.exit_when_done or self.error:
             rclpy.try_shutdown(context=self.context)
 
+    def exit_status(self) -> int:
+        """1 when the collection failed (not when it was stopped while waiting), else 0."""
+        return 1 if self.error and 'stopped while waiting' not in self.error else 0
+
     def destroy_node(self) -> None:
         self.backend.stop()
         self._worker.join(timeout=5.0)
         super().destroy_node()
 
 
-def main(args=None) -> int:
-    rclpy.init(args=args)
-    node = create_or_exit(CollectorNode, 'collector')
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 1 if node.error and 'stopped while waiting' not in node.error else 0
+def main(args: list[str] | None = None) -> int:
+    return run_node(CollectorNode, 'collector', args, exit_status=CollectorNode.exit_status)
 
 
 if __name__ == '__main__':

@@ -1,12 +1,25 @@
-"""What every node shares: QoS per stream, Float32MultiArray conversion, parameter helpers."""
+"""What every node shares: QoS per stream, Float32MultiArray conversion, parameters that are
+read-only or honoured when set, and the one `main()` (`run_node`)."""
 
 from __future__ import annotations
 
 import sys
+import weakref
+from collections.abc import Callable
+from typing import Any, TypeVar
 
 import numpy as np
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+import rclpy
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    SetParametersResult,
+)
+from rclpy.exceptions import InvalidParameterValueException, ParameterException
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import (
     DurabilityPolicy,
     HistoryPolicy,
@@ -71,13 +84,96 @@ def describe(text: str, *, lo: float | None = None, hi: float | None = None,
     return desc
 
 
-def declare(node: Node, name: str, default, text: str, **kwargs):
-    """Declare a parameter with its descriptor and return its value."""
-    return node.declare_parameter(name, default, describe(text, **kwargs)).value
+Apply = Callable[[Any], None]   # takes a new value into effect
+Check = Callable[[Any], object]  # raises ValueError, saying why, for a value it refuses
+
+
+class LiveParameters:
+    """A node's parameters that take effect when set at run time (ros2/demos'
+    set_parameters_callback pattern): rclpy checks type and range against the descriptor, the
+    on-set callback runs each parameter's own check (a refusal carries the reason back to the
+    caller and changes nothing), and the post-set callback, once the values are stored,
+    applies them. Parameters without an applier are declared read-only by `declare`.
+    """
+
+    def __init__(self, node: Node) -> None:
+        self._logger = node.get_logger()
+        self._apply: dict[str, Apply] = {}
+        self._check: dict[str, Check] = {}
+        node.add_on_set_parameters_callback(self._on_set)
+        node.add_post_set_parameters_callback(self._post_set)
+
+    def add(self, name: str, apply: Apply, check: Check | None = None) -> None:
+        self._apply[name] = apply
+        if check is not None:
+            self._check[name] = check
+
+    def _on_set(self, parameters: list[Parameter]) -> SetParametersResult:
+        for parameter in parameters:
+            check = self._check.get(parameter.name)
+            if check is None:
+                continue
+            try:
+                check(parameter.value)
+            except ValueError as exc:
+                return SetParametersResult(successful=False, reason=_reason(parameter.name, exc))
+        return SetParametersResult(successful=True)
+
+    def _post_set(self, parameters: list[Parameter]) -> None:
+        for parameter in parameters:
+            apply = self._apply.get(parameter.name)
+            if apply is None:
+                continue
+            try:
+                apply(parameter.value)
+            except Exception as exc:  # a bug in an applier must not end the executor
+                self._logger.error(f'parameter {parameter.name}: could not apply '
+                                   f'{parameter.value!r}: {exc!r}')
+            else:
+                self._logger.info(f'parameter {parameter.name} set to {parameter.value!r}')
+
+
+def _reason(name: str, exc: Exception) -> str:
+    text = str(exc)
+    return text if text.startswith(name) else f'{name}: {text}'
+
+
+_LIVE: weakref.WeakKeyDictionary[Node, LiveParameters] = weakref.WeakKeyDictionary()
+
+
+def declare(node: Node, name: str, default: Any, text: str, *, on_set: Apply | None = None,
+            check: Check | None = None, **kwargs: Any) -> Any:
+    """Declare a parameter with its descriptor and return its value.
+
+    With `on_set` the parameter is writable and `on_set(value)` applies a new value at run time
+    (after `check(value)`, if given, accepted it); without, it is read-only. Appliers join
+    after the declaration, so declaring never calls them.
+    """
+    value = node.declare_parameter(
+        name, default, describe(text, read_only=on_set is None, **kwargs)).value
+    if check is not None:
+        try:
+            check(value)
+        except ValueError as exc:
+            raise StartupError(_reason(name, exc)) from None
+    if on_set is not None:
+        live = _LIVE.get(node)
+        if live is None:
+            live = _LIVE[node] = LiveParameters(node)
+        live.add(name, on_set, check)
+    return value
+
+
+def setter(target: object, attribute: str) -> Apply:
+    """An applier that sets `target.attribute` to the new value."""
+    def apply(value: Any) -> None:
+        setattr(target, attribute, value)
+    return apply
 
 
 class ThrottledWarnings:
-    """A node's rate-limited warnings: one per reason every `period` seconds, with a count."""
+    """A node's rate-limited warnings (and errors): one per reason every `period` seconds,
+    with a count of the ones held back."""
 
     def __init__(self, node: Node, period: float = 2.0) -> None:
         self._logger = node.get_logger()
@@ -88,12 +184,17 @@ class ThrottledWarnings:
         if message is not None:
             self._logger.warning(message)
 
+    def error(self, reason: str, text: str) -> None:
+        message = self._throttle.message(reason, text)
+        if message is not None:
+            self._logger.error(message)
 
-def create_or_exit(factory, name: str):
+
+NodeT = TypeVar('NodeT', bound=Node)
+
+
+def create_or_exit(factory: Callable[[], NodeT], name: str) -> NodeT:
     """Build a node; a startup problem (bad parameter, wrong model) is one line and exit 1."""
-    import rclpy
-    from rclpy.exceptions import InvalidParameterValueException, ParameterException
-
     try:
         return factory()
     except (StartupError, InvalidParameterValueException, ParameterException, ValueError,
@@ -104,3 +205,19 @@ def create_or_exit(factory, name: str):
     except KeyboardInterrupt:  # SIGINT while starting (a model still loading): a clean stop
         rclpy.try_shutdown()
         raise SystemExit(0) from None
+
+
+def run_node(factory: Callable[[], NodeT], name: str, args: list[str] | None = None,
+             exit_status: Callable[[NodeT], int] | None = None) -> int:
+    """Every node's main(): init, build (or exit 1 saying why), spin until SIGINT or an
+    external shutdown (exit 0, no traceback), destroy; `exit_status(node)` overrides the 0."""
+    rclpy.init(args=args)
+    node = create_or_exit(factory, name)
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0 if exit_status is None else exit_status(node)

@@ -1,29 +1,30 @@
 """`optimiser`: blendshapes/target -> commands/solved, by gradient descent through the model.
 
-Targets arrive at up to 60 Hz and a solve takes longer than a frame, so the subscription only
-keeps the newest target and a worker thread solves whatever is newest when it is free: no
-backlog ever builds up. Warm start: when the new target is close to the last solved one (mean
-absolute difference under `warm_threshold`), the solve starts from the previous solution with
-`warm_steps` steps; otherwise from the model's default start with `steps` (a distant start
-would only slow it down). `method` amortized / amortized_refine replaces the optimisation by
-one pass of the network trained through the surrogate (plus a few steps), for frame rate on a
-plain CPU.
+Targets arrive at up to 60 Hz and a solve takes longer than a frame, so a worker thread
+(`live.solving.NewestWorker`) solves whatever target is newest when it is free: no backlog ever
+builds up. A solve that raises is logged (rate-limited, with the reason) and the worker serves
+the next target. Warm start (`live.solving.WarmStart`): when the new target is close to the
+last solved one (mean absolute difference under `warm_threshold`), the solve starts from the
+previous solution with `warm_steps` steps; otherwise from the model's default start with
+`steps` (a distant start would only slow it down). `steps`, `warm_steps` and `warm_threshold`
+take effect when set at run time; `model`, `robot`, `method` and `torch_threads` are read-only.
+`method` amortized / amortized_refine replaces the optimisation by one pass of the network
+trained through the surrogate (plus a few steps), for frame rate on a plain CPU.
 """
 
 from __future__ import annotations
 
 import sys
-import threading
+from collections.abc import Callable
 
 import numpy as np
-import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from std_msgs.msg import Float32MultiArray
 
 from face_retarget import load_retargeter
 from face_retarget.face import arkit
 from face_retarget.face.robot import RobotDescriptionError, load_robot
+from face_retarget.live.solving import NewestWorker, WarmStart
 from face_retarget.method.amortized import AMORTIZED_METHODS, amortized_methods, has_amortized
 from face_retarget.method.model import ModelFileError
 from face_retarget.method.solver import fast
@@ -33,9 +34,10 @@ from face_retarget.nodes.common import (
     SENSOR_QOS,
     StartupError,
     ThrottledWarnings,
-    create_or_exit,
     declare,
     from_msg,
+    run_node,
+    setter,
     to_msg,
 )
 
@@ -43,21 +45,23 @@ from face_retarget.nodes.common import (
 class OptimiserNode(Node):
     def __init__(self) -> None:
         super().__init__('optimiser')
-        model = declare(self, 'model', '', 'model file (face-retarget train)', read_only=True)
+        model = declare(self, 'model', '', 'model file (face-retarget train)')
         robot_path = declare(self, 'robot', '',
-                             "robot description YAML the model must fit (default: package's nikola)",
-                             read_only=True)
+                             "robot description YAML the model must fit (default: package's nikola)")
         self.method = declare(self, 'method', 'adam',
                               f'adam (optimise through the surrogate) or one of {AMORTIZED_METHODS} '
-                              '(one network pass, needs face-retarget train-amortized)', read_only=True)
-        self.steps = declare(self, 'steps', 200, "Adam steps from the model's default start",
-                             lo=1, hi=10000, integer=True)
-        self.warm_steps = declare(self, 'warm_steps', 50, 'Adam steps from the previous solution',
-                                  lo=1, hi=10000, integer=True)
-        self.warm_threshold = declare(self, 'warm_threshold', 0.05,
-                                      'mean |target change| under which to warm start', lo=0.0, hi=1.0)
+                              '(one network pass, needs face-retarget train-amortized)')
+        warm = self.warm_start = WarmStart(200, 50, 0.05)
+        warm.steps = declare(self, 'steps', warm.steps, "Adam steps from the model's default start",
+                             lo=1, hi=10000, integer=True, on_set=setter(warm, 'steps'))
+        warm.warm_steps = declare(self, 'warm_steps', warm.warm_steps,
+                                  'Adam steps from the previous solution', lo=1, hi=10000,
+                                  integer=True, on_set=setter(warm, 'warm_steps'))
+        warm.threshold = declare(self, 'warm_threshold', warm.threshold,
+                                 'mean |target change| under which to warm start', lo=0.0, hi=1.0,
+                                 on_set=setter(warm, 'threshold'))
         threads = declare(self, 'torch_threads', 0, 'CPU threads for torch (0: its default)',
-                          lo=0, hi=256, integer=True, read_only=True)
+                          lo=0, hi=256, integer=True)
         if threads:
             import torch
 
@@ -71,7 +75,7 @@ class OptimiserNode(Node):
             raise StartupError(str(exc)) from None
         if self.method not in ('adam', *AMORTIZED_METHODS):
             raise StartupError(f"method {self.method!r} is not 'adam' or one of {AMORTIZED_METHODS}")
-        self._one_pass = None
+        self._one_pass: Callable[[np.ndarray], np.ndarray] | None = None
         if self.method != 'adam':
             if not has_amortized(self.retargeter.bundle):
                 raise StartupError(f'method {self.method}: {model} has no amortized network '
@@ -80,14 +84,10 @@ class OptimiserNode(Node):
         self.robot = robot
         self.warnings = ThrottledWarnings(self)
         self.publisher = self.create_publisher(Float32MultiArray, 'commands/solved', COMMAND_QOS)
-        self._cond = threading.Condition()
-        self._newest: np.ndarray | None = None
-        self._stop = False
-        self._previous: tuple[np.ndarray, np.ndarray] | None = None  # (target, normalised x)
-        self.solved = 0
         self.create_subscription(Float32MultiArray, 'blendshapes/target', self._on_target, SENSOR_QOS)
-        self._worker = threading.Thread(target=self._solve_loop, daemon=True)
-        self._worker.start()
+        # Compile the solver kernel in the worker, before the first frame, not here: a first
+        # compile takes seconds and the node must stay responsive to SIGINT.
+        self.worker = NewestWorker(self._solve, self._solve_failed, prepare=fast.warm_up)
         self.get_logger().info(f'model {model} for robot {robot.name!r} ({robot.num_actuators} '
                                'actuators)')
 
@@ -97,60 +97,37 @@ class OptimiserNode(Node):
         except ValueError as exc:
             self.warnings.warn('bad_target', f'dropped target: {exc}')
             return
-        with self._cond:
-            self._newest = np.clip(target, 0.0, 1.0)  # replaces any unsolved one
-            self._cond.notify()
+        self.worker.submit(np.clip(target, 0.0, 1.0))  # replaces any unsolved one
 
-    def _solve_loop(self) -> None:
-        # Compile the solver kernel here, before the first frame, not in the constructor:
-        # a first compile takes seconds and the node must stay responsive to SIGINT.
-        fast.warm_up()
-        while True:
-            with self._cond:
-                while self._newest is None and not self._stop:
-                    self._cond.wait()
-                if self._stop:
-                    return
-                target, self._newest = self._newest, None
-            if self._one_pass is not None:
-                commands = self._one_pass(target[None, :])[0]
-                if self._stop:
-                    return
-                self.publisher.publish(to_msg(commands, ACTUATORS))
-                self.solved += 1
-                continue
-            x0, steps = None, self.steps
-            if self._previous is not None:
-                last_target, last_x = self._previous
-                if np.abs(target - last_target).mean() < self.warm_threshold:
-                    x0, steps = last_x, self.warm_steps
+    def _solve(self, target: np.ndarray) -> None:
+        """One target -> commands/solved (in the worker thread)."""
+        if self._one_pass is not None:
+            commands = self._one_pass(target[None, :])[0]
+        else:
+            x0, steps = self.warm_start.plan(target)
             x = self.retargeter.solve_normalised(target[None, :], x0, steps=steps)
-            self._previous = (target, x)
+            self.warm_start.remember(target, x)
             commands = self.retargeter.to_commands(x)[0]
-            if self._stop:
-                return
+        if not self.worker.stopping:
             self.publisher.publish(to_msg(commands, ACTUATORS))
-            self.solved += 1
+
+    def _solve_failed(self, exc: Exception) -> None:
+        # Rate-limited per kind of failure; the worker goes on with the next target.
+        self.warnings.error(f'solve_failed:{type(exc).__name__}',
+                            f'solve failed, target dropped ({type(exc).__name__}: {exc}); '
+                            'still serving the next target')
+
+    @property
+    def solved(self) -> int:
+        return self.worker.handled
 
     def destroy_node(self) -> None:
-        with self._cond:
-            self._stop = True
-            self._cond.notify()
-        self._worker.join(timeout=5.0)
+        self.worker.close(timeout=5.0)
         super().destroy_node()
 
 
-def main(args=None) -> int:
-    rclpy.init(args=args)
-    node = create_or_exit(OptimiserNode, 'optimiser')
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+def main(args: list[str] | None = None) -> int:
+    return run_node(OptimiserNode, 'optimiser', args)
 
 
 if __name__ == '__main__':

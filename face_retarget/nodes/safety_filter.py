@@ -1,18 +1,17 @@
 """`safety_filter`: commands/solved -> commands/safe, the last line of defence for the skin.
 
-It trusts nothing; the logic is `core.safety.SkinSafetyFilter`: wrong sizes and NaN/inf are
+It trusts nothing; the logic is `live.safety.SkinSafetyFilter`: wrong sizes and NaN/inf are
 dropped with a warning (nothing published); everything else is rounded, clipped to the actuator
 ranges and put through the skin constraint. With `max_step` > 0 each actuator moves at most
 that much per message; the rate-limited vector is made safe again, because stepping from one
 safe command toward another can pass through states with both sides of a pair active.
+`max_step` takes effect when set at run time; `robot` is read-only.
 """
 
 from __future__ import annotations
 
 import sys
 
-import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from std_msgs.msg import Float32MultiArray
 
@@ -23,8 +22,8 @@ from face_retarget.nodes.common import (
     COMMAND_QOS,
     StartupError,
     ThrottledWarnings,
-    create_or_exit,
     declare,
+    run_node,
     to_msg,
 )
 
@@ -32,19 +31,21 @@ from face_retarget.nodes.common import (
 class SafetyFilterNode(Node):
     def __init__(self) -> None:
         super().__init__('safety_filter')
-        robot_path = declare(self, 'robot', '', "robot description YAML (default: package's nikola)",
-                             read_only=True)
-        self.max_step = declare(self, 'max_step', 0.0,
-                                'largest change per actuator per message, actuator units (0: off)',
-                                lo=0.0, hi=100000.0)
+        robot_path = declare(self, 'robot', '', "robot description YAML (default: package's nikola)")
+        max_step = declare(self, 'max_step', 0.0,
+                           'largest change per actuator per message, actuator units (0: off)',
+                           lo=0.0, hi=100000.0, on_set=self._set_max_step)
         try:
             self.robot = load_robot(robot_path or None)
         except RobotDescriptionError as exc:
             raise StartupError(str(exc)) from None
-        self.safety = SkinSafetyFilter(self.robot, self.max_step)
+        self.safety = SkinSafetyFilter(self.robot, max_step)
         self.warnings = ThrottledWarnings(self)
         self.publisher = self.create_publisher(Float32MultiArray, 'commands/safe', COMMAND_QOS)
         self.create_subscription(Float32MultiArray, 'commands/solved', self._on_solved, COMMAND_QOS)
+
+    def _set_max_step(self, value: float) -> None:
+        self.safety.max_step = value  # from the next message on
 
     def _on_solved(self, msg: Float32MultiArray) -> None:
         try:
@@ -61,17 +62,8 @@ class SafetyFilterNode(Node):
         self.publisher.publish(to_msg(safe, ACTUATORS))
 
 
-def main(args=None) -> int:
-    rclpy.init(args=args)
-    node = create_or_exit(SafetyFilterNode, 'safety_filter')
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+def main(args: list[str] | None = None) -> int:
+    return run_node(SafetyFilterNode, 'safety_filter', args)
 
 
 if __name__ == '__main__':

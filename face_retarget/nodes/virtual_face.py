@@ -2,7 +2,8 @@
 
 The core `VirtualFace` read by a simulated ARKit camera at `camera_rate` frames per second,
 always showing the newest applied command (the rest pose before any), so the whole graph runs
-without hardware. Rows that would tear the skin are counted and warned about.
+without hardware. Rows that would tear the skin are counted and warned about. `camera_rate`
+takes effect when set at run time; the face (`robot`, `sim_parameters`, `seed`) is read-only.
 """
 
 from __future__ import annotations
@@ -10,8 +11,6 @@ from __future__ import annotations
 import sys
 
 import numpy as np
-import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from std_msgs.msg import Float32MultiArray
 
@@ -23,9 +22,9 @@ from face_retarget.nodes.common import (
     SENSOR_QOS,
     StartupError,
     ThrottledWarnings,
-    create_or_exit,
     declare,
     from_msg,
+    run_node,
     to_msg,
 )
 
@@ -33,14 +32,12 @@ from face_retarget.nodes.common import (
 class VirtualFaceNode(Node):
     def __init__(self) -> None:
         super().__init__('virtual_face')
-        robot_path = declare(self, 'robot', '', "robot description YAML (default: package's nikola)",
-                             read_only=True)
+        robot_path = declare(self, 'robot', '', "robot description YAML (default: package's nikola)")
         sim_params = declare(self, 'sim_parameters', '',
-                             'virtual face YAML (default: <robot>_sim.yaml beside the robot)',
-                             read_only=True)
-        seed = declare(self, 'seed', 0, 'camera noise seed', lo=0, hi=2**31 - 1, integer=True,
-                       read_only=True)
-        rate = declare(self, 'camera_rate', 60.0, 'camera frames per second', lo=1.0, hi=1000.0)
+                             'virtual face YAML (default: <robot>_sim.yaml beside the robot)')
+        seed = declare(self, 'seed', 0, 'camera noise seed', lo=0, hi=2**31 - 1, integer=True)
+        rate = declare(self, 'camera_rate', 60.0, 'camera frames per second', lo=1.0, hi=1000.0,
+                       on_set=self._set_camera_rate)
         try:
             self.robot = load_robot(robot_path or None)
             self.face = make_virtual_face(self.robot, seed=seed, params_path=sim_params or None)
@@ -50,7 +47,11 @@ class VirtualFaceNode(Node):
         self.commands = self.robot.rest.copy()
         self.publisher = self.create_publisher(Float32MultiArray, 'blendshapes/observed', SENSOR_QOS)
         self.create_subscription(Float32MultiArray, 'commands/applied', self._on_applied, COMMAND_QOS)
-        self.create_timer(1.0 / rate, self._on_camera)
+        self._camera = self.create_timer(1.0 / rate, self._on_camera)
+
+    def _set_camera_rate(self, rate: float) -> None:
+        self._camera.timer_period_ns = round(1e9 / rate)
+        self._camera.reset()
 
     def _on_applied(self, msg: Float32MultiArray) -> None:
         try:
@@ -68,17 +69,8 @@ class VirtualFaceNode(Node):
         self.publisher.publish(to_msg(reading, BLENDSHAPES))
 
 
-def main(args=None) -> int:
-    rclpy.init(args=args)
-    node = create_or_exit(VirtualFaceNode, 'virtual_face')
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+def main(args: list[str] | None = None) -> int:
+    return run_node(VirtualFaceNode, 'virtual_face', args)
 
 
 if __name__ == '__main__':

@@ -5,7 +5,8 @@ are stored as given, so a bag recorded under /face replays under any namespace).
 type and QoS are discovered from its publishers, the way `ros2 bag record` does: reliable or
 best effort and transient local as the publishers offer. Messages are stored as the serialized
 bytes that arrived (never re-encoded). The bag is a crash-safe split bag (`core.bagio`): every
-`checkpoint_period` seconds what arrived becomes durable.
+`checkpoint_period` seconds what arrived becomes durable (that parameter may be changed at run
+time; `topics` and `out` are read-only).
 """
 
 from __future__ import annotations
@@ -15,13 +16,11 @@ import sys
 import time
 from pathlib import Path
 
-import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from face_retarget.data.bagio import TYPESTORE, BagError, SplitBagWriter, Topic
-from face_retarget.nodes.common import StartupError, create_or_exit, declare
+from face_retarget.nodes.common import StartupError, declare, run_node
 
 
 def import_message_type(type_name: str):
@@ -33,11 +32,10 @@ def import_message_type(type_name: str):
 class BagRecordNode(Node):
     def __init__(self) -> None:
         super().__init__('bag_record')
-        topics = declare(self, 'topics', [''], 'topics to record (relative or absolute names)',
-                         read_only=True)
-        out = declare(self, 'out', '', 'output bag folder (must not exist)', read_only=True)
+        topics = declare(self, 'topics', [''], 'topics to record (relative or absolute names)')
+        out = declare(self, 'out', '', 'output bag folder (must not exist)')
         period = declare(self, 'checkpoint_period', 2.0, 'seconds between durable checkpoints',
-                         lo=0.1, hi=3600.0)
+                         lo=0.1, hi=3600.0, on_set=self._set_checkpoint_period)
         self.topics = [t for t in topics if t]
         if not self.topics:
             raise StartupError('parameter topics is empty: name at least one topic to record')
@@ -52,8 +50,12 @@ class BagRecordNode(Node):
         self.counts = dict.fromkeys(self.topics, 0)
         self._last_stamp = 0
         self.create_timer(0.2, self._discover)
-        self.create_timer(period, self._checkpoint)
+        self._checkpoints = self.create_timer(period, self._checkpoint)
         self.get_logger().info(f'recording {self.topics} to {self.out}')
+
+    def _set_checkpoint_period(self, period: float) -> None:
+        self._checkpoints.timer_period_ns = round(period * 1e9)
+        self._checkpoints.reset()
 
     def _discover(self) -> None:
         for name in self.topics:
@@ -100,17 +102,8 @@ class BagRecordNode(Node):
         super().destroy_node()
 
 
-def main(args=None) -> int:
-    rclpy.init(args=args)
-    node = create_or_exit(BagRecordNode, 'bag_record')
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+def main(args: list[str] | None = None) -> int:
+    return run_node(BagRecordNode, 'bag_record', args)
 
 
 if __name__ == '__main__':

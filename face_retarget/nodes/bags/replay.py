@@ -4,7 +4,9 @@ Messages are published as the serialized bytes stored in the bag (any type rclpy
 both know), on the bag's topic names resolved in this node's namespace. Publishers are
 reliable (which also reaches best-effort subscribers). Replay starts once every topic has a
 subscriber or after `wait_for_subscribers` seconds; with `loop` it starts over; otherwise the
-node exits when the bag is done (`exit_when_done`).
+node exits when the bag is done (`exit_when_done`). `rate` (from the current position on),
+`loop`, `wait_for_subscribers` and `exit_when_done` take effect when set at run time; `bag` and
+`topics` are read-only.
 """
 
 from __future__ import annotations
@@ -14,25 +16,27 @@ import time
 from pathlib import Path
 
 import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from face_retarget.data.bagio import BagError, iter_messages, read_metadata
 from face_retarget.nodes.bags.record import import_message_type
-from face_retarget.nodes.common import StartupError, create_or_exit, declare
+from face_retarget.nodes.common import StartupError, declare, run_node, setter
 
 
 class BagReplayNode(Node):
     def __init__(self) -> None:
         super().__init__('bag_replay')
-        bag = declare(self, 'bag', '', 'bag folder to replay', read_only=True)
-        self.rate = declare(self, 'rate', 1.0, 'playback speed (2: twice as fast)', lo=0.01, hi=1000.0)
-        topics = declare(self, 'topics', [''], 'topics to replay (empty: all)', read_only=True)
-        self.loop = declare(self, 'loop', False, 'start over at the end')
+        bag = declare(self, 'bag', '', 'bag folder to replay')
+        self.rate = declare(self, 'rate', 1.0, 'playback speed (2: twice as fast)', lo=0.01, hi=1000.0,
+                            on_set=self._set_rate)
+        topics = declare(self, 'topics', [''], 'topics to replay (empty: all)')
+        self.loop = declare(self, 'loop', False, 'start over at the end', on_set=setter(self, 'loop'))
         self.wait = declare(self, 'wait_for_subscribers', 5.0,
-                            'seconds to wait for subscribers before starting', lo=0.0, hi=600.0)
-        self.exit_when_done = declare(self, 'exit_when_done', True, 'shut down at the end of the bag')
+                            'seconds to wait for subscribers before starting', lo=0.0, hi=600.0,
+                            on_set=setter(self, 'wait'))
+        self.exit_when_done = declare(self, 'exit_when_done', True, 'shut down at the end of the bag',
+                                      on_set=setter(self, 'exit_when_done'))
         if not bag:
             raise StartupError('parameter bag is required')
         self.bag = Path(bag)
@@ -57,7 +61,17 @@ class BagReplayNode(Node):
         self._created = time.monotonic()
         self._messages = None
         self._next = None
+        self._first_stamp: int | None = None  # bag time (ns) replayed at monotonic time _t0
+        self._t0 = 0.0
         self._timer = self.create_timer(0.002, self._tick)
+
+    def _set_rate(self, rate: float) -> None:
+        """A new speed from the current position on: the bag time reached so far is kept."""
+        if self._messages is not None and self._first_stamp is not None:
+            now = time.monotonic()
+            self._first_stamp += round((now - self._t0) * self.rate * 1e9)
+            self._t0 = now
+        self.rate = rate
 
     def _start(self) -> None:
         self._messages = iter_messages(self.bag, list(self.selected))
@@ -91,17 +105,8 @@ class BagReplayNode(Node):
             rclpy.try_shutdown(context=self.context)
 
 
-def main(args=None) -> int:
-    rclpy.init(args=args)
-    node = create_or_exit(BagReplayNode, 'bag_replay')
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+def main(args: list[str] | None = None) -> int:
+    return run_node(BagReplayNode, 'bag_replay', args)
 
 
 if __name__ == '__main__':
