@@ -10,10 +10,15 @@
   <maintainer email="face-retarget@example.org">face_retarget developers</maintainer>
   <license>MIT</license>
 
+  <!-- Every ROS package imported by face_retarget/ and launch/ (test_package_xml checks). -->
   <exec_depend>rclpy</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
+  <!-- launch/face_retarget.launch.py -->
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
