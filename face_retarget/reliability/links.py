@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from face_retarget.face.robot import load_robot
+from face_retarget.live.smoothing import DriverSettings
 from face_retarget.reliability import CheckResult, register
 from face_retarget.testing.observer import GraphObserver, wait_until
 from face_retarget.testing.processes import NodeProcess, ros_domain
@@ -44,6 +45,11 @@ class _Applied:
     def since(self, t: float) -> list[np.ndarray]:
         with self._lock:
             return [m for s, m in self.messages if s >= t]
+
+    def first_arrival(self, t: float, predicate) -> float | None:
+        """Arrival time of the first message at or after `t` that satisfies `predicate`."""
+        with self._lock:
+            return next((s for s, m in self.messages if s >= t and predicate(m)), None)
 
     def all(self) -> np.ndarray:
         with self._lock:
@@ -285,17 +291,18 @@ def check_optimiser_restart(quick: bool, workdir: Path) -> CheckResult:
 
 def watchdog_bound(robot, command: np.ndarray, timeout: float, rest_speed: float,
                    rate: float) -> float:
-    """Documented worst case: timeout + distance to rest / rest_speed + three ticks (the tick
-    that notices the silence, rounding of the last step, delivery)."""
-    distance = float(np.abs(np.asarray(command) - robot.rest).max())
-    return timeout + distance / rest_speed + 3.0 / rate
+    """Documented worst case (`DriverSettings.time_to_rest`): timeout + distance to rest /
+    rest_speed + three ticks."""
+    settings = DriverSettings(control_rate=rate, watchdog_timeout=timeout, rest_speed=rest_speed)
+    return settings.time_to_rest(float(np.abs(np.asarray(command) - robot.rest).max()))
 
 
 @register('watchdog_rest')
 def check_watchdog_rest(quick: bool, workdir: Path) -> CheckResult:
     trials = 1 if quick else 5
     robot = load_robot()
-    rate, timeout, rest_speed = 20.0, 1.0, 200.0   # the driver's defaults
+    defaults = DriverSettings()   # the driver declares its parameters from these
+    rate, timeout, rest_speed = defaults.control_rate, defaults.watchdog_timeout, defaults.rest_speed
     # The farthest safe command from rest: every actuator at max, then the skin rule.
     far = robot.make_safe(robot.upper)
     bound = watchdog_bound(robot, far, timeout, rest_speed, rate)
@@ -323,9 +330,7 @@ def check_watchdog_rest(quick: bool, workdir: Path) -> CheckResult:
                                                      for m in applied.since(s)), bound + 5):
                     notes.append(f'trial {k}: not at rest within {bound + 5:.1f} s')
                     continue
-                with applied._lock:
-                    at_rest = next(t for t, m in applied.messages
-                                   if t >= last and np.array_equal(m, robot.rest))
+                at_rest = applied.first_arrival(last, lambda m: np.array_equal(m, robot.rest))
                 times.append(at_rest - last)
         finally:
             observer.close()
