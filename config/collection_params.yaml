@@ -1,5 +1,6 @@
 # The paper's data collection through ROS: collector + nikola_driver + virtual_face (or a
 # real robot and camera). Resumes an interrupted bag when started again with the same `out`.
+# The collector's parameters are read-only except exit_when_done (docs/NODES.md).
 /**/collector:
   ros__parameters:
     robot: ''

@@ -1,6 +1,9 @@
 # Parameters of the face_retarget nodes (ros__parameters), for `ros2 run ... --params-file` and
 # launch/face_retarget.launch.py. The nodes run under the namespace `face`; `/**` matches them
 # under any namespace. Every parameter is declared with a descriptor: `ros2 param describe`.
+# Sockets, protocols, backends, robot files and models are read-only; the limits, rates,
+# smoothing and solver steps take effect when set at run time (docs/NODES.md, "Parameters at
+# run time", lists which).
 /**/blendshape_ingest:
   ros__parameters:
     protocol: tcp_json          # or livelink_udp (Live Link Face, default port 11111)

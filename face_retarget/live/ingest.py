@@ -5,7 +5,7 @@ Two wire formats reach `blendshape_ingest`:
 * ``tcp_json``: newline-delimited JSON frames ``{"t": seconds, "blendshapes": {name: value}}``
   (the paper's own app); each is answered with one JSON line ``{"ack": t, "commands": [...]}``,
   or ``"commands": null`` plus ``"error"`` when the frame was refused.
-* ``livelink_udp``: Live Link Face datagrams (`core.livelink`).
+* ``livelink_udp``: Live Link Face datagrams (`data.livelink`).
 
 Every rejection is an `IngestError` whose `reason` is a short stable key (used to rate-limit
 warnings per kind of problem) and whose message says exactly what was wrong.

@@ -1,7 +1,7 @@
 """`collector`: the paper's automatic data collection (III-A) through the ROS graph.
 
 Sample commands, send them to the driver (commands/direct), wait `settle_time`, read
-blendshapes/observed, record the pair: this is `core.collection.collect` with the ROS-backed
+blendshapes/observed, record the pair: this is `data.collection.collect` with the ROS-backed
 face (`RosFaceBackend`), written into a crash-safe split bag with rosbags. Started again on an
 unfinished bag it resumes where the last checkpoint left off (same robot and seed), drawing
 exactly the samples an uninterrupted run would have. When done it exits (or keeps idling with

@@ -4,7 +4,7 @@ For each command row: publish it on commands/direct (the driver applies it exact
 smoothing), wait until commands/applied shows it, wait `settle_time`, then take the first
 blendshapes/observed frame that arrived after that. It works with the `virtual_face` node or a
 real robot and camera, and it is what the `collector` node and `face-retarget collect --face
-ros` use, so collection over ROS is the same core loop (`core.collection.collect`).
+ros` use, so collection over ROS is the same core loop (`data.collection.collect`).
 """
 
 from __future__ import annotations

@@ -4,7 +4,7 @@ Topics are named in the parameter `topics` (relative names resolve in the node's
 are stored as given, so a bag recorded under /face replays under any namespace). Each topic's
 type and QoS are discovered from its publishers, the way `ros2 bag record` does: reliable or
 best effort and transient local as the publishers offer. Messages are stored as the serialized
-bytes that arrived (never re-encoded). The bag is a crash-safe split bag (`core.bagio`): every
+bytes that arrived (never re-encoded). The bag is a crash-safe split bag (`data.bagio`): every
 `checkpoint_period` seconds what arrived becomes durable (that parameter may be changed at run
 time; `topics` and `out` are read-only).
 """
