@@ -101,7 +101,7 @@ class CalibrationNode(Node):
             return
         now = time.monotonic()
         self._latest = (now, raw)
-        if self.auto_neutral and self.tracker.update(now, raw):
+        if self.auto_neutral and self.tracker.update(now, raw) and self.tracker.neutral is not None:
             self._set_neutral(self.tracker.neutral, announce=False)
         neutral = self.neutral
         if neutral is None:

@@ -19,7 +19,7 @@ import rclpy
 from rclpy.node import Node
 
 from face_retarget.data.bagio import BagError, bag_custom_data
-from face_retarget.data.collection import collect
+from face_retarget.data.collection import CollectionResult, collect
 from face_retarget.face.backend import FaceBackendError
 from face_retarget.face.robot import RobotDescriptionError, load_robot
 from face_retarget.nodes.common import StartupError, declare, run_node, setter
@@ -59,14 +59,14 @@ class CollectorNode(Node):
             self.get_logger().info(f'resuming {self.out} at {done} samples')
         self.backend = RosFaceBackend(self.robot, node=self,
                                       settle_time=None if settle < 0 else settle)
-        self.result = None
+        self.result: CollectionResult | None = None
         self.error: str | None = None
         self._worker = threading.Thread(target=self._collect, daemon=True)
         self._worker.start()
 
     def _collect(self) -> None:
         try:
-            self.result = collect(
+            result = self.result = collect(
                 self.backend, self.robot, self.out, self.samples, self.seed,
                 resume=self.resume or self.out.exists(), checkpoint_every=self.checkpoint_every,
                 face_spec='ros', progress=None,
@@ -75,8 +75,8 @@ class CollectorNode(Node):
             self.error = str(exc)
             self.get_logger().error(f'collection stopped: {exc}')
         else:
-            self.get_logger().info(f'{self.out}: {self.result.samples} samples '
-                                   f'({self.result.new_samples} new), complete')
+            self.get_logger().info(f'{self.out}: {result.samples} samples '
+                                   f'({result.new_samples} new), complete')
         if self.exit_when_done or self.error:
             rclpy.try_shutdown(context=self.context)
 

@@ -9,9 +9,11 @@ ros` use, so collection over ROS is the same core loop (`data.collection.collect
 
 from __future__ import annotations
 
+import functools
 import os
 import threading
 import time
+from collections.abc import Callable
 
 import numpy as np
 import rclpy
@@ -86,7 +88,7 @@ class RosFaceBackend:
             self._applied = np.asarray(msg.data, dtype=np.float64)
             self._cond.notify_all()
 
-    def _wait(self, predicate, timeout: float, what: str):
+    def _wait(self, predicate: Callable[[], bool], timeout: float, what: str) -> None:
         with self._cond:
             done = self._cond.wait_for(lambda: self._stopping or predicate(), timeout=timeout)
             if self._stopping:
@@ -113,16 +115,25 @@ class RosFaceBackend:
         for row in commands:
             wanted = self.robot.make_safe(row)
             self.publisher.publish(to_msg(wanted, ACTUATORS))
-            self._wait(lambda w=wanted: self._applied is not None and self._applied.shape == w.shape
-                       and np.allclose(self._applied, w), self.timeout,
+            self._wait(functools.partial(self._applied_is, wanted), self.timeout,
                        'the driver did not apply the command on commands/applied')
             settled = time.monotonic() + self.settle_time
             time.sleep(self.settle_time)
-            self._wait(lambda s=settled: self._observed is not None and self._observed[0] >= s,
+            self._wait(functools.partial(self._observed_since, settled),
                        self.timeout, 'no blendshapes/observed frame after settling')
             with self._cond:
-                readings.append(self._observed[1].copy())
+                observed = self._observed
+            if observed is None:  # cannot happen: the wait above saw a frame
+                raise FaceBackendError('--face ros: no blendshapes/observed frame')
+            readings.append(observed[1].copy())
         return np.clip(np.stack(readings), 0.0, 1.0)
+
+    def _applied_is(self, wanted: np.ndarray) -> bool:
+        applied = self._applied
+        return applied is not None and applied.shape == wanted.shape and np.allclose(applied, wanted)
+
+    def _observed_since(self, t: float) -> bool:
+        return self._observed is not None and self._observed[0] >= t
 
     def stop(self) -> None:
         """Make a running observe() give up at once (shutdown from another thread)."""

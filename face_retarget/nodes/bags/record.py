@@ -14,7 +14,9 @@ from __future__ import annotations
 import importlib
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -23,7 +25,7 @@ from face_retarget.data.bagio import TYPESTORE, BagError, SplitBagWriter, Topic
 from face_retarget.nodes.common import StartupError, declare, run_node
 
 
-def import_message_type(type_name: str):
+def import_message_type(type_name: str) -> Any:
     """'std_msgs/msg/Float32MultiArray' -> the rclpy message class."""
     package, _, name = type_name.rpartition('/')
     return getattr(importlib.import_module(package.replace('/', '.')), name)
@@ -79,9 +81,11 @@ class BagRecordNode(Node):
             )
             self.writer.topics[name] = Topic(name, type_name)
             self._recording[name] = self.create_subscription(
-                import_message_type(type_name), full, lambda raw, n=name: self._on_message(n, raw),
-                qos, raw=True)
+                import_message_type(type_name), full, self._recorder(name), qos, raw=True)
             self.get_logger().info(f'recording {full} ({type_name})')
+
+    def _recorder(self, name: str) -> Callable[[bytes], None]:
+        return lambda raw: self._on_message(name, raw)
 
     def _on_message(self, name: str, raw: bytes) -> None:
         # Unique increasing receive stamps, like ros2 bag's receive-time stamps.

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import rclpy
@@ -59,8 +60,8 @@ class BagReplayNode(Node):
         }
         self.published = 0
         self._created = time.monotonic()
-        self._messages = None
-        self._next = None
+        self._messages: Iterator[tuple[str, int, bytes]] | None = None
+        self._next: tuple[str, int, bytes] | None = None
         self._first_stamp: int | None = None  # bag time (ns) replayed at monotonic time _t0
         self._t0 = 0.0
         self._timer = self.create_timer(0.002, self._tick)
@@ -73,18 +74,20 @@ class BagReplayNode(Node):
             self._t0 = now
         self.rate = rate
 
-    def _start(self) -> None:
-        self._messages = iter_messages(self.bag, list(self.selected))
+    def _start(self) -> Iterator[tuple[str, int, bytes]]:
+        self._messages = messages = iter_messages(self.bag, list(self.selected))
         self._first_stamp = None
         self._t0 = time.monotonic()
-        self._next = next(self._messages, None)
+        self._next = next(messages, None)
+        return messages
 
     def _tick(self) -> None:
-        if self._messages is None:
+        messages = self._messages
+        if messages is None:
             ready = all(p.get_subscription_count() > 0 for p in self.publishers_.values())
             if not ready and time.monotonic() - self._created < self.wait:
                 return
-            self._start()
+            messages = self._start()
         now = time.monotonic()
         while self._next is not None:
             topic, stamp, raw = self._next
@@ -95,7 +98,7 @@ class BagReplayNode(Node):
                 return
             self.publishers_[topic].publish(bytes(raw))
             self.published += 1
-            self._next = next(self._messages, None)
+            self._next = next(messages, None)
         if self.loop:
             self._start()
             return
