@@ -132,7 +132,7 @@ def encode_answer(t: float | None, commands: Iterable[float] | None, error: str 
     """One answer line: ``{"ack": t, "commands": [ints] | null}`` plus "error" or "note"."""
     answer: dict[str, Any] = {
         'ack': t,
-        'commands': None if commands is None else [int(round(float(c))) for c in commands],
+        'commands': None if commands is None else [round(float(c)) for c in commands],
     }
     if error is not None:
         answer['error'] = error
@@ -166,6 +166,7 @@ class LineSplitter:
         self._skipping = False
 
     def feed(self, data: bytes) -> list[bytes | IngestError]:
+        """The complete lines in `data` so far, and an IngestError per oversized one."""
         out: list[bytes | IngestError] = []
         self._buffer += data
         while True:
@@ -205,6 +206,7 @@ class ClientFilter:
                 raise ValueError(f'allowed_clients: {entry!r} is not an IP address or network') from None
 
     def allows(self, address: str) -> bool:
+        """Whether `address` may send (always, without a list)."""
         if not self.networks:
             return True
         try:
@@ -214,6 +216,7 @@ class ClientFilter:
         return any(ip in net for net in self.networks)
 
     def check(self, address: str) -> None:
+        """IngestError (not_allowed) unless `address` may send."""
         if not self.allows(address):
             raise IngestError(NOT_ALLOWED, f'client {address} is not in allowed_clients')
 

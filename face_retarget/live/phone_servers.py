@@ -93,6 +93,7 @@ class PendingAnswer:
 
     @classmethod
     def refused(cls, t: float | None, error: str) -> PendingAnswer:
+        """The answer to a refused line: null commands and the reason."""
         return cls(t, 0, 0.0, encode_answer(t, None, error=error))
 
 
@@ -337,6 +338,7 @@ class LiveLinkUdpReceiver:
                 self.accepted += 1
 
     def close(self) -> None:
+        """Stop receiving: the socket is closed and the thread ends."""
         self._stop.set()
         self.sock.close()
         self._thread.join(timeout=2 * POLL)

@@ -144,11 +144,14 @@ class SafeSetpoints:
         self.smoother.hold(self.safety.enforce(self.safety.validate(raw, what)))
 
     def tick(self) -> np.ndarray:
+        """The next setpoint, enforced."""
         return self.safety.enforce(self.smoother.tick())
 
     def ease_to_rest(self, max_step: float) -> np.ndarray:
+        """One step toward rest, enforced."""
         return self.safety.enforce(self.smoother.ease_to_rest(max_step))
 
     @property
     def at_rest(self) -> bool:
+        """Whether the setpoint is the rest pose."""
         return self.smoother.at_rest

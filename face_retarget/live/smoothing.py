@@ -67,11 +67,13 @@ class ExponentialMovingAverage:
         self.value: np.ndarray | None = None
 
     def update(self, x: np.ndarray) -> np.ndarray:
+        """Blend in one value; the smoothed value."""
         x = np.asarray(x, dtype=np.float64)
         self.value = x.copy() if self.value is None else self.alpha * x + (1 - self.alpha) * self.value
         return self.value
 
     def reset(self, value: np.ndarray | None = None) -> None:
+        """Forget the history; start again from `value` (or from the next update)."""
         self.value = None if value is None else np.asarray(value, dtype=np.float64).copy()
 
 
@@ -94,6 +96,7 @@ class CommandSmoother:
         self._queue: deque[np.ndarray] = deque()
 
     def push(self, commands: np.ndarray) -> None:
+        """A new command: smoothed, then spread over the next ticks (unplayed ones dropped)."""
         if self.ema.value is None:
             self.ema.reset(self.current)  # start smoothing from where the face is
         smoothed = self.ema.update(commands)
@@ -101,11 +104,13 @@ class CommandSmoother:
         self._queue.extend(interpolate(self.current, smoothed, self.steps))
 
     def hold(self, commands: np.ndarray) -> None:
+        """Jump to `commands` exactly at the next tick (data collection)."""
         self.current = np.asarray(commands, dtype=np.float64).copy()
         self.ema.reset(self.current)
         self._queue.clear()
 
     def tick(self) -> np.ndarray:
+        """The next setpoint; the last one again when none is queued."""
         if self._queue:
             self.current = self._queue.popleft()
         return self.current
@@ -119,4 +124,5 @@ class CommandSmoother:
 
     @property
     def at_rest(self) -> bool:
+        """Whether the setpoint is the rest pose."""
         return bool(np.allclose(self.current, self.rest))

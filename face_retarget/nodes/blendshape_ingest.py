@@ -39,6 +39,8 @@ PROTOCOLS = ('tcp_json', 'livelink_udp')
 
 
 class BlendshapeIngestNode(Node):
+    """Phone frames from a socket -> blendshapes/raw; tcp_json frames answered with commands/safe."""
+
     def __init__(self) -> None:
         super().__init__('blendshape_ingest')
         self.protocol = declare(self, 'protocol', 'tcp_json', f'wire format: one of {PROTOCOLS}')
@@ -100,11 +102,13 @@ class BlendshapeIngestNode(Node):
         return True
 
     def destroy_node(self) -> None:
+        """Close the socket and its threads, then stop."""
         self.server.close()
         super().destroy_node()
 
 
 def main(args: list[str] | None = None) -> int:
+    """The `blendshape_ingest` executable: run the node until SIGINT."""
     return run_node(BlendshapeIngestNode, 'blendshape_ingest', args)
 
 

@@ -47,6 +47,8 @@ from face_retarget.nodes.common import (
 
 
 class CalibrationNode(Node):
+    """blendshapes/raw minus the user neutral -> blendshapes/target; the calibrate service."""
+
     def __init__(self) -> None:
         super().__init__('calibration')
         self.frames = declare(self, 'frames', CALIBRATION_FRAMES, 'frames per calibration',
@@ -167,6 +169,7 @@ class CalibrationNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
+    """The `calibration` executable: run the node until SIGINT."""
     return run_node(CalibrationNode, 'calibration', args)
 
 

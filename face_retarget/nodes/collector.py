@@ -27,6 +27,8 @@ from face_retarget.nodes.ros_face import RosFaceBackend
 
 
 class CollectorNode(Node):
+    """Runs the automatic collection over the graph into a bag, in a worker thread."""
+
     def __init__(self) -> None:
         super().__init__('collector')
         robot_path = declare(self, 'robot', '', "robot description YAML (default: package's nikola)")
@@ -85,12 +87,14 @@ class CollectorNode(Node):
         return 1 if self.error and 'stopped while waiting' not in self.error else 0
 
     def destroy_node(self) -> None:
+        """Make a running collection give up, wait for it, then stop."""
         self.backend.stop()
         self._worker.join(timeout=5.0)
         super().destroy_node()
 
 
 def main(args: list[str] | None = None) -> int:
+    """The `collector` executable: run the node until SIGINT."""
     return run_node(CollectorNode, 'collector', args, exit_status=CollectorNode.exit_status)
 
 

@@ -55,6 +55,7 @@ class StartupError(RuntimeError):
 
 
 def to_msg(values: np.ndarray, label: str) -> Float32MultiArray:
+    """A float vector as a Float32MultiArray with one labelled dimension."""
     data = np.asarray(values, dtype=np.float32).reshape(-1)
     msg = Float32MultiArray()
     msg.layout.dim = [MultiArrayDimension(label=label, size=data.size, stride=data.size)]
@@ -104,6 +105,7 @@ class LiveParameters:
         node.add_post_set_parameters_callback(self._post_set)
 
     def add(self, name: str, apply: Apply, check: Check | None = None) -> None:
+        """Honour parameter `name` when set: `check` may refuse a value, `apply` applies it."""
         self._apply[name] = apply
         if check is not None:
             self._check[name] = check
@@ -180,11 +182,13 @@ class ThrottledWarnings:
         self._throttle = WarningThrottle(period)
 
     def warn(self, reason: str, text: str) -> None:
+        """A warning, unless one of this reason went out within the period."""
         message = self._throttle.message(reason, text)
         if message is not None:
             self._logger.warning(message)
 
     def error(self, reason: str, text: str) -> None:
+        """An error, unless one of this reason went out within the period."""
         message = self._throttle.message(reason, text)
         if message is not None:
             self._logger.error(message)

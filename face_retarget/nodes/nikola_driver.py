@@ -50,6 +50,8 @@ BACKENDS = ('sim', 'tcp')
 
 
 class NikolaDriverNode(Node):
+    """commands/safe (smoothed) and commands/direct (exact) -> the face, at the control rate."""
+
     def __init__(self) -> None:
         super().__init__('nikola_driver')
         robot_path = declare(self, 'robot', '', "robot description YAML (default: package's nikola)")
@@ -160,12 +162,14 @@ class NikolaDriverNode(Node):
         self.publisher.publish(to_msg(applied, ACTUATORS))
 
     def destroy_node(self) -> None:
+        """Close the robot link, then stop."""
         if self.link is not None:
             self.link.close()
         super().destroy_node()
 
 
 def main(args: list[str] | None = None) -> int:
+    """The `nikola_driver` executable: run the node until SIGINT."""
     return run_node(NikolaDriverNode, 'nikola_driver', args)
 
 

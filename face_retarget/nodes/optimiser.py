@@ -43,6 +43,8 @@ from face_retarget.nodes.common import (
 
 
 class OptimiserNode(Node):
+    """blendshapes/target -> commands/solved, solving only the newest target."""
+
     def __init__(self) -> None:
         super().__init__('optimiser')
         model = declare(self, 'model', '', 'model file (face-retarget train)')
@@ -119,14 +121,17 @@ class OptimiserNode(Node):
 
     @property
     def solved(self) -> int:
+        """Targets solved so far."""
         return self.worker.handled
 
     def destroy_node(self) -> None:
+        """Let the worker finish its solve, then stop."""
         self.worker.close(timeout=5.0)
         super().destroy_node()
 
 
 def main(args: list[str] | None = None) -> int:
+    """The `optimiser` executable: run the node until SIGINT."""
     return run_node(OptimiserNode, 'optimiser', args)
 
 

@@ -105,6 +105,7 @@ class RosFaceBackend:
         self._discovered = True
 
     def observe(self, commands: np.ndarray) -> np.ndarray:
+        """Settled readings (N, 52): each row applied, settle_time waited, the next frame."""
         commands = np.atleast_2d(np.asarray(commands, dtype=np.float64))
         if commands.shape[1] != self.robot.num_actuators:
             raise FaceBackendError(
@@ -142,6 +143,7 @@ class RosFaceBackend:
             self._cond.notify_all()
 
     def close(self) -> None:
+        """Stop waiting, and end the context this backend made for itself."""
         self.stop()
         if self._own is not None:
             context, executor, thread = self._own

@@ -29,6 +29,8 @@ from face_retarget.nodes.common import (
 
 
 class SafetyFilterNode(Node):
+    """commands/solved -> commands/safe: validated, clipped, the skin constraint applied."""
+
     def __init__(self) -> None:
         super().__init__('safety_filter')
         robot_path = declare(self, 'robot', '', "robot description YAML (default: package's nikola)")
@@ -63,6 +65,7 @@ class SafetyFilterNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
+    """The `safety_filter` executable: run the node until SIGINT."""
     return run_node(SafetyFilterNode, 'safety_filter', args)
 
 

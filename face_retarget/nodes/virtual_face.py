@@ -30,6 +30,8 @@ from face_retarget.nodes.common import (
 
 
 class VirtualFaceNode(Node):
+    """commands/applied -> blendshapes/observed: the simulated face and its camera."""
+
     def __init__(self) -> None:
         super().__init__('virtual_face')
         robot_path = declare(self, 'robot', '', "robot description YAML (default: package's nikola)")
@@ -70,6 +72,7 @@ class VirtualFaceNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
+    """The `virtual_face` executable: run the node until SIGINT."""
     return run_node(VirtualFaceNode, 'virtual_face', args)
 
 

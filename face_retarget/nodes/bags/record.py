@@ -32,6 +32,8 @@ def import_message_type(type_name: str) -> Any:
 
 
 class BagRecordNode(Node):
+    """Records the named topics, as the serialized bytes that arrive, into a split bag."""
+
     def __init__(self) -> None:
         super().__init__('bag_record')
         topics = declare(self, 'topics', [''], 'topics to record (relative or absolute names)')
@@ -98,6 +100,7 @@ class BagRecordNode(Node):
             self.writer.checkpoint()
 
     def destroy_node(self) -> None:
+        """Checkpoint what arrived, then stop."""
         self._checkpoint()
         if self.writer.metadata is None:
             self.get_logger().warning(f'nothing arrived on {self.topics}; {self.out} holds no bag')
@@ -107,6 +110,7 @@ class BagRecordNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
+    """The `bag_record` executable: run the node until SIGINT."""
     return run_node(BagRecordNode, 'bag_record', args)
 
 

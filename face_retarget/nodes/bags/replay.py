@@ -26,6 +26,8 @@ from face_retarget.nodes.common import StartupError, declare, run_node, setter
 
 
 class BagReplayNode(Node):
+    """Publishes a bag's topics on its recorded timing (scaled by `rate`)."""
+
     def __init__(self) -> None:
         super().__init__('bag_replay')
         bag = declare(self, 'bag', '', 'bag folder to replay')
@@ -109,6 +111,7 @@ class BagReplayNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
+    """The `bag_replay` executable: run the node until SIGINT."""
     return run_node(BagReplayNode, 'bag_replay', args)
 
 
