@@ -1,7 +1,7 @@
 """`face-retarget`: the command-line tool, one module per group of subcommands.
 
 Each module in SUBCOMMAND_MODULES has ``register(subparsers)``, which adds its subcommands
-and sets ``func`` on them. The tool only parses arguments and calls the core.
+and sets ``func`` on them. The tool only parses arguments and calls the packages below it.
 """
 
 from __future__ import annotations
@@ -11,6 +11,8 @@ import importlib
 import sys
 
 from face_retarget.cli.common import run_guarded
+
+__all__ = ['SUBCOMMAND_MODULES', 'build_parser', 'main']
 
 SUBCOMMAND_MODULES = (
     'face_retarget.cli.collect',
@@ -25,6 +27,7 @@ SUBCOMMAND_MODULES = (
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The `face-retarget` parser with every module's subcommands."""
     parser = argparse.ArgumentParser(
         prog='face-retarget',
         description='Retarget human facial expressions (ARKit blendshapes) to a robot face.',
@@ -36,6 +39,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run `face-retarget ARGV`; the exit status (2 for a user error)."""
     args = build_parser().parse_args(argv)
     return run_guarded(args.func, args)
 

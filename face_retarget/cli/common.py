@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Callable
+from typing import TypeAlias
 
 from face_retarget.data.bagio import BagError
 from face_retarget.data.livelink import LiveLinkFormatError
@@ -28,6 +29,10 @@ USER_ERRORS: tuple[type[BaseException], ...] = (
 )
 
 
+# What each subcommand module's register() adds its subcommands to (argparse's own class).
+Subparsers: TypeAlias = 'argparse._SubParsersAction[argparse.ArgumentParser]'
+
+
 class CliError(Exception):
     """A user error raised by a subcommand itself."""
 
@@ -39,6 +44,7 @@ def register_user_error(*types: type[BaseException]) -> None:
 
 
 def add_robot_argument(parser: argparse.ArgumentParser) -> None:
+    """Add --robot."""
     parser.add_argument(
         '--robot', metavar='PATH', default=None,
         help="robot description YAML (default: the package's config/nikola.yaml)",
@@ -46,6 +52,7 @@ def add_robot_argument(parser: argparse.ArgumentParser) -> None:
 
 
 def add_face_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add --robot, --face and --face-seed."""
     add_robot_argument(parser)
     parser.add_argument(
         '--face', default='sim', metavar='SPEC',
@@ -58,10 +65,12 @@ def add_face_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def robot_from_args(args: argparse.Namespace) -> RobotDescription:
+    """The robot description --robot names (the package's Nikola without one)."""
     return load_robot(args.robot)
 
 
 def face_from_args(args: argparse.Namespace, robot: RobotDescription) -> FaceBackend | TimedFace:
+    """The face backend --face names, for `robot` (either protocol, or both)."""
     return resolve_face(args.face, robot, seed=args.face_seed)
 
 
@@ -71,6 +80,7 @@ def settled_face_from_args(args: argparse.Namespace, robot: RobotDescription) ->
 
 
 def add_settle_arguments(parser: argparse.ArgumentParser) -> None:
+    """--settle and --settle-time, for the commands that collect."""
     parser.add_argument(
         '--settle', choices=('auto', 'fixed'), default=None,
         help='timed faces: read each sample once the camera shows the face at rest (auto, the '
@@ -99,12 +109,13 @@ def settle_summary(result: object) -> str | None:
 
 def run_guarded(func: Callable[[argparse.Namespace], int | None], args: argparse.Namespace) -> int:
     """Run a subcommand; user errors become one line on stderr and exit status 2."""
+    user_errors: tuple[type[BaseException], ...] = (CliError, *USER_ERRORS)
     try:
         return int(func(args) or 0)
     except KeyboardInterrupt:
         print('face-retarget: interrupted', file=sys.stderr)
         return 130
-    except (CliError, *USER_ERRORS) as exc:
+    except user_errors as exc:
         message = exc.args[0] if len(exc.args) == 1 else str(exc)
         print(f'face-retarget {args.command}: error: {message}', file=sys.stderr)
         return 2

@@ -14,10 +14,12 @@ from tqdm import tqdm
 
 from face_retarget.cli.common import (
     CliError,
+    Subparsers,
     add_face_arguments,
     add_settle_arguments,
     face_from_args,
     robot_from_args,
+    settled_face_from_args,
 )
 from face_retarget.cli.demo_settle import settle_study
 from face_retarget.cli.evaluate import (
@@ -52,6 +54,7 @@ HUMAN_TAKES = ('alex_rom_3.csv', 'alex_rom_4.csv')
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
+    """`demo`: collect, train and evaluate on the virtual face; write EVALUATION.md."""
     check_evaluation_arguments(args)
     threads = set_threads(args.threads)
     out = Path(args.out)
@@ -96,12 +99,12 @@ def cmd_demo(args: argparse.Namespace) -> int:
     retargeter = load_retargeter(model_path, robot=robot)
     split = model_split(retargeter, load_collections([bag]), seed=args.seed)
     # A fresh face for the evaluation: same face, its own camera-noise sequence.
-    eval_backend = face_from_args(args, robot)
+    eval_backend = settled_face_from_args(args, robot)
     plots = Path(args.plots)
     run = run_evaluation(args, retargeter, split, eval_backend, robot_split=True,
                          humans=[str(h) for h in humans], plots_dir=plots, face_label=args.face)
     timings['evaluate'] = time.perf_counter() - start
-    settle_section, settle_json = ('Not run (--no-settle-study).', {})
+    settle_section, settle_json = 'Not run (--no-settle-study).', dict[str, object]()
     if not args.no_settle_study:
         start = time.perf_counter()
         settle_section, settle_json = settle_study(args, robot, bag, model_path,
@@ -155,11 +158,11 @@ def cmd_demo(args: argparse.Namespace) -> int:
     training = (f'Smooth L1 (delta 1), Adam, lr x0.1 after 40 epochs without validation '
                 f'improvement, early stopping, at most {args.max_epochs} epochs; surrogate '
                 f'validation MAE per blendshape {t["val_mae"]:.4f}.\n\n' + '\n'.join(grid_rows))
-    sections = ([('How to read this', notes)] + run.sections()
-                + [('Settling: robot time and accuracy (auto against settled readings)',
-                    settle_section),
-                   ('Acceptance checks (computed)', acceptance_markdown(run.results)),
-                   ('Training', training)])
+    sections = [('How to read this', notes), *run.sections(),
+                ('Settling: robot time and accuracy (auto against settled readings)',
+                 settle_section),
+                ('Acceptance checks (computed)', acceptance_markdown(run.results)),
+                ('Training', training)]
     if run.plots:
         report_dir = Path(args.report).resolve().parent
         links = '\n'.join(f'![{p.stem}]({os.path.relpath(p.resolve(), report_dir)})'
@@ -174,7 +177,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+def register(subparsers: Subparsers) -> None:
+    """Add `demo`."""
     p = subparsers.add_parser(
         'demo', help='collect, train and evaluate on the virtual face; writes EVALUATION.md')
     add_face_arguments(p)

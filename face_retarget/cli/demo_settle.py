@@ -17,7 +17,7 @@ from typing import Any
 
 from tqdm import tqdm
 
-from face_retarget.cli.common import face_from_args
+from face_retarget.cli.common import face_from_args, settled_face_from_args
 from face_retarget.cli.evaluate import run_evaluation
 from face_retarget.cli.train import train_from_args
 from face_retarget.data.bagio import bag_custom_data
@@ -64,7 +64,7 @@ def settle_study(args: argparse.Namespace, robot: RobotDescription, auto_bag: Pa
         for name, path, bag in (('auto', auto_model, auto_bag), ('settled', settled_model, settled_bag)):
             retargeter = load_retargeter(path, robot=robot)
             split = targets_split(retargeter, load_collections([bag]), targets, seed=args.seed)
-            run = run_evaluation(args, retargeter, split, face_from_args(args, robot),
+            run = run_evaluation(args, retargeter, split, settled_face_from_args(args, robot),
                                  robot_split=True, humans=humans, plots_dir=None,
                                  face_label=args.face)
             results[name] = run.results

@@ -17,8 +17,10 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import cast
 
 import numpy as np
+from numpy.typing import NDArray
 
 from face_retarget.data.bagio import (
     BagError,
@@ -30,6 +32,7 @@ from face_retarget.data.settle import SETTLE_MODES
 from face_retarget.data.timed import SettleStats, TimedSampler, Warn
 from face_retarget.face.backend import (
     FaceBackend,
+    TimedFace,
     face_name,
     has_observe,
     is_timed,
@@ -45,7 +48,9 @@ COLLECTION_TOPICS = (Topic(COMMANDS_TOPIC), Topic(OBSERVED_TOPIC), Topic(ROBOT_D
 DEFAULT_READS = 10
 
 
-def sample_commands_at(robot: RobotDescription, seed: int, start: int, count: int) -> np.ndarray:
+def sample_commands_at(
+    robot: RobotDescription, seed: int, start: int, count: int
+) -> NDArray[np.float64]:
     """Commands of samples start..start+count-1, each drawn from generator (seed, index)."""
     rows = [
         robot.sample_commands(np.random.default_rng([seed, index]), 1)[0]
@@ -54,14 +59,19 @@ def sample_commands_at(robot: RobotDescription, seed: int, start: int, count: in
     return np.array(rows).reshape(count, robot.num_actuators)
 
 
-def read_robot_default(backend: FaceBackend, robot: RobotDescription, reads: int = DEFAULT_READS):
+def read_robot_default(
+    backend: FaceBackend, robot: RobotDescription, reads: int = DEFAULT_READS
+) -> NDArray[np.float64]:
     """The robot's resting read-out: mean of `reads` reads at the rest pose."""
     rest = np.repeat(robot.rest[None, :], reads, axis=0)
-    return observe_checked(backend, rest).mean(axis=0)
+    default: NDArray[np.float64] = observe_checked(backend, rest).mean(axis=0)
+    return default
 
 
 @dataclass
 class CollectionResult:
+    """What `collect` did: the bag, its sample count, how many were new, whether it is complete."""
+
     path: Path
     samples: int          # total samples in the bag now
     new_samples: int      # collected by this call
@@ -103,7 +113,7 @@ class _StampClock:
 
 
 def collect(
-    backend: FaceBackend,
+    backend: FaceBackend | TimedFace,
     robot: RobotDescription,
     out: str | Path,
     samples: int,
@@ -137,12 +147,15 @@ def collect(
         'samples_requested': str(samples),
         'face': face_spec,
         'sampling': 'uniform per actuator, one side of each antagonistic pair zeroed',
-        'settle': settle_mode(backend, settle),
     }
     writer = SplitBagWriter(out, COLLECTION_TOPICS, resume=resume, custom_data=custom)
     done = 0
     last_stamp = 0
     previous = writer.existing_custom_data
+    # A resumed bag goes on the way it was collected, unless told otherwise (then refused).
+    # (A bag from before settle modes existed was read with observe.)
+    custom['settle'] = settle_mode(backend, settle or previous.get('settle', 'observe' if previous else None))
+    writer.custom_data['settle'] = custom['settle']
     if previous:
         if previous.get('robot_fingerprint') != custom['robot_fingerprint']:
             raise BagError(
@@ -165,13 +178,13 @@ def collect(
     earlier_seconds = float(previous.get('robot_seconds', 0.0) or 0.0)
     sampler = None
     if custom['settle'] != 'observe':
-        sampler = TimedSampler(backend, robot, custom['settle'], settle_time, warn)  # type: ignore[arg-type]
+        sampler = TimedSampler(cast(TimedFace, backend), robot, custom['settle'], settle_time, warn)
     try:
         if sampler is not None:
             default = sampler.start()   # the rest pose, every run: the noise is measured again
         if done == 0 and writer.metadata is None:
             if sampler is None:
-                default = read_robot_default(backend, robot)  # type: ignore[arg-type]
+                default = read_robot_default(cast(FaceBackend, backend), robot)
             writer.write(ROBOT_DEFAULT_TOPIC, clock(), encode_multiarray(default, 'blendshapes'))
         start = done
         while done < samples:
@@ -179,7 +192,7 @@ def collect(
             commands = sample_commands_at(robot, seed, done, count)
             try:
                 if sampler is None:
-                    readings = iter(observe_checked(backend, commands))  # type: ignore[arg-type]
+                    readings = iter(observe_checked(cast(FaceBackend, backend), commands))
                 else:
                     readings = sampler.readings(commands)
                 for row_c, row_b in zip(commands, readings):

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from face_retarget.face import arkit
 
@@ -41,8 +42,8 @@ def parse_timecode(text: str, fps: float = LIVELINK_FPS) -> float:
 class Recording:
     """Frames of a take: times in seconds from the first frame, (N, 52) canonical values."""
 
-    times: np.ndarray
-    blendshapes: np.ndarray
+    times: NDArray[np.float64]
+    blendshapes: NDArray[np.float64]
     source: str = ''
 
 
@@ -50,7 +51,7 @@ def read_livelink_csv(path: str | Path, fps: float = LIVELINK_FPS) -> Recording:
     """Read a Live Link Face CSV export. Columns by name; repeated rows are dropped."""
     path = Path(path)
     try:
-        fh = open(path, newline='')
+        fh = open(path, newline='')  # noqa: SIM115 - `with fh` below: only open()'s error is 'cannot read'
     except OSError as exc:
         raise LiveLinkFormatError(f'{path}: cannot read: {exc.strerror or exc}') from None
     with fh:
@@ -71,7 +72,7 @@ def read_livelink_csv(path: str | Path, fps: float = LIVELINK_FPS) -> Recording:
         except KeyError as exc:
             raise LiveLinkFormatError(f'{path}: {exc.args[0]}') from None
         times: list[float] = []
-        rows: list[np.ndarray] = []
+        rows: list[NDArray[np.float64]] = []
         seen_stamps: set[str] = set()
         try:
             for line_no, row in enumerate(reader, start=2):
@@ -110,13 +111,16 @@ def read_livelink_csv(path: str | Path, fps: float = LIVELINK_FPS) -> Recording:
             raise LiveLinkFormatError(f'{path}: malformed CSV: {exc}') from None
     if not rows:
         raise LiveLinkFormatError(f'{path}: no frames')
-    t = np.array(times)
-    return Recording(times=t - t[0], blendshapes=np.clip(np.stack(rows), 0.0, 1.0), source=str(path))
+    stamps = np.array(times)
+    return Recording(times=stamps - stamps[0], blendshapes=np.clip(np.stack(rows), 0.0, 1.0),
+                     source=str(path))
 
 
 # ---- UDP ---------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class LiveLinkPacket:
+    """One Live Link Face UDP packet: header fields and, when it carries a face, the raw values."""
+
     version: int
     device_id: str
     subject: str
@@ -124,14 +128,15 @@ class LiveLinkPacket:
     sub_frame: float = 0.0
     fps_numerator: int = 60
     fps_denominator: int = 1
-    values: np.ndarray | None = None  # (61,) raw floats, or None for a packet without a face
+    values: NDArray[np.float64] | None = None  # (61,) raw floats, or None for a packet without a face
 
     @property
     def has_face(self) -> bool:
+        """Whether the packet carries a face (a packet without one is not an error)."""
         return self.values is not None
 
     @property
-    def blendshapes(self) -> np.ndarray:
+    def blendshapes(self) -> NDArray[np.float64]:
         """The 52 shapes, clamped to [0, 1] (the app sends up to ~1.05)."""
         if self.values is None:
             raise LiveLinkFormatError('packet carries no face')
@@ -139,6 +144,7 @@ class LiveLinkPacket:
 
     @property
     def time(self) -> float:
+        """The frame's time in seconds (frame and sub-frame at the packet's frame rate; 0 without one)."""
         rate = self.fps_numerator / self.fps_denominator if self.fps_denominator else 0.0
         return (self.frame + self.sub_frame) / rate if rate else 0.0
 
@@ -188,14 +194,14 @@ def parse_livelink_packet(data: bytes) -> LiveLinkPacket:
 
 
 def encode_livelink_packet(
-    blendshapes: np.ndarray,
+    blendshapes: ArrayLike,
     *,
     frame: int,
     device_id: str = 'FACE-RETARGET-STREAM',
     subject: str = 'face_retarget',
     fps: int = 60,
     sub_frame: float = 0.0,
-    rotations: np.ndarray | None = None,
+    rotations: ArrayLike | None = None,
     version: int = 6,
 ) -> bytes:
     """Build a packet the way the app does (61 values: 52 shapes then 9 rotations)."""

@@ -62,7 +62,7 @@ def camera_noise(frames: np.ndarray) -> np.ndarray:
         raise ValueError(f'need at least 3 frames at rest to measure noise, got {frames.shape}')
     sigma = frames.std(axis=0, ddof=1)
     floor = max(MIN_SIGMA, SIGMA_FLOOR_FRACTION * float(np.median(sigma)))
-    return np.maximum(sigma, floor)
+    return np.asarray(np.maximum(sigma, floor), dtype=np.float64)
 
 
 def onset_time(times: np.ndarray, frames: np.ndarray, before: np.ndarray, sigma: np.ndarray,
@@ -162,6 +162,7 @@ class SettleDetector:
 
     @property
     def capped(self) -> bool:
+        """Whether the last sample was read at the cap, not judged at rest."""
         return bool(self._times) and self._times[-1] - self._sent_at >= self.cap
 
     def reading(self) -> np.ndarray:
@@ -169,4 +170,4 @@ class SettleDetector:
         if not self._frames:
             raise RuntimeError('no frame was fed after the dead time')
         half = max(1, min(self.window // 2, len(self._frames)))
-        return np.stack(list(self._frames)[-half:]).mean(axis=0)
+        return np.asarray(np.stack(list(self._frames)[-half:]).mean(axis=0), dtype=np.float64)

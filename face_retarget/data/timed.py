@@ -92,6 +92,7 @@ class SettleStats:
 
     @property
     def robot_seconds(self) -> float:
+        """Face-clock seconds from this run's first command to its last frame read."""
         if self.first_command is None or self.last_frame is None:
             return 0.0
         return self.last_frame - self.first_command
@@ -189,7 +190,7 @@ class TimedSampler:
         self.stats.noise_median = float(np.median(sigma))
         self._detector = SettleDetector(sigma, cap=self.cap)
         self._before = rest[-2:].mean(axis=0)
-        return rest[:DEFAULT_FRAMES].mean(axis=0)
+        return np.asarray(rest[:DEFAULT_FRAMES].mean(axis=0), dtype=np.float64)
 
     # ---- samples -----------------------------------------------------------------------------
     def readings(self, commands: np.ndarray) -> Iterator[np.ndarray]:
@@ -244,6 +245,7 @@ class TimedSampler:
             self.stats.window = self._detector.window
 
     def close(self) -> None:
+        """End the watchdog thread."""
         self._watchdog.close()
 
 
@@ -258,9 +260,11 @@ class SettledFace:
         self.sampler = TimedSampler(face, robot, settle, settle_time, warn)
 
     def observe(self, commands: np.ndarray) -> np.ndarray:
+        """Settled readings (N, 52), one row at a time."""
         return np.stack(list(self.sampler.readings(np.atleast_2d(commands))))
 
     def close(self) -> None:
+        """End the sampler and close the face, if it can be closed."""
         self.sampler.close()
         close = getattr(self.face, 'close', None)
         if callable(close):

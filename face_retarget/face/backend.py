@@ -33,9 +33,10 @@ import importlib
 import inspect
 from collections.abc import Callable
 from importlib.metadata import entry_points
-from typing import Any, Protocol, runtime_checkable
+from typing import Any, Protocol, cast, runtime_checkable
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from face_retarget.face import arkit
 from face_retarget.face.robot import RobotDescription
@@ -47,9 +48,11 @@ class FaceBackendError(RuntimeError):
 
 @runtime_checkable
 class FaceBackend(Protocol):
-    """The settled protocol."""
+    """The settled protocol: a virtual face, a user's simulator, a real robot."""
 
-    def observe(self, commands: np.ndarray) -> np.ndarray: ...
+    def observe(self, commands: np.ndarray) -> np.ndarray:
+        """Raw blendshapes (N, 52) in [0, 1] for commands (N, C) in actuator units."""
+        ...
 
 
 @runtime_checkable
@@ -58,16 +61,22 @@ class TimedFace(Protocol):
 
     camera_rate: float
 
-    def apply(self, commands: np.ndarray) -> float | None: ...
+    def apply(self, commands: np.ndarray) -> float | None:
+        """Start moving toward commands (C,) now; may return the face-clock time it did."""
+        ...
 
-    def read(self) -> tuple[float, np.ndarray]: ...
+    def read(self) -> tuple[float, np.ndarray]:
+        """The next camera frame: (face-clock seconds, raw blendshapes (52,))."""
+        ...
 
 
 def has_observe(face: object) -> bool:
+    """Whether `face` offers the settled protocol."""
     return callable(getattr(face, 'observe', None))
 
 
 def is_timed(face: object) -> bool:
+    """Whether `face` offers the timed protocol."""
     return (callable(getattr(face, 'apply', None)) and callable(getattr(face, 'read', None))
             and hasattr(face, 'camera_rate'))
 
@@ -76,13 +85,6 @@ def face_name(face: object) -> str:
     """How errors name a face: its `name` if it has one, else its type."""
     name = getattr(face, 'name', None)
     return name if isinstance(name, str) and name else type(face).__name__
-
-
-def _check_protocols(face: object, spec: str) -> None:
-    if not (has_observe(face) or is_timed(face)):
-        raise FaceBackendError(
-            f'--face {spec}: the backend {face_name(face)} has neither observe() nor the timed '
-            'protocol (camera_rate, apply(), read())')
 
 
 FACE_ENTRY_POINTS = 'face_retarget.faces'
@@ -118,14 +120,15 @@ def _named_factory(spec: str) -> FaceFactory | None:
         return _REGISTRY[spec]
     for ep in entry_points(group=FACE_ENTRY_POINTS, name=spec):
         try:
-            return ep.load()
+            factory: FaceFactory = ep.load()
         except Exception as exc:  # a plugin's own import error: say which and why
             raise FaceBackendError(f'--face {spec}: the backend {ep.value} cannot be loaded: '
                                    f'{exc}') from None
+        return factory
     return None
 
 
-def _call_factory(factory: FaceFactory, robot: RobotDescription, seed: int) -> Any:
+def _call_factory(factory: FaceFactory, robot: RobotDescription, seed: int) -> object:
     """Call a factory with what it asks for: ``robot=`` and ``seed=`` if it names them, else
     the description as its one required positional argument, else nothing."""
     try:
@@ -151,9 +154,9 @@ def resolve_face(spec: str, robot: RobotDescription, seed: int = 0) -> FaceBacke
     """Build the backend named by a ``--face`` value: a registered name or MODULE:ATTR."""
     factory = _named_factory(spec)
     if factory is not None:
-        backend = _call_factory(factory, robot, seed)
-        _check_protocols(backend, spec)
-        return backend  # type: ignore[no-any-return]
+        return _checked_backend(_call_factory(factory, robot, seed),
+                                f'--face {spec}: the backend has neither observe() nor the timed '
+                                'protocol (camera_rate, apply(), read())')
     module_name, sep, attr = spec.partition(':')
     if not sep or not module_name or not attr:
         known = ', '.join(repr(n) for n in sorted(registered_faces()))
@@ -171,14 +174,21 @@ def resolve_face(spec: str, robot: RobotDescription, seed: int = 0) -> FaceBacke
         raise FaceBackendError(f'--face {spec!r}: module {module_name!r} has no {attr!r}') from None
     if not callable(factory):
         raise FaceBackendError(f'--face {spec!r}: {attr!r} is not callable')
-    backend = _call_factory(factory, robot, seed)
+    return _checked_backend(_call_factory(factory, robot, seed),
+                            f'--face {spec!r}: {attr}() returned an object without observe() or '
+                            'the timed protocol (camera_rate, apply(), read())')
+
+
+def _checked_backend(backend: object, problem: str) -> FaceBackend | TimedFace:
+    """`backend` if it offers observe() or the timed protocol, else FaceBackendError(problem)."""
     if not (has_observe(backend) or is_timed(backend)):
-        raise FaceBackendError(f'--face {spec!r}: {attr}() returned an object without observe() '
-                               'or the timed protocol (camera_rate, apply(), read())')
-    return backend  # type: ignore[no-any-return]
+        raise FaceBackendError(problem)
+    # getattr, not isinstance(FaceBackend): from Python 3.12 a runtime protocol check ignores
+    # an observe() that a proxy object provides through __getattr__.
+    return cast('FaceBackend | TimedFace', backend)
 
 
-def observe_checked(backend: FaceBackend, commands: np.ndarray) -> np.ndarray:
+def observe_checked(backend: FaceBackend, commands: ArrayLike) -> NDArray[np.float64]:
     """Call a backend and check what it returned: (N, 52), finite, clamped to [0, 1]."""
     commands = np.atleast_2d(np.asarray(commands, dtype=np.float64))
     result = np.asarray(backend.observe(commands), dtype=np.float64)

@@ -51,6 +51,7 @@ class FaceDynamics:
 
     @property
     def frame_period(self) -> float:
+        """Seconds between camera frames."""
         return 1.0 / self.camera_rate
 
     def settle_estimate(self, fraction: float = 0.99) -> float:

@@ -35,6 +35,7 @@ from typing import Any
 
 import numpy as np
 import yaml
+from numpy.typing import ArrayLike, NDArray
 
 from face_retarget.face import arkit
 from face_retarget.face.dynamics import (
@@ -56,14 +57,14 @@ class SimParameterError(ValueError):
 class SimParameters:
     """Arrays of the model above, in robot actuator order and canonical blendshape order."""
 
-    default_readout: np.ndarray    # (B,)
-    dead_zone: np.ndarray          # (C,)
-    curvature: np.ndarray          # (C,)
-    weights: np.ndarray            # (C, B) drives above rest
-    weights_below: np.ndarray      # (C, B) drives below rest
-    interaction_driver: np.ndarray     # (K,) actuator indices
-    interaction_actuator: np.ndarray   # (K,)
-    interaction_weights: np.ndarray    # (K, B)
+    default_readout: NDArray[np.float64]    # (B,)
+    dead_zone: NDArray[np.float64]          # (C,)
+    curvature: NDArray[np.float64]          # (C,)
+    weights: NDArray[np.float64]            # (C, B) drives above rest
+    weights_below: NDArray[np.float64]      # (C, B) drives below rest
+    interaction_driver: NDArray[np.int64]     # (K,) actuator indices
+    interaction_actuator: NDArray[np.int64]   # (K,)
+    interaction_weights: NDArray[np.float64]    # (K, B)
     noise_std: float = 0.01
     dynamics: FaceDynamics | None = None   # how it moves in time (face.dynamics); None: at once
 
@@ -71,6 +72,7 @@ class SimParameters:
 def sim_parameters_from_dict(
     data: Any, robot: RobotDescription, source: str = '<sim parameters>'
 ) -> SimParameters:
+    """Validate parsed virtual-face parameters for `robot`; errors name `source` and the field."""
     def fail(where: str, problem: str) -> SimParameterError:
         return SimParameterError(f'{source}: {where}: {problem}')
 
@@ -81,7 +83,7 @@ def sim_parameters_from_dict(
     names = {n: i for i, n in enumerate(robot.actuator_names)}
     num_c, num_b = robot.num_actuators, arkit.NUM_BLENDSHAPES
 
-    def shape_vector(mapping: Any, where: str) -> np.ndarray:
+    def shape_vector(mapping: Any, where: str) -> NDArray[np.float64]:
         vec = np.zeros(num_b)
         if not mapping:
             return vec
@@ -144,6 +146,7 @@ def sim_parameters_from_dict(
 
 
 def load_sim_parameters(path: str | Path, robot: RobotDescription) -> SimParameters:
+    """Read and validate a virtual-face parameter file for `robot`."""
     path = Path(path)
     try:
         data = yaml.safe_load(path.read_text())
@@ -237,12 +240,13 @@ class VirtualFace:
         self.clock = 0.0
         self._state = ActuatorState(self.dynamics, robot)
 
-    def _response(self, s: np.ndarray, columns: np.ndarray | slice = slice(None)) -> np.ndarray:
+    def _response(self, s: NDArray[np.float64],
+                  columns: NDArray[np.intp] | slice = slice(None)) -> NDArray[np.float64]:
         d, k = self.params.dead_zone[columns], self.params.curvature[columns]
         s = np.maximum(0.0, (s - d) * self._inv_open[columns])
         return (1.0 - np.exp(-k * s)) * self._inv_norm[columns]
 
-    def expected(self, commands: np.ndarray) -> np.ndarray:
+    def expected(self, commands: ArrayLike) -> NDArray[np.float64]:
         """The noise-free read-out: what the face does, before the camera's jitter."""
         u = np.clip(np.atleast_2d(np.asarray(commands, dtype=np.float64)), self._lo, self._hi)
         p = self.params
@@ -257,9 +261,11 @@ class VirtualFace:
             z += gate @ p.interaction_weights
         # y0 + (1 - y0) tanh(z) for z > 0, y0 + y0 tanh(z) below: saturating both ways.
         y0 = p.default_readout
-        return y0 + np.tanh(z) * np.where(z > 0.0, 1.0 - y0, y0)
+        readout: NDArray[np.float64] = y0 + np.tanh(z) * np.where(z > 0.0, 1.0 - y0, y0)
+        return readout
 
-    def observe(self, commands: np.ndarray) -> np.ndarray:
+    def observe(self, commands: ArrayLike) -> NDArray[np.float64]:
+        """Noisy raw blendshapes (N, 52) for commands (N, C); counts skin tears."""
         commands = np.atleast_2d(np.asarray(commands, dtype=np.float64))
         if commands.ndim != 2 or commands.shape[1] != self.robot.num_actuators:
             raise ValueError(
@@ -270,16 +276,17 @@ class VirtualFace:
         self.tear_count += int(self.robot.violations(self.robot.clip(commands)).sum())
         return self._camera(self.expected(commands))
 
-    def _camera(self, clean: np.ndarray) -> np.ndarray:
+    def _camera(self, clean: NDArray[np.float64]) -> NDArray[np.float64]:
         noisy = clean + self.rng.normal(0.0, self.params.noise_std, size=clean.shape)
-        return np.clip(noisy, 0.0, 1.0)
+        return np.asarray(np.clip(noisy, 0.0, 1.0), dtype=np.float64)
 
     # ---- the timed protocol ------------------------------------------------------------------
     @property
     def camera_rate(self) -> float:
+        """Frames per second of the simulated camera (the sim parameters' dynamics)."""
         return self.dynamics.camera_rate
 
-    def _checked_row(self, commands: np.ndarray) -> np.ndarray:
+    def _checked_row(self, commands: ArrayLike) -> NDArray[np.float64]:
         row = np.asarray(commands, dtype=np.float64).reshape(-1)
         if row.shape != (self.robot.num_actuators,):
             raise ValueError(f'expected {self.robot.num_actuators} commands, got shape {row.shape}')
@@ -288,20 +295,21 @@ class VirtualFace:
         self.tear_count += int(self.robot.violations(self.robot.clip(row)).sum())
         return row
 
-    def apply_at(self, t: float, commands: np.ndarray) -> None:
+    def apply_at(self, t: float, commands: ArrayLike) -> None:
         """The face starts moving toward `commands` (C,) at time t of the caller's clock."""
         self._state.send(t, self._checked_row(commands))
 
-    def capture(self, t: float) -> np.ndarray:
+    def capture(self, t: float) -> NDArray[np.float64]:
         """A camera frame captured at time t (52,): the face as it is then, plus noise."""
-        return self._camera(self.expected(self._state.advance(t)[None, :]))[0]
+        frame: NDArray[np.float64] = self._camera(self.expected(self._state.advance(t)[None, :]))[0]
+        return frame
 
-    def apply(self, commands: np.ndarray) -> float:
+    def apply(self, commands: ArrayLike) -> float:
         """Timed protocol: start moving toward `commands` (C,) now; returns now (face clock)."""
         self.apply_at(self.clock, commands)
         return self.clock
 
-    def read(self) -> tuple[float, np.ndarray]:
+    def read(self) -> tuple[float, NDArray[np.float64]]:
         """Timed protocol: the next camera frame; the clock moves on by one frame period.
 
         The frame delivered at t shows the face `camera_delay` frames earlier.

@@ -7,7 +7,8 @@ read), record the pair: this is `data.collection.collect` with the ROS-backed fa
 (`RosFaceBackend`), written into a crash-safe split bag with rosbags. Started again on an
 unfinished bag it resumes where the last checkpoint left off (same robot and seed), drawing
 exactly the samples an uninterrupted run would have. When done it exits (or keeps idling with
-`exit_when_done: false`).
+`exit_when_done: false`; that one parameter may be changed at run time, the others are
+read-only).
 """
 
 from __future__ import annotations
@@ -17,39 +18,38 @@ import threading
 from pathlib import Path
 
 import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
 from face_retarget.data.bagio import BagError, bag_custom_data
-from face_retarget.data.collection import collect
+from face_retarget.data.collection import CollectionResult, collect
 from face_retarget.data.settle import SettleError
 from face_retarget.face.backend import FaceBackendError
 from face_retarget.face.robot import RobotDescriptionError, load_robot
-from face_retarget.nodes.common import StartupError, create_or_exit, declare
+from face_retarget.nodes.common import StartupError, declare, run_node, setter
 from face_retarget.nodes.ros_face import RosFaceBackend
 
 
 class CollectorNode(Node):
+    """Runs the automatic collection over the graph into a bag, in a worker thread."""
+
     def __init__(self) -> None:
         super().__init__('collector')
-        robot_path = declare(self, 'robot', '', "robot description YAML (default: package's nikola)",
-                             read_only=True)
-        out = declare(self, 'out', '', 'collection bag folder (resumed if it exists)', read_only=True)
+        robot_path = declare(self, 'robot', '', "robot description YAML (default: package's nikola)")
+        out = declare(self, 'out', '', 'collection bag folder (resumed if it exists)')
         self.samples = declare(self, 'samples', 20000, 'samples to collect', lo=1, hi=10_000_000,
-                               integer=True, read_only=True)
-        self.seed = declare(self, 'seed', 0, 'sampling seed', lo=0, hi=2**31 - 1, integer=True,
-                            read_only=True)
+                               integer=True)
+        self.seed = declare(self, 'seed', 0, 'sampling seed', lo=0, hi=2**31 - 1, integer=True)
         settle = declare(self, 'settle_time', -1.0,
                          'fixed wait, and the cap of auto, in seconds (negative: the robot '
-                         'description)', lo=-1.0, hi=60.0, read_only=True)
+                         'description)', lo=-1.0, hi=60.0)
         self.settle = declare(self, 'settle', 'auto',
-                              "auto (the camera says when the face is at rest), fixed or observe",
-                              read_only=True)
+                              "auto (the camera says when the face is at rest), fixed or observe")
         if self.settle not in ('auto', 'fixed', 'observe'):
             raise StartupError(f"settle {self.settle!r} is not 'auto', 'fixed' or 'observe'")
         self.checkpoint_every = declare(self, 'checkpoint_every', 100, 'samples per durable checkpoint',
-                                        lo=1, hi=100000, integer=True, read_only=True)
-        self.exit_when_done = declare(self, 'exit_when_done', True, 'shut down when the bag is complete')
+                                        lo=1, hi=100000, integer=True)
+        self.exit_when_done = declare(self, 'exit_when_done', True, 'shut down when the bag is complete',
+                                      on_set=setter(self, 'exit_when_done'))
         if not out:
             raise StartupError('parameter out (the collection bag folder) is required')
         try:
@@ -68,14 +68,14 @@ class CollectorNode(Node):
             self.get_logger().info(f'resuming {self.out} at {done} samples')
         self.backend = RosFaceBackend(self.robot, node=self,
                                       settle_time=None if settle < 0 else settle)
-        self.result = None
+        self.result: CollectionResult | None = None
         self.error: str | None = None
         self._worker = threading.Thread(target=self._collect, daemon=True)
         self._worker.start()
 
     def _collect(self) -> None:
         try:
-            self.result = collect(
+            result = self.result = collect(
                 self.backend, self.robot, self.out, self.samples, self.seed,
                 resume=self.resume or self.out.exists(), checkpoint_every=self.checkpoint_every,
                 face_spec='ros', progress=None, settle=self.settle,
@@ -86,28 +86,25 @@ class CollectorNode(Node):
             self.error = str(exc)
             self.get_logger().error(f'collection stopped: {exc}')
         else:
-            self.get_logger().info(f'{self.out}: {self.result.samples} samples '
-                                   f'({self.result.new_samples} new), complete')
+            self.get_logger().info(f'{self.out}: {result.samples} samples '
+                                   f'({result.new_samples} new), complete')
         if self.exit_when_done or self.error:
             rclpy.try_shutdown(context=self.context)
 
+    def exit_status(self) -> int:
+        """1 when the collection failed (not when it was stopped while waiting), else 0."""
+        return 1 if self.error and 'stopped while waiting' not in self.error else 0
+
     def destroy_node(self) -> None:
+        """Make a running collection give up, wait for it, then stop."""
         self.backend.stop()
         self._worker.join(timeout=5.0)
         super().destroy_node()
 
 
-def main(args=None) -> int:
-    rclpy.init(args=args)
-    node = create_or_exit(CollectorNode, 'collector')
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 1 if node.error and 'stopped while waiting' not in node.error else 0
+def main(args: list[str] | None = None) -> int:
+    """The `collector` executable: run the node until SIGINT."""
+    return run_node(CollectorNode, 'collector', args, exit_status=CollectorNode.exit_status)
 
 
 if __name__ == '__main__':

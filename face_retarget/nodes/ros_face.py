@@ -16,9 +16,11 @@ same loop (`data.collection.collect`).
 from __future__ import annotations
 
 import collections
+import functools
 import os
 import threading
 import time
+from collections.abc import Callable
 
 import numpy as np
 import rclpy
@@ -99,7 +101,7 @@ class RosFaceBackend:
             self._applied_at = time.monotonic()
             self._cond.notify_all()
 
-    def _wait(self, predicate, timeout: float, what: str):
+    def _wait(self, predicate: Callable[[], bool], timeout: float, what: str) -> None:
         with self._cond:
             done = self._cond.wait_for(lambda: self._stopping or predicate(), timeout=timeout)
             if self._stopping:
@@ -116,6 +118,7 @@ class RosFaceBackend:
         self._discovered = True
 
     def observe(self, commands: np.ndarray) -> np.ndarray:
+        """Settled readings (N, 52): each row applied, settle_time waited, the next frame."""
         commands = np.atleast_2d(np.asarray(commands, dtype=np.float64))
         if commands.shape[1] != self.robot.num_actuators:
             raise FaceBackendError(
@@ -126,16 +129,25 @@ class RosFaceBackend:
         for row in commands:
             wanted = self.robot.make_safe(row)
             self.publisher.publish(to_msg(wanted, ACTUATORS))
-            self._wait(lambda w=wanted: self._applied is not None and self._applied.shape == w.shape
-                       and np.allclose(self._applied, w), self.timeout,
+            self._wait(functools.partial(self._applied_is, wanted), self.timeout,
                        'the driver did not apply the command on commands/applied')
             settled = time.monotonic() + self.settle_time
             time.sleep(self.settle_time)
-            self._wait(lambda s=settled: self._observed is not None and self._observed[0] >= s,
+            self._wait(functools.partial(self._observed_since, settled),
                        self.timeout, 'no blendshapes/observed frame after settling')
             with self._cond:
-                readings.append(self._observed[1].copy())
+                observed = self._observed
+            if observed is None:  # cannot happen: the wait above saw a frame
+                raise FaceBackendError('--face ros: no blendshapes/observed frame')
+            readings.append(observed[1].copy())
         return np.clip(np.stack(readings), 0.0, 1.0)
+
+    def _applied_is(self, wanted: np.ndarray) -> bool:
+        applied = self._applied
+        return applied is not None and applied.shape == wanted.shape and np.allclose(applied, wanted)
+
+    def _observed_since(self, t: float) -> bool:
+        return self._observed is not None and self._observed[0] >= t
 
     # ---- the timed protocol ----------------------------------------------------------------
     @property
@@ -159,8 +171,7 @@ class RosFaceBackend:
             self._discover()
         wanted = self.robot.make_safe(row)
         self.publisher.publish(to_msg(wanted, ACTUATORS))
-        self._wait(lambda: self._applied is not None and self._applied.shape == wanted.shape
-                   and np.allclose(self._applied, wanted), self.timeout,
+        self._wait(functools.partial(self._applied_is, wanted), self.timeout,
                    'the driver did not apply the command on commands/applied')
         return self._applied_at
 
@@ -171,10 +182,11 @@ class RosFaceBackend:
         self._wait(lambda: self._observed is not None and self._observed[0] > self._last_read,
                    self.timeout, 'no new blendshapes/observed frame')
         with self._cond:
-            assert self._observed is not None
-            t, frame = self._observed
-        self._last_read = t
-        return t, frame.copy()
+            observed = self._observed
+        if observed is None:  # cannot happen: the wait above saw a frame
+            raise FaceBackendError('--face ros: no blendshapes/observed frame')
+        self._last_read = observed[0]
+        return observed[0], observed[1].copy()
 
     def stop(self) -> None:
         """Make a running observe() give up at once (shutdown from another thread)."""
@@ -183,6 +195,7 @@ class RosFaceBackend:
             self._cond.notify_all()
 
     def close(self) -> None:
+        """Stop waiting, and end the context this backend made for itself."""
         self.stop()
         if self._own is not None:
             context, executor, thread = self._own

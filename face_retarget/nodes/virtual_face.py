@@ -6,7 +6,8 @@ The core `VirtualFace` read by a simulated ARKit camera at `camera_rate` frames 
 actuators moving (transport delay, lag, rate limits, skin play: `face.dynamics`), and each
 frame shows the face as it was `camera_delay_frames` earlier, as a real camera would. Without,
 every frame shows the settled reading of the newest command. Rows that would tear the skin are
-counted and warned about.
+counted and warned about. `camera_rate` takes effect when set at run time; the face (`robot`,
+`sim_parameters`, `seed`, `dynamics`) is read-only.
 """
 
 from __future__ import annotations
@@ -15,8 +16,6 @@ import sys
 import time
 
 import numpy as np
-import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from std_msgs.msg import Float32MultiArray
 
@@ -28,41 +27,44 @@ from face_retarget.nodes.common import (
     SENSOR_QOS,
     StartupError,
     ThrottledWarnings,
-    create_or_exit,
     declare,
     from_msg,
+    run_node,
     to_msg,
 )
 
 
 class VirtualFaceNode(Node):
+    """commands/applied -> blendshapes/observed: the simulated face and its camera."""
+
     def __init__(self) -> None:
         super().__init__('virtual_face')
-        robot_path = declare(self, 'robot', '', "robot description YAML (default: package's nikola)",
-                             read_only=True)
+        robot_path = declare(self, 'robot', '', "robot description YAML (default: package's nikola)")
         sim_params = declare(self, 'sim_parameters', '',
-                             'virtual face YAML (default: <robot>_sim.yaml beside the robot)',
-                             read_only=True)
-        seed = declare(self, 'seed', 0, 'camera noise seed', lo=0, hi=2**31 - 1, integer=True,
-                       read_only=True)
+                             'virtual face YAML (default: <robot>_sim.yaml beside the robot)')
+        seed = declare(self, 'seed', 0, 'camera noise seed', lo=0, hi=2**31 - 1, integer=True)
         rate = declare(self, 'camera_rate', 0.0,
-                       "camera frames per second (0: the sim parameters' camera)", lo=0.0, hi=1000.0,
-                       read_only=True)
+                       "camera frames per second (0: the sim parameters' camera)", lo=0.0,
+                       hi=1000.0, on_set=self._set_camera_rate)
         self.moving = declare(self, 'dynamics', True,
-                              'move in real time (false: every frame shows the settled face)',
-                              read_only=True)
+                              'move in real time (false: every frame shows the settled face)')
         try:
             self.robot = load_robot(robot_path or None)
             self.face = make_virtual_face(self.robot, seed=seed, params_path=sim_params or None)
         except (RobotDescriptionError, SimParameterError) as exc:
             raise StartupError(str(exc)) from None
         rate = rate or self.face.camera_rate
-        self.latency = self.face.dynamics.camera_delay / rate if self.moving else 0.0
+        # A frame shows the face camera_delay frames before it is delivered (the sim's camera).
+        self.latency = self.face.dynamics.camera_delay / self.face.camera_rate if self.moving else 0.0
         self.warnings = ThrottledWarnings(self)
         self.commands = self.robot.rest.copy()
         self.publisher = self.create_publisher(Float32MultiArray, 'blendshapes/observed', SENSOR_QOS)
         self.create_subscription(Float32MultiArray, 'commands/applied', self._on_applied, COMMAND_QOS)
-        self.create_timer(1.0 / rate, self._on_camera)
+        self._camera = self.create_timer(1.0 / rate, self._on_camera)
+
+    def _set_camera_rate(self, rate: float) -> None:
+        self._camera.timer_period_ns = round(1e9 / (rate or self.face.camera_rate))
+        self._camera.reset()
 
     def _on_applied(self, msg: Float32MultiArray) -> None:
         try:
@@ -85,17 +87,9 @@ class VirtualFaceNode(Node):
         self.publisher.publish(to_msg(reading, BLENDSHAPES))
 
 
-def main(args=None) -> int:
-    rclpy.init(args=args)
-    node = create_or_exit(VirtualFaceNode, 'virtual_face')
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+def main(args: list[str] | None = None) -> int:
+    """The `virtual_face` executable: run the node until SIGINT."""
+    return run_node(VirtualFaceNode, 'virtual_face', args)
 
 
 if __name__ == '__main__':
