@@ -1,8 +1,20 @@
 """The face backend: the seam between tools and faces (virtual, a user's simulator, a robot).
 
-A backend is any object with ``observe(commands) -> blendshapes``: commands an (N, C) float
-array in actuator units (the robot description's ranges), the result an (N, 52) array of raw
-blendshapes in [0, 1], canonical ARKit order. A backend may also have ``close()``.
+A backend offers one protocol or both:
+
+- settled: ``observe(commands) -> blendshapes``: commands an (N, C) float array in actuator
+  units (the robot description's ranges), the result an (N, 52) array of raw blendshapes in
+  [0, 1], canonical ARKit order, each read once the face has settled;
+- timed: ``camera_rate`` (frames per second of the camera that reads the face),
+  ``apply(commands)`` ((C,) in actuator units: the face starts moving toward them now; it may
+  return the face-clock time at which the command took effect, else the time of the last
+  frame read counts) and
+  ``read() -> (t, blendshapes)``: the next camera frame, t in seconds on the face's own
+  monotonic clock, blendshapes (52,) raw in [0, 1]. A real robot blocks in `read` until its
+  camera's next frame; a simulator advances its own clock by one frame per read.
+
+A backend may also have ``close()``. `data.timed` reads a timed face (settle detection, robot
+time); `data.timed.settled` gives a timed-only face the settled protocol.
 
 Tools name a backend with ``--face``: ``sim`` (the virtual face) or ``MODULE:ATTR``, where ATTR
 is a callable importable from PYTHONPATH that returns a backend. It is called with
@@ -36,11 +48,43 @@ class FaceBackendError(RuntimeError):
 
 @runtime_checkable
 class FaceBackend(Protocol):
-    """Anything with `observe`: a virtual face, a user's simulator, a real robot."""
+    """The settled protocol: a virtual face, a user's simulator, a real robot."""
 
     def observe(self, commands: np.ndarray) -> np.ndarray:
         """Raw blendshapes (N, 52) in [0, 1] for commands (N, C) in actuator units."""
         ...
+
+
+@runtime_checkable
+class TimedFace(Protocol):
+    """The timed protocol."""
+
+    camera_rate: float
+
+    def apply(self, commands: np.ndarray) -> float | None:
+        """Start moving toward commands (C,) now; may return the face-clock time it did."""
+        ...
+
+    def read(self) -> tuple[float, np.ndarray]:
+        """The next camera frame: (face-clock seconds, raw blendshapes (52,))."""
+        ...
+
+
+def has_observe(face: object) -> bool:
+    """Whether `face` offers the settled protocol."""
+    return callable(getattr(face, 'observe', None))
+
+
+def is_timed(face: object) -> bool:
+    """Whether `face` offers the timed protocol."""
+    return (callable(getattr(face, 'apply', None)) and callable(getattr(face, 'read', None))
+            and hasattr(face, 'camera_rate'))
+
+
+def face_name(face: object) -> str:
+    """How errors name a face: its `name` if it has one, else its type."""
+    name = getattr(face, 'name', None)
+    return name if isinstance(name, str) and name else type(face).__name__
 
 
 FACE_ENTRY_POINTS = 'face_retarget.faces'
@@ -106,12 +150,13 @@ def _call_factory(factory: FaceFactory, robot: RobotDescription, seed: int) -> o
     return factory(robot) if len(required) == 1 else factory()
 
 
-def resolve_face(spec: str, robot: RobotDescription, seed: int = 0) -> FaceBackend:
+def resolve_face(spec: str, robot: RobotDescription, seed: int = 0) -> FaceBackend | TimedFace:
     """Build the backend named by a ``--face`` value: a registered name or MODULE:ATTR."""
     factory = _named_factory(spec)
     if factory is not None:
         return _checked_backend(_call_factory(factory, robot, seed),
-                                f'--face {spec}: the backend has no observe()')
+                                f'--face {spec}: the backend has neither observe() nor the timed '
+                                'protocol (camera_rate, apply(), read())')
     module_name, sep, attr = spec.partition(':')
     if not sep or not module_name or not attr:
         known = ', '.join(repr(n) for n in sorted(registered_faces()))
@@ -130,16 +175,17 @@ def resolve_face(spec: str, robot: RobotDescription, seed: int = 0) -> FaceBacke
     if not callable(factory):
         raise FaceBackendError(f'--face {spec!r}: {attr!r} is not callable')
     return _checked_backend(_call_factory(factory, robot, seed),
-                            f'--face {spec!r}: {attr}() returned an object without observe()')
+                            f'--face {spec!r}: {attr}() returned an object without observe() or '
+                            'the timed protocol (camera_rate, apply(), read())')
 
 
-def _checked_backend(backend: object, problem: str) -> FaceBackend:
-    """`backend` if it has a callable observe(), else FaceBackendError(problem)."""
-    if not callable(getattr(backend, 'observe', None)):
+def _checked_backend(backend: object, problem: str) -> FaceBackend | TimedFace:
+    """`backend` if it offers observe() or the timed protocol, else FaceBackendError(problem)."""
+    if not (has_observe(backend) or is_timed(backend)):
         raise FaceBackendError(problem)
     # getattr, not isinstance(FaceBackend): from Python 3.12 a runtime protocol check ignores
     # an observe() that a proxy object provides through __getattr__.
-    return cast(FaceBackend, backend)
+    return cast('FaceBackend | TimedFace', backend)
 
 
 def observe_checked(backend: FaceBackend, commands: ArrayLike) -> NDArray[np.float64]:

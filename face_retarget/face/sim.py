@@ -38,6 +38,14 @@ import yaml
 from numpy.typing import ArrayLike, NDArray
 
 from face_retarget.face import arkit
+from face_retarget.face.dynamics import (
+    ActuatorState,
+    DynamicsError,
+    FaceDynamics,
+    dynamics_from_dict,
+    instant_dynamics,
+    random_dynamics,
+)
 from face_retarget.face.robot import RobotDescription
 
 
@@ -58,6 +66,7 @@ class SimParameters:
     interaction_actuator: NDArray[np.int64]   # (K,)
     interaction_weights: NDArray[np.float64]    # (K, B)
     noise_std: float = 0.01
+    dynamics: FaceDynamics | None = None   # how it moves in time (face.dynamics); None: at once
 
 
 def sim_parameters_from_dict(
@@ -118,6 +127,10 @@ def sim_parameters_from_dict(
     noise = float(data.get('noise_std', 0.01))
     if noise < 0:
         raise fail('noise_std', 'must be non-negative')
+    try:
+        dynamics = dynamics_from_dict(data['dynamics'], robot, source) if 'dynamics' in data else None
+    except DynamicsError as exc:
+        raise SimParameterError(str(exc)) from None
     return SimParameters(
         default_readout=default,
         dead_zone=dead,
@@ -128,6 +141,7 @@ def sim_parameters_from_dict(
         interaction_actuator=np.array(acts, dtype=np.int64),
         interaction_weights=np.array(iw, dtype=np.float64).reshape(-1, num_b),
         noise_std=noise,
+        dynamics=dynamics,
     )
 
 
@@ -184,15 +198,24 @@ def random_sim_parameters(
         interaction_actuator=acts,
         interaction_weights=iw,
         noise_std=noise_std,
+        # A generator of its own, so the static face of a seed is what it always was.
+        dynamics=random_dynamics(robot, np.random.default_rng([seed, 1])),
     )
 
 
 class VirtualFace:
-    """A simulated face behind the face-backend interface: `observe(commands) -> blendshapes`.
+    """A simulated face behind both face-backend protocols (`face.backend`).
 
-    `commands` is (N, C) in actuator units (values outside the range are clipped, as a valve
-    would saturate); the result is (N, 52) raw blendshapes in [0, 1], canonical order. Reads are
-    noisy and seeded: the same seed gives the same sequence of reads.
+    `observe(commands) -> blendshapes`: the settled reading. `commands` is (N, C) in actuator
+    units (values outside the range are clipped, as a valve would saturate); the result is
+    (N, 52) raw blendshapes in [0, 1], canonical order.
+
+    The timed protocol: `apply(commands)` starts the face moving (face.dynamics), `read()`
+    returns the next camera frame `(t, blendshapes)` and advances the face's own clock by one
+    frame, so a collection runs faster than real time while its robot time stays honest.
+    `apply_at(t, commands)` and `capture(t)` do the same on a clock the caller keeps (the
+    `virtual_face` node runs it in real time). Reads are noisy and seeded: the same seed gives
+    the same sequence of reads.
     """
 
     def __init__(self, robot: RobotDescription, params: SimParameters, seed: int = 0) -> None:
@@ -208,24 +231,38 @@ class VirtualFace:
         self._lo, self._hi, self._rest = robot.lower, robot.upper, robot.rest
         self._span_up = np.where(self._hi > self._rest, self._hi - self._rest, 1.0)
         self._span_down = np.where(self._rest > self._lo, self._rest - self._lo, 1.0)
+        # Constants of the response, once (the timed protocol evaluates it every frame).
+        d, k = params.dead_zone, params.curvature
+        self._inv_open = 1.0 / (1.0 - d)
+        self._inv_norm = 1.0 / (1.0 - np.exp(-k))
+        self._bidirectional = np.flatnonzero(np.abs(params.weights_below).sum(axis=1) > 0)
+        self.dynamics = params.dynamics or instant_dynamics(robot)
+        self.clock = 0.0
+        self._state = ActuatorState(self.dynamics, robot)
 
-    def _response(self, s: NDArray[np.float64]) -> NDArray[np.float64]:
-        d, k = self.params.dead_zone, self.params.curvature
-        s = np.maximum(0.0, (s - d) / (1.0 - d))
-        return (1.0 - np.exp(-k * s)) / (1.0 - np.exp(-k))
+    def _response(self, s: NDArray[np.float64],
+                  columns: NDArray[np.intp] | slice = slice(None)) -> NDArray[np.float64]:
+        d, k = self.params.dead_zone[columns], self.params.curvature[columns]
+        s = np.maximum(0.0, (s - d) * self._inv_open[columns])
+        return (1.0 - np.exp(-k * s)) * self._inv_norm[columns]
 
     def expected(self, commands: ArrayLike) -> NDArray[np.float64]:
         """The noise-free read-out: what the face does, before the camera's jitter."""
         u = np.clip(np.atleast_2d(np.asarray(commands, dtype=np.float64)), self._lo, self._hi)
-        above = self._response(np.clip((u - self._rest) / self._span_up, 0.0, 1.0))
-        below = self._response(np.clip((self._rest - u) / self._span_down, 0.0, 1.0))
         p = self.params
-        z = above @ p.weights + below @ p.weights_below
+        above = self._response(np.clip((u - self._rest) / self._span_up, 0.0, 1.0))
+        z = above @ p.weights
+        if self._bidirectional.size:   # only actuators whose rest lies inside the range
+            b = self._bidirectional
+            below = self._response(np.clip((self._rest[b] - u[:, b]) / self._span_down[b], 0.0, 1.0), b)
+            z += below @ p.weights_below[b]
         if p.interaction_driver.size:
             gate = above[:, p.interaction_driver] * above[:, p.interaction_actuator]
             z += gate @ p.interaction_weights
+        # y0 + (1 - y0) tanh(z) for z > 0, y0 + y0 tanh(z) below: saturating both ways.
         y0 = p.default_readout
-        return y0 + (1.0 - y0) * np.tanh(np.maximum(z, 0.0)) - y0 * np.tanh(np.maximum(-z, 0.0))
+        readout: NDArray[np.float64] = y0 + np.tanh(z) * np.where(z > 0.0, 1.0 - y0, y0)
+        return readout
 
     def observe(self, commands: ArrayLike) -> NDArray[np.float64]:
         """Noisy raw blendshapes (N, 52) for commands (N, C); counts skin tears."""
@@ -237,9 +274,50 @@ class VirtualFace:
         if not np.isfinite(commands).all():
             raise ValueError('commands contain NaN or inf')
         self.tear_count += int(self.robot.violations(self.robot.clip(commands)).sum())
-        clean = self.expected(commands)
+        return self._camera(self.expected(commands))
+
+    def _camera(self, clean: NDArray[np.float64]) -> NDArray[np.float64]:
         noisy = clean + self.rng.normal(0.0, self.params.noise_std, size=clean.shape)
-        return np.clip(noisy, 0.0, 1.0)
+        return np.asarray(np.clip(noisy, 0.0, 1.0), dtype=np.float64)
+
+    # ---- the timed protocol ------------------------------------------------------------------
+    @property
+    def camera_rate(self) -> float:
+        """Frames per second of the simulated camera (the sim parameters' dynamics)."""
+        return self.dynamics.camera_rate
+
+    def _checked_row(self, commands: ArrayLike) -> NDArray[np.float64]:
+        row = np.asarray(commands, dtype=np.float64).reshape(-1)
+        if row.shape != (self.robot.num_actuators,):
+            raise ValueError(f'expected {self.robot.num_actuators} commands, got shape {row.shape}')
+        if not np.isfinite(row).all():
+            raise ValueError('commands contain NaN or inf')
+        self.tear_count += int(self.robot.violations(self.robot.clip(row)).sum())
+        return row
+
+    def apply_at(self, t: float, commands: ArrayLike) -> None:
+        """The face starts moving toward `commands` (C,) at time t of the caller's clock."""
+        self._state.send(t, self._checked_row(commands))
+
+    def capture(self, t: float) -> NDArray[np.float64]:
+        """A camera frame captured at time t (52,): the face as it is then, plus noise."""
+        frame: NDArray[np.float64] = self._camera(self.expected(self._state.advance(t)[None, :]))[0]
+        return frame
+
+    def apply(self, commands: ArrayLike) -> float:
+        """Timed protocol: start moving toward `commands` (C,) now; returns now (face clock)."""
+        self.apply_at(self.clock, commands)
+        return self.clock
+
+    def read(self) -> tuple[float, NDArray[np.float64]]:
+        """Timed protocol: the next camera frame; the clock moves on by one frame period.
+
+        The frame delivered at t shows the face `camera_delay` frames earlier.
+        """
+        period = self.dynamics.frame_period
+        self.clock += period
+        captured_at = self.clock - self.dynamics.camera_delay * period
+        return self.clock, self.capture(max(captured_at, self._state.time))
 
 
 def sim_parameters_path(robot: RobotDescription) -> Path | None:
