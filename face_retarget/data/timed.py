@@ -149,7 +149,7 @@ class TimedSampler:
                                       f'{self._stall:.1f} s')
                 continue
             self.stats.last_frame = t
-            return t, np.clip(frame, 0.0, 1.0)
+            return t, np.minimum(np.maximum(frame, 0.0), 1.0)
 
     def _send(self, commands: np.ndarray) -> float:
         """Apply a command; the face-clock time it took effect (the face's own answer if it

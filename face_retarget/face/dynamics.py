@@ -168,6 +168,7 @@ class ActuatorState:
         self._sent_at: list[float] = []
         self._sent: list[np.ndarray] = []
         self._next = np.zeros(self.position.size, dtype=np.int64)
+        self._next_switch = np.inf
         self._delay = dynamics.delay
 
     def send(self, t: float, commands: np.ndarray) -> None:
@@ -175,33 +176,35 @@ class ActuatorState:
         if self._sent_at and t < self._sent_at[-1]:
             raise ValueError(f'commands sent out of order: {t} < {self._sent_at[-1]}')
         self._sent_at.append(float(t))
-        self._sent.append(np.clip(np.asarray(commands, dtype=np.float64), self.lower, self.upper))
+        self._sent.append(np.minimum(np.maximum(np.asarray(commands, dtype=np.float64), self.lower),
+                                     self.upper))
+        self._next_switch = self._switch_times().min()
+
+    def _switch_times(self) -> np.ndarray:
+        """When each actuator next sees a new command (inf: none is waiting for it)."""
+        count = len(self._sent_at)
+        waiting = self._next < count
+        if not waiting.any():
+            return np.full(self._next.size, np.inf)
+        sent_at = np.asarray(self._sent_at)
+        return np.where(waiting, sent_at[np.minimum(self._next, count - 1)] + self._delay, np.inf)
 
     def advance(self, t: float) -> np.ndarray:
         """Integrate to time t; the skin positions (C,) there."""
         if t < self.time:
             raise ValueError(f'time went backwards: {t} < {self.time}')
-        columns = np.arange(self.position.size)
-        while self._sent_at:
-            count = len(self._sent_at)
-            waiting = self._next < count
-            if not waiting.any():
-                break
-            sent_at = np.asarray(self._sent_at)
-            seen_at = np.where(waiting, sent_at[np.minimum(self._next, count - 1)] + self._delay,
-                               np.inf)
+        while self._next_switch <= t:   # most frames: nothing new reaches an actuator
+            seen_at = self._switch_times()
             when = float(seen_at.min())
-            if when > t:
-                break
             self._integrate(when)
-            switch = seen_at <= when
-            values = np.stack(self._sent)[self._next[switch], columns[switch]]
-            self._input[switch] = values
+            switch = np.flatnonzero(seen_at <= when)
+            self._input[switch] = np.stack(self._sent)[self._next[switch], switch]
             self._next[switch] += 1
             done = int(self._next.min())   # commands every actuator has seen: forget them
             if done:
                 del self._sent_at[:done], self._sent[:done]
                 self._next -= done
+            self._next_switch = float(self._switch_times().min())
         self._integrate(t)
         return self.skin.copy()
 
@@ -229,5 +232,6 @@ class ActuatorState:
         self.position = p
         # The skin follows with play; p moves monotonically within one segment, so clamping at
         # the segment's end is exact.
-        self.skin = np.clip(self.skin, p - self._play, p + self._play) if self._has_play else p
+        self.skin = (np.minimum(np.maximum(self.skin, p - self._play), p + self._play)
+                     if self._has_play else p)
         self.time = t

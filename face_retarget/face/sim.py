@@ -248,13 +248,17 @@ class VirtualFace:
 
     def expected(self, commands: ArrayLike) -> NDArray[np.float64]:
         """The noise-free read-out: what the face does, before the camera's jitter."""
-        u = np.clip(np.atleast_2d(np.asarray(commands, dtype=np.float64)), self._lo, self._hi)
+        # minimum/maximum, not np.clip: its wrapper costs more than the arithmetic here, and
+        # the timed protocol evaluates this every camera frame.
+        u = np.minimum(np.maximum(np.atleast_2d(np.asarray(commands, dtype=np.float64)), self._lo),
+                       self._hi)
         p = self.params
-        above = self._response(np.clip((u - self._rest) / self._span_up, 0.0, 1.0))
+        above = self._response(np.minimum(np.maximum((u - self._rest) / self._span_up, 0.0), 1.0))
         z = above @ p.weights
         if self._bidirectional.size:   # only actuators whose rest lies inside the range
             b = self._bidirectional
-            below = self._response(np.clip((self._rest[b] - u[:, b]) / self._span_down[b], 0.0, 1.0), b)
+            below = self._response(
+                np.minimum(np.maximum((self._rest[b] - u[:, b]) / self._span_down[b], 0.0), 1.0), b)
             z += below @ p.weights_below[b]
         if p.interaction_driver.size:
             gate = above[:, p.interaction_driver] * above[:, p.interaction_actuator]
@@ -278,7 +282,7 @@ class VirtualFace:
 
     def _camera(self, clean: NDArray[np.float64]) -> NDArray[np.float64]:
         noisy = clean + self.rng.normal(0.0, self.params.noise_std, size=clean.shape)
-        return np.asarray(np.clip(noisy, 0.0, 1.0), dtype=np.float64)
+        return np.minimum(np.maximum(noisy, 0.0), 1.0)
 
     # ---- the timed protocol ------------------------------------------------------------------
     @property
