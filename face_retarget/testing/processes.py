@@ -16,9 +16,12 @@ import signal
 import subprocess
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from pathlib import Path
+from typing import IO
+
+from face_retarget.testing.waiting import wait_until
 
 VENV_BIN = Path(sys.executable).parent
 
@@ -26,9 +29,15 @@ VENV_BIN = Path(sys.executable).parent
 # of low ids people pick by hand.
 DOMAIN_IDS = range(101, 233)
 
+# A node to start: (executable, parameters) or (executable, parameters, namespace).
+NodeSpec = tuple[str, Mapping[str, object]] | tuple[str, Mapping[str, object], str]
+
+
 class DomainLock:
+    """A ROS domain id this process holds (an fcntl lock) until `release()`."""
+
     def __init__(self) -> None:
-        self.fh = None
+        self.fh: IO[str] | None = None
         self.domain_id = -1
         for candidate in DOMAIN_IDS:
             fh = open(f'/tmp/face_retarget_domain_{candidate}.lock', 'a')
@@ -48,7 +57,7 @@ class DomainLock:
             self.fh = None
 
 
-def ros_param_value(value) -> str:
+def ros_param_value(value: object) -> str:
     """A Python value as a `--ros-args -p name:=value` literal."""
     if isinstance(value, bool):
         return 'true' if value else 'false'
@@ -58,6 +67,7 @@ def ros_param_value(value) -> str:
 
 
 def ros_env(domain_id: int, **extra: str) -> dict[str, str]:
+    """This process's environment for a node on `domain_id`: loopback discovery, unbuffered."""
     env = dict(os.environ)
     env.update(ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
                PYTHONUNBUFFERED='1', RCUTILS_COLORIZED_OUTPUT='0')
@@ -73,9 +83,11 @@ class NodeProcess:
     log file in `log_dir`, which stays readable after the process ends.
     """
 
-    def __init__(self, executable: str | Path, domain_id: int, params: dict | None = None,
-                 namespace: str = '/face', log_dir: Path | None = None, env: dict | None = None,
-                 args: list[str] | None = None, extra_ros_args: list[str] | None = None) -> None:
+    def __init__(self, executable: str | Path, domain_id: int,
+                 params: Mapping[str, object] | None = None, namespace: str = '/face',
+                 log_dir: Path | None = None, env: Mapping[str, str] | None = None,
+                 args: Sequence[str] | None = None,
+                 extra_ros_args: Sequence[str] | None = None) -> None:
         self.name = Path(executable).name
         cmd = [str(executable if Path(executable).is_absolute() else VENV_BIN / executable)]
         # Parameter files first: a later -p overrides them.
@@ -86,24 +98,33 @@ class NodeProcess:
         self.log_path = (log_dir or Path('/tmp')) / f'{self.name}.{os.getpid()}.{time.time_ns()}.log'
         self.log = open(self.log_path, 'w+')
         self.proc = subprocess.Popen(cmd, stdout=self.log, stderr=subprocess.STDOUT,
-                                     env=env or ros_env(domain_id), start_new_session=True)
+                                     env=dict(env or ros_env(domain_id)), start_new_session=True)
 
     def output(self) -> str:
+        """Everything it has printed so far (stdout and stderr)."""
         if not self.log.closed:
             self.log.flush()
         return self.log_path.read_text(errors='replace')
 
     def wait_for_output(self, text: str, timeout: float = 20.0) -> str:
         """The output once it contains `text`; RuntimeError if it does not in time or exits."""
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            out = self.output()
-            if text in out:
-                return out
-            if self.proc.poll() is not None:
-                break
-            time.sleep(0.05)
-        raise RuntimeError(f'{self.name}: {text!r} not in its output:\n{self.output()[-4000:]}')
+        wait_until(lambda: text in self.output() or not self.alive(), timeout, step=0.05)
+        out = self.output()  # read again: it may have printed `text` just before exiting
+        if text in out:
+            return out
+        raise RuntimeError(f'{self.name}: {text!r} not in its output:\n{out[-4000:]}')
+
+    def wait(self, timeout: float) -> tuple[int, str]:
+        """Until it exits by itself (a node refusing to start, a collector done); returns
+        (exit status, output). Killed (-9) if it is still running after `timeout`."""
+        try:
+            self.proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
+        out = self.output()
+        self.log.close()
+        return self.proc.returncode, out
 
     def alive(self) -> bool:
         return self.proc.poll() is None
@@ -139,19 +160,36 @@ class NodeProcess:
         self.log.close()
 
 
-def assert_clean_exit(name: str, code: int, output: str) -> None:
+def has_traceback(output: str) -> bool:
+    """Whether a process printed a Python traceback: never part of a clean exit."""
+    return 'Traceback' in output
+
+
+def exit_problems(name: str, code: int | None, output: str, expected: int = 0) -> list[str]:
+    """What is wrong with how a process ended: an exit status other than `expected` (0: a
+    clean stop; 1: a node refusing to start), a Python traceback in its output. [] if none."""
+    problems = []
+    if code != expected:
+        problems.append(f'{name} exited {code}' + (f', not {expected}' if expected else ''))
+    if has_traceback(output):
+        problems.append(f'{name} printed a traceback')
+    return problems
+
+
+def assert_clean_exit(name: str, code: int | None, output: str, expected: int = 0) -> None:
+    """AssertionError with the output if `exit_problems` finds anything."""
     # Raised explicitly (not `assert`): benchmarks and checks rely on it under python -O too.
-    if code != 0:
-        raise AssertionError(f'{name} exited {code}:\n{output}')
-    if 'Traceback' in output:
-        raise AssertionError(f'{name} printed a traceback:\n{output}')
+    problems = exit_problems(name, code, output, expected)
+    if problems:
+        raise AssertionError('; '.join(problems) + f':\n{output}')
 
 
 @contextmanager
-def node_processes(domain_id: int, specs, log_dir: Path):
+def node_processes(domain_id: int, specs: Sequence[NodeSpec],
+                   log_dir: Path) -> Iterator[dict[str, NodeProcess]]:
     """Start nodes from (executable, params[, namespace]); on exit SIGINT all, check clean exits."""
     procs = [NodeProcess(spec[0], domain_id, spec[1], log_dir=log_dir,
-                         namespace=spec[2] if len(spec) > 2 else '/face') for spec in specs]
+                         namespace=spec[2] if len(spec) == 3 else '/face') for spec in specs]
     try:
         yield {p.name: p for p in procs}
     except BaseException:
