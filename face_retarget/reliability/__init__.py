@@ -1,8 +1,10 @@
 """Reliability checks: faults injected into real processes, and the RELIABILITY.md report.
 
 Each check is a function ``check(quick: bool, workdir: Path) -> CheckResult`` registered in
-CHECKS. `face-retarget reliability` runs them (``--quick`` for the short versions the test
-suite also exercises) and regenerates RELIABILITY.md.
+CHECKS, one module per check (`collection`, `collector`, `ingest_fuzz` with its generated
+`ingest_inputs` and `ingest_attacks`, `robot_link_restart`, `optimiser_restart`,
+`watchdog_rest`). `face-retarget reliability` runs them (``--quick`` for the short versions the
+test suite also exercises) and regenerates RELIABILITY.md.
 """
 
 from __future__ import annotations
@@ -11,6 +13,9 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+
+__all__ = ['CHECKS', 'CheckFunction', 'CheckResult', 'load_checks', 'register', 'render_report',
+           'run_checks']
 
 
 @dataclass
@@ -72,4 +77,11 @@ def render_report(results: list[CheckResult], header: str) -> str:
 
 def load_checks() -> None:
     """Import the modules that register checks."""
-    from face_retarget.reliability import collection, collector, ingest_fuzz, links  # noqa: F401
+    from face_retarget.reliability import (  # noqa: F401
+        collection,
+        collector,
+        ingest_fuzz,
+        optimiser_restart,
+        robot_link_restart,
+        watchdog_rest,
+    )

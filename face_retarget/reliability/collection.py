@@ -16,6 +16,7 @@ from face_retarget.data.collection import COMMANDS_TOPIC, sample_commands_at
 from face_retarget.data.dataset import load_collection_bag
 from face_retarget.face.robot import load_robot
 from face_retarget.reliability import CheckResult, register
+from face_retarget.testing.processes import exit_problems
 
 SLOW_FACE = 'face_retarget.reliability.faces:slow_sim'
 
@@ -51,7 +52,8 @@ def kill_and_resume_trial(workdir: Path, trial: int, rng: np.random.Generator,
         proc = subprocess.Popen(_collect_cmd(bag, samples, trial, resume=k > 0), env=env,
                                 stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
         if k < kills:
-            time.sleep(float(rng.uniform(0.6, 2.0)))  # process start is ~0.5 s of this
+            # The fault schedule: a random moment to kill it (process start is ~0.5 s of this).
+            time.sleep(float(rng.uniform(0.6, 2.0)))
             before = _committed(bag)
             proc.send_signal(signal.SIGKILL)
             proc.wait()
@@ -67,8 +69,10 @@ def kill_and_resume_trial(workdir: Path, trial: int, rng: np.random.Generator,
                     lost += len(got)
         else:
             _, err = proc.communicate(timeout=120)
-            if proc.returncode != 0:
-                notes.append(f'trial {trial}: resume failed: {err.decode().strip()[-200:]}')
+            problems = exit_problems('face-retarget collect --resume', proc.returncode, err.decode())
+            if problems:
+                notes.append(f'trial {trial}: resume failed ({"; ".join(problems)}): '
+                             f'{err.decode().strip()[-200:]}')
     data = load_collection_bag(bag)
     stamps = [s for _, s, _ in iter_messages(bag, [COMMANDS_TOPIC])]
     duplicated = len(stamps) - len(set(stamps)) + max(0, len(data.commands) - samples)

@@ -19,8 +19,8 @@ from face_retarget.data.collection import COMMANDS_TOPIC, sample_commands_at
 from face_retarget.data.dataset import load_collection_bag
 from face_retarget.face.robot import load_robot
 from face_retarget.reliability import CheckResult, register
-from face_retarget.testing.observer import wait_until
-from face_retarget.testing.processes import NodeProcess, ros_domain
+from face_retarget.testing.processes import NodeProcess, exit_problems, ros_domain
+from face_retarget.testing.waiting import wait_until
 
 FACE = [('nikola_driver', {'control_rate': 100.0, 'watchdog_timeout': 5.0}),
         ('virtual_face', {'camera_rate': 100.0})]
@@ -77,7 +77,8 @@ def kill_and_resume_trial(workdir: Path, trial: int, rng: np.random.Generator, s
             for k in range(kills + 1):
                 collector = NodeProcess('collector', domain_id, params, log_dir=workdir)
                 if k < kills:
-                    # Wait for the first checkpoint of this run, then a random moment more.
+                    # Wait for the first checkpoint of this run, then a random moment more
+                    # (the fault schedule: when the kill lands, not a wait for anything).
                     start = committed(bag)
                     wait_until(lambda s=start, c=collector: committed(bag) > s or not c.alive(), 60)
                     time.sleep(float(rng.uniform(0.0, 0.5)))
@@ -94,11 +95,10 @@ def kill_and_resume_trial(workdir: Path, trial: int, rng: np.random.Generator, s
                             notes.append(f'trial {trial} kill {k}: bag differs from the draw')
                             lost += after
                 else:
-                    collector.proc.wait(300)  # exits by itself when complete
-                    out = collector.output()
-                    collector.kill()
-                    if collector.proc.returncode != 0 or 'Traceback' in out:
-                        notes.append(f'trial {trial}: last run exited {collector.proc.returncode}: '
+                    code, out = collector.wait(300)  # exits by itself when complete
+                    problems = exit_problems('collector', code, out)
+                    if problems:
+                        notes.append(f'trial {trial}: last run: {"; ".join(problems)}: '
                                      f'{out.strip()[-300:]}')
         finally:
             for node in face:
