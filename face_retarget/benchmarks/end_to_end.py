@@ -31,10 +31,13 @@ import numpy as np
 
 from face_retarget.benchmarks.solver import timing_stats
 from face_retarget.live.ingest import decode_answers, encode_json_frame
-from face_retarget.testing.observer import ros_context, spin_until
+from face_retarget.testing.observer import ros_context, spin_pause, spin_until
 from face_retarget.testing.processes import DomainLock, node_processes
+from face_retarget.testing.waiting import wait_until
 
 WARM_UP_FRAMES = 120   # two seconds of the take, sent once before measuring
+# calibration's answer to a call before its first frame
+NO_FRAMES_YET = 'no blendshape frames received yet'
 
 
 def _stats_ms(seconds: list[float]) -> dict[str, float]:
@@ -99,11 +102,20 @@ def _calibrate(port: int, neutral: np.ndarray, node, executor) -> str:
         client = node.create_client(Trigger, 'calibrate')
         if not spin_until(executor, client.service_is_ready, 20):
             raise RuntimeError('no calibrate service')
-        spin_until(executor, lambda: False, 0.5)  # some frames in first
-        future = client.call_async(Trigger.Request())
-        if not spin_until(executor, future.done, 15):
-            raise RuntimeError('calibrate did not answer')
-        result = future.result()
+        # Calibration refuses a call before its first frame, and only it knows when that
+        # has come (its subscription matches ingest's publisher in its own time): ask again
+        # while that is the answer.
+        answers = []
+
+        def answered() -> bool:
+            future = client.call_async(Trigger.Request())
+            if not spin_until(executor, future.done, 15):
+                raise RuntimeError('calibrate did not answer')
+            answers.append(future.result())
+            return answers[-1].success or NO_FRAMES_YET not in answers[-1].message
+
+        wait_until(answered, 30, step=0.1, pause=spin_pause(executor))
+        result = answers[-1]
         if not result.success:
             raise RuntimeError(f'calibration refused: {result.message}')
         return result.message
