@@ -1,53 +1,41 @@
-"""Test-only stand-in for core/training.py (issue 3), used by the speed tests.
+"""Small real models for the tests that need a trained surrogate and its collection bag.
 
-Collects on the virtual face with core.collection.collect and fits a SurrogateMLP with a plain
-Adam + smooth L1 loop. It exists only until the real trainer lands on main; replace
-`quick_model` by core/training.py then. Not used by the package.
+`quick_model` collects on the virtual face with data.collection.collect and trains with the
+package's own trainer (method.training.fit_model: the paper's loss, Adam, best-validation
+weights, the nearest-neighbour set and solver settings in the file), only smaller and shorter.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
 import torch
 
 from face_retarget.data.collection import collect
-from face_retarget.data.dataset import load_collection_bag, split_indices
+from face_retarget.data.dataset import load_collection_bag
 from face_retarget.face.robot import load_robot
 from face_retarget.face.sim import make_virtual_face
-from face_retarget.method.model import ModelBundle, SurrogateMLP, save_model
+from face_retarget.method.model import save_model
+from face_retarget.method.training import TrainConfig, fit_model
 
 
 def quick_model(
     out_dir: Path, *, samples: int = 600, epochs: int = 30, hidden: int = 32, depth: int = 2,
-    seed: int = 0, batch: int = 128,
+    seed: int = 0, batch: int = 128, lr: float = 2e-3,
 ) -> tuple[Path, Path]:
     """Collect `samples` on the virtual face, train a small surrogate; (model path, bag path)."""
     robot = load_robot()
     bag = out_dir / 'collection'
     collect(make_virtual_face(robot, seed=seed), robot, bag, samples, seed, checkpoint_every=500)
-    data = load_collection_bag(bag)
-    train, _, _ = split_indices(len(data), seed)
-    x = torch.as_tensor(robot.normalise(data.commands[train]), dtype=torch.float32)
-    y = torch.as_tensor(data.targets[train], dtype=torch.float32)
-    torch.manual_seed(seed)
-    model = SurrogateMLP(robot.num_actuators, hidden=hidden, depth=depth)
-    opt = torch.optim.Adam(model.parameters(), lr=2e-3)
-    gen = torch.Generator().manual_seed(seed)
-    for _ in range(epochs):
-        for idx in torch.randperm(x.shape[0], generator=gen).split(batch):
-            opt.zero_grad()
-            torch.nn.functional.smooth_l1_loss(model(x[idx]), y[idx], beta=0.05).backward()
-            opt.step()
-    model.eval()
+    torch.set_num_threads(1)  # two shared cores: threads only contend
+    config = TrainConfig(hidden=hidden, depth=depth, lr=lr, batch=batch, max_epochs=epochs)
+    bundle = fit_model(load_collection_bag(bag), [config], seed=seed)
     path = out_dir / 'model.pt'
-    save_model(path, ModelBundle(model, robot, data.robot_default,
-                                 {'split_seed': seed, 'trainer': 'test/speed_helpers.py'}))
+    save_model(path, bundle)
     return path, bag
 
 
-def _main() -> None:  # a bigger model for benchmarking by hand: python test/speed_helpers.py DIR
+def _main() -> None:  # a bigger model for benchmarking by hand: python test/support/speed_helpers.py DIR
     import sys
     import time
 
@@ -58,7 +46,6 @@ def _main() -> None:  # a bigger model for benchmarking by hand: python test/spe
     start = time.perf_counter()
     path, bag = quick_model(out, samples=samples, epochs=epochs, hidden=256, depth=4)
     print(f'{path} from {bag}: {time.perf_counter() - start:.0f} s')
-    np.set_printoptions(precision=3)
 
 
 if __name__ == '__main__':
