@@ -8,7 +8,7 @@ RUNS := runs
 PYTEST_WORKERS ?= 2
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 
-.PHONY: venv test lint demo bench reliability clean
+.PHONY: venv test unit lint demo bench reliability clean
 
 venv: $(STAMP)
 
@@ -23,6 +23,10 @@ lint: $(STAMP)
 
 test: $(STAMP) lint
 	$(VENV)/bin/pytest -q -n $(PYTEST_WORKERS) test
+
+# The unit tests only: no node processes, no subprocesses, no shared data (markers in setup.cfg).
+unit: $(STAMP)
+	$(VENV)/bin/pytest -q -n $(PYTEST_WORKERS) -m 'not graph and not process and not data' test
 
 demo: $(STAMP)
 	$(VENV)/bin/face-retarget demo --out $(RUNS)/demo

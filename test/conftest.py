@@ -1,22 +1,53 @@
-"""Shared test fixtures: ROS domain isolation, small models. Paths and the process harness are
-in `support` (importable from every test: pytest's `pythonpath` is test/)."""
+"""Shared test fixtures: ROS domain isolation, the shared data, small models. Paths and the
+process harness are in `support` (importable from every test: pytest's `pythonpath` is test/).
+
+Markers (setup.cfg) say what a test needs beyond this process: `graph` (node processes
+talking DDS), `process` (subprocesses: nodes, the CLI), `data` (the shared data in
+FACE_RETARGET_SHARED). `make unit` runs the tests that need none of them. A test's markers and
+its fixtures must agree; collection fails when they do not, so a marker cannot go stale.
+"""
 
 from __future__ import annotations
 
 import os
+from pathlib import Path
 
 import pytest
 from support import SHARED, DomainLock
 
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 
+# A fixture that a test can only use with these markers.
+FIXTURE_MARKERS = {'shared': 'data', 'ros_domain': 'process'}
 
-def pytest_sessionstart(session) -> None:
-    # One clear error instead of a score of failures deep inside tests that read the data.
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    wrong = []
+    for item in items:
+        marks = {m.name for m in item.iter_markers()}
+        fixtures = set(getattr(item, 'fixturenames', ()))
+        wrong += [f'{item.nodeid}: uses `{fixture}` but is not marked {marker}'
+                  for fixture, marker in FIXTURE_MARKERS.items()
+                  if fixture in fixtures and marker not in marks]
+        if 'graph' in marks and 'process' not in marks:
+            wrong.append(f'{item.nodeid}: marked graph (node processes) but not process')
+    if wrong:
+        raise pytest.UsageError('markers and fixtures disagree:\n' + '\n'.join(wrong))
+
+
+@pytest.fixture(scope='session')
+def shared() -> Path:
+    """The workplace's read-only data (paper, human ARKit takes, Live Link packets).
+
+    A missing folder fails the test that needs it with one clear message (never a skip: a
+    skipped test is a missing test); tests that do not read it run without it.
+    """
     if not (SHARED / 'data' / 'human-arkit').is_dir():
-        raise pytest.UsageError(
-            f'shared data not found at {SHARED}: the tests read the human ARKit takes and Live '
-            'Link packets from ../shared next to the checkout (or set FACE_RETARGET_SHARED)')
+        pytest.fail(
+            f'shared data not found at {SHARED}: this test reads the human ARKit takes and Live '
+            'Link packets from ../shared next to the checkout (or set FACE_RETARGET_SHARED)',
+            pytrace=False)
+    return SHARED
 
 
 @pytest.fixture

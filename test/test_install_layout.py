@@ -15,8 +15,11 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
 import yaml
 from support import BAGS, REPO, NodeProcess, assert_clean_exit, ros_context, ros_env, spin_until
+
+pytestmark = [pytest.mark.process, pytest.mark.graph]
 
 PACKAGE = 'face_retarget'
 

@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import re
+from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
-from support import SHARED
 from support.speed_helpers import quick_model
 
 from face_retarget.benchmarks.solver import (
@@ -21,7 +21,7 @@ from face_retarget.cli import main
 from face_retarget.face.robot import load_robot
 from face_retarget.method.model import load_model
 
-HUMAN = SHARED / 'data' / 'human-arkit' / 'alex_rom_3.csv'
+HUMAN = Path('data/human-arkit/alex_rom_3.csv')   # in the shared data
 
 
 @pytest.fixture(scope='module')
@@ -65,10 +65,14 @@ def _number(pattern: str, text: str) -> list[float]:
     return [float(g) for g in match.groups()]
 
 
-def test_bench_writes_a_complete_consistent_report(models, tmp_path, capsys):
+# The end-to-end part runs the whole graph in node processes.
+@pytest.mark.data
+@pytest.mark.process
+@pytest.mark.graph
+def test_bench_writes_a_complete_consistent_report(models, tmp_path, capsys, shared):
     out = tmp_path / 'BENCHMARKS.md'
     assert main(['bench', '--model', str(models['amortized']), '--quick', '--quiet',
-                 '--out', str(out), '--human', str(HUMAN)]) == 0
+                 '--out', str(out), '--human', str(shared / HUMAN)]) == 0
     text = out.read_text()
     assert capsys.readouterr().out.strip() == text.strip()
     assert text.startswith('# Benchmarks')

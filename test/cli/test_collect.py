@@ -1,21 +1,28 @@
-"""`face-retarget collect / import-csv / bag-info` as a user runs them: real processes."""
+"""`face-retarget collect / import-csv / bag-info` as a user runs them: real processes; and
+`collect --face ros` with the face on a real graph."""
 
 import os
+import re
 import signal
 import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
-from support import SHARED, SUPPORT
+from support import REPO, SUPPORT, VENV_BIN, node_processes, ros_env, wait_until
 
 from face_retarget.data.bagio import bag_custom_data, bag_topics
 from face_retarget.data.collection import RAW_TOPIC, sample_commands_at
 from face_retarget.data.dataset import load_collection_bag
 from face_retarget.face.robot import load_robot
+from face_retarget.face.sim import make_virtual_face
+
+pytestmark = pytest.mark.process
 
 TOOL = [sys.executable, '-m', 'face_retarget.cli']
+# The face on the graph for --face ros.
+ROS_FACE = [('nikola_driver', {'control_rate': 100.0, 'watchdog_timeout': 5.0}),
+            ('virtual_face', {'camera_rate': 100.0})]
 
 
 def run(*args, env=None, check=True):
@@ -87,12 +94,8 @@ def test_sigkill_mid_collection_then_resume(tmp_path):
             '--seed', '3', '--checkpoint-every', '20', '--out', str(out), '--quiet']
     env = dict(os.environ, PYTHONPATH=str(SUPPORT), EXTERNAL_FACE_DELAY='0.004')
     proc = subprocess.Popen(args, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline = time.time() + 60
-    while time.time() < deadline:
-        if (out / 'metadata.yaml').exists() and int(
-                bag_custom_data(out).get('samples_committed', 0)) >= 100:
-            break
-        time.sleep(0.05)
+    assert wait_until(lambda: (out / 'metadata.yaml').exists() and int(
+        bag_custom_data(out).get('samples_committed', 0)) >= 100, 60), 'no checkpoint of 100'
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     committed = int(bag_custom_data(out)['samples_committed'])
@@ -105,14 +108,15 @@ def test_sigkill_mid_collection_then_resume(tmp_path):
     assert bag_custom_data(out)['complete'] == 'true'
 
 
-def test_import_csv(tmp_path):
+@pytest.mark.data
+def test_import_csv(tmp_path, shared):
     out = tmp_path / 'human'
-    proc = run('import-csv', SHARED / 'data/human-arkit/alex_rom_4.csv', '--out', out,
+    proc = run('import-csv', shared / 'data/human-arkit/alex_rom_4.csv', '--out', out,
                '--duration', 5)
     assert RAW_TOPIC in proc.stdout
     count = bag_topics(out)[RAW_TOPIC]
     assert 140 <= count <= 160     # 5 s of rows every 1/30 s
-    again = run('import-csv', SHARED / 'data/human-arkit/alex_rom_4.csv', '--out', out,
+    again = run('import-csv', shared / 'data/human-arkit/alex_rom_4.csv', '--out', out,
                 check=False)
     assert again.returncode == 2 and 'already exists' in again.stderr
 
@@ -125,3 +129,36 @@ def test_import_bad_csv_leaves_nothing(tmp_path):
     assert proc.returncode == 2
     assert f'{bad}: missing blendshape columns' in proc.stderr
     assert not out.exists()
+
+
+@pytest.mark.graph
+def test_collect_with_the_ros_face(ros_domain, robot, tmp_path):
+    """`face-retarget collect --face ros`: the CLI's collection loop, the face on the graph."""
+    fast = tmp_path / 'nikola_fast.yaml'  # Nikola with a short settle time, same fingerprint
+    fast.write_text(re.sub(r'^settle_time: [0-9.]+', 'settle_time: 0.1',
+                           (REPO / 'config' / 'nikola.yaml').read_text(), flags=re.M))
+    (tmp_path / 'nikola_fast_sim.yaml').write_text((REPO / 'config' / 'nikola_sim.yaml').read_text())
+    assert 'settle_time: 0.1' in fast.read_text()
+    face = [(exe, params | {'robot': str(fast)}) for exe, params in ROS_FACE]
+    out = tmp_path / 'cli_bag'
+    with node_processes(ros_domain, face, tmp_path):
+        result = subprocess.run(
+            [str(VENV_BIN / 'face-retarget'), 'collect', '--face', 'ros', '--robot', str(fast),
+             '--samples', '12', '--seed', '2', '--out', str(out), '--quiet'],
+            capture_output=True, text=True, env=ros_env(ros_domain), timeout=120)
+    assert result.returncode == 0, result.stderr
+    data = load_collection_bag(out)
+    np.testing.assert_array_equal(data.commands, sample_commands_at(robot, 2, 0, 12))
+    expected = make_virtual_face(robot, seed=0).expected(data.commands)
+    assert np.abs(data.observed - expected).max() < 0.06
+
+
+def test_collect_ros_face_without_a_graph_fails_in_one_line(ros_domain, tmp_path):
+    result = subprocess.run(
+        [str(VENV_BIN / 'face-retarget'), 'collect', '--face', 'ros', '--samples', '2',
+         '--out', str(tmp_path / 'bag'), '--quiet'],
+        capture_output=True, text=True, env=ros_env(ros_domain, FACE_RETARGET_DISCOVERY_TIMEOUT='1'),
+        timeout=60)
+    assert result.returncode == 2, result.stderr
+    assert 'face-retarget collect: error: --face ros: no driver on commands/direct' in result.stderr
+    assert 'Traceback' not in result.stderr

@@ -1,10 +1,10 @@
 """Live Link Face CSV and UDP formats, on the real recordings in shared/."""
 
 import struct
+from pathlib import Path
 
 import numpy as np
 import pytest
-from support import SHARED
 
 from face_retarget.data.livelink import (
     LiveLinkFormatError,
@@ -16,7 +16,8 @@ from face_retarget.data.livelink import (
 )
 from face_retarget.face import arkit
 
-TAKE = SHARED / 'data/human-arkit/alex_rom_3.csv'
+TAKE = Path('data/human-arkit/alex_rom_3.csv')       # in the shared data
+CAPTURE = Path('data/livelink/dao.gesichter')
 
 
 def test_timecode():
@@ -25,8 +26,9 @@ def test_timecode():
         parse_timecode('13:13:04')
 
 
-def test_real_take_parses_by_name():
-    rec = read_livelink_csv(TAKE)
+@pytest.mark.data
+def test_real_take_parses_by_name(shared):
+    rec = read_livelink_csv(shared / TAKE)
     assert rec.blendshapes.shape[1] == 52
     assert rec.blendshapes.shape[0] > 3500
     assert rec.times[0] == 0 and (np.diff(rec.times) > 0).all()   # repeats dropped
@@ -37,15 +39,16 @@ def test_real_take_parses_by_name():
     assert first[arkit.blendshape_index('eyeBlinkLeft')] == pytest.approx(0.1236470118)
 
 
-def _write_take(tmp_path, mutate):
-    lines = TAKE.read_text().splitlines()[:6]
+def _write_take(shared, tmp_path, mutate):
+    lines = (shared / TAKE).read_text().splitlines()[:6]
     lines = mutate(lines)
     path = tmp_path / 'take.csv'
     path.write_text('\n'.join(lines) + '\n')
     return path
 
 
-def test_missing_column_is_named(tmp_path):
+@pytest.mark.data
+def test_missing_column_is_named(shared, tmp_path):
     def drop_jaw_open(lines):
         out = []
         for line in lines:
@@ -54,24 +57,26 @@ def test_missing_column_is_named(tmp_path):
             out.append(','.join(cells[:col] + cells[col + 1:]))
         return out
     with pytest.raises(LiveLinkFormatError, match='missing blendshape columns: jawOpen'):
-        read_livelink_csv(_write_take(tmp_path, drop_jaw_open))
+        read_livelink_csv(_write_take(shared, tmp_path, drop_jaw_open))
 
 
-def test_non_numeric_cell_is_located(tmp_path):
+@pytest.mark.data
+def test_non_numeric_cell_is_located(shared, tmp_path):
     def corrupt(lines):
         cells = lines[3].split(',')
         cells[5] = 'abc'
         lines[3] = ','.join(cells)
         return lines
     with pytest.raises(LiveLinkFormatError, match=r"line 4, column EyeLookOutLeft: not a number: 'abc'"):
-        read_livelink_csv(_write_take(tmp_path, corrupt))
+        read_livelink_csv(_write_take(shared, tmp_path, corrupt))
 
 
-def test_header_case_variants(tmp_path):
+@pytest.mark.data
+def test_header_case_variants(shared, tmp_path):
     def lower(lines):
         lines[0] = lines[0].replace('BlendShapeCount', 'BlendshapeCount').lower()
         return lines
-    assert read_livelink_csv(_write_take(tmp_path, lower)).blendshapes.shape == (5, 52)
+    assert read_livelink_csv(_write_take(shared, tmp_path, lower)).blendshapes.shape == (5, 52)
 
 
 def test_empty_and_missing_files(tmp_path):
@@ -82,8 +87,9 @@ def test_empty_and_missing_files(tmp_path):
         read_livelink_csv(tmp_path / 'nope.csv')
 
 
-def test_real_udp_capture_with_32_byte_id():
-    packets = read_gesichter(SHARED / 'data/livelink/dao.gesichter')
+@pytest.mark.data
+def test_real_udp_capture_with_32_byte_id(shared):
+    packets = read_gesichter(shared / CAPTURE)
     assert len(packets) == 180
     faces = [parse_livelink_packet(p) for p in packets]
     assert all(f.has_face for f in faces)
@@ -108,8 +114,9 @@ def test_packet_round_trip_and_faceless_packet():
 
 
 @pytest.mark.parametrize('cut', [0, 1, 3, 20, 60, 100, 319])
-def test_truncated_packets_are_refused(cut):
-    data = read_gesichter(SHARED / 'data/livelink/dao.gesichter')[0]
+@pytest.mark.data
+def test_truncated_packets_are_refused(cut, shared):
+    data = read_gesichter(shared / CAPTURE)[0]
     with pytest.raises(LiveLinkFormatError):
         parse_livelink_packet(data[:cut])
 
@@ -121,18 +128,3 @@ def test_nan_and_oversized_packets_are_refused():
         parse_livelink_packet(encode_livelink_packet(values, frame=1))
     with pytest.raises(LiveLinkFormatError, match='oversized'):
         parse_livelink_packet(b'\x06' + b'\x00' * 5000)
-
-
-def test_take_neutral_is_the_checked_mean_of_the_first_second():
-    from face_retarget.live.calibration import (
-        CalibrationError,
-        calibration_frame_indices,
-        take_neutral,
-    )
-
-    rec = read_livelink_csv(TAKE)
-    idx = calibration_frame_indices(rec.times)
-    np.testing.assert_allclose(take_neutral(rec.times, rec.blendshapes),
-                               rec.blendshapes[idx].mean(axis=0))
-    with pytest.raises(CalibrationError, match='face moved'):
-        take_neutral(rec.times, rec.blendshapes, start=30.0)   # mid range-of-motion

@@ -5,7 +5,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from support import SHARED
 
 from face_retarget.cli import main
 from face_retarget.data.dataset import load_collections
@@ -18,7 +17,7 @@ from face_retarget.live.calibration import CalibrationError
 from face_retarget.method.solver.retargeter import load_retargeter
 
 REPO = Path(__file__).resolve().parents[2]
-HUMAN = SHARED / 'data' / 'human-arkit' / 'alex_rom_3.csv'
+HUMAN = Path('data/human-arkit/alex_rom_3.csv')   # in the shared data
 BAG = REPO / 'bags' / 'nikola_sim_300'
 
 
@@ -91,8 +90,9 @@ def test_model_split_refuses_another_bag(split, tmp_path):
         model_split(r, data)
 
 
-def test_human_targets_calibrate_on_the_first_second_and_subsample():
-    recording = read_livelink_csv(HUMAN)
+@pytest.mark.data
+def test_human_targets_calibrate_on_the_first_second_and_subsample(shared):
+    recording = read_livelink_csv(shared / HUMAN)
     targets = human_targets(recording, samples=50)
     assert targets.shape == (50, 52)
     assert targets.min() >= 0.0 and targets.max() <= 1.0
@@ -102,7 +102,8 @@ def test_human_targets_calibrate_on_the_first_second_and_subsample():
         human_targets(moving)
 
 
-def test_evaluate_cli_writes_the_json_the_issue_specifies(model, tmp_path):
+@pytest.mark.data
+def test_evaluate_cli_writes_the_json_the_issue_specifies(model, tmp_path, shared):
     out = tmp_path / 'eval.json'
     rc = main(['evaluate', '--model', str(model), '--json', str(out), '--quiet', '--threads', '1',
                '--plots', str(tmp_path / 'plots'), '--markdown', str(tmp_path / 'e.md')])
@@ -115,7 +116,7 @@ def test_evaluate_cli_writes_the_json_the_issue_specifies(model, tmp_path):
     assert (tmp_path / 'plots' / 'methods_bd_wbd.png').stat().st_size > 1000
     assert 'Oracle' in (tmp_path / 'e.md').read_text()
 
-    rc = main(['evaluate', '--model', str(model), '--human', str(HUMAN), '--human-samples', '20',
+    rc = main(['evaluate', '--model', str(model), '--human', str(shared / HUMAN), '--human-samples', '20',
                '--methods', 'linear_regression', 'surrogate_adam', '--json', str(out), '--quiet',
                '--threads', '1'])
     assert rc == 0
@@ -133,7 +134,8 @@ def test_evaluate_cli_user_errors_are_one_line(model, tmp_path, capsys):
     assert 'not found' in capsys.readouterr().err
 
 
-def test_demo_writes_a_generated_report_with_plots(tmp_path):
+@pytest.mark.data  # the demo's human takes: the shared data by default
+def test_demo_writes_a_generated_report_with_plots(tmp_path, shared):
     report = tmp_path / 'EVALUATION.md'
     rc = main(['demo', '--out', str(tmp_path / 'run'), '--samples', '200', '--grid', 'tiny',
                '--inverse-grid', 'tiny', '--max-epochs', '3', '--human-samples', '8',

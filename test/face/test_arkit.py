@@ -4,7 +4,6 @@ import csv
 
 import numpy as np
 import pytest
-from support import SHARED
 
 from face_retarget.face import arkit
 
@@ -26,8 +25,9 @@ def test_unknown_name_is_named():
         arkit.blendshape_index('mouthSmile')
 
 
-def test_livelink_csv_header_maps_by_name_not_position():
-    with open(SHARED / 'data/human-arkit/alex_rom_3.csv', newline='') as fh:
+@pytest.mark.data
+def test_livelink_csv_header_maps_by_name_not_position(shared):
+    with open(shared / 'data/human-arkit/alex_rom_3.csv', newline='') as fh:
         header = next(csv.reader(fh))
     # The export puts JawRight before JawLeft and MouthRight before MouthLeft.
     assert header.index('JawRight') < header.index('JawLeft')

@@ -1,5 +1,5 @@
-"""ROS-free pieces of the graph: frame decoding, client filter, warning throttle, smoothing,
-automatic neutral tracking."""
+"""live.ingest: frame decoding (tcp_json lines, Live Link datagrams), the line splitter, the
+client filter, the warning throttle and the answers."""
 
 from __future__ import annotations
 
@@ -7,18 +7,10 @@ import json
 
 import numpy as np
 import pytest
-from support import SHARED
 
 from face_retarget.data.livelink import encode_livelink_packet, read_gesichter
 from face_retarget.face import arkit
 from face_retarget.live import ingest as ing
-from face_retarget.live.calibration import NeutralTracker
-from face_retarget.live.smoothing import (
-    CommandSmoother,
-    ExponentialMovingAverage,
-    interpolate,
-    rate_limit,
-)
 
 VALUES = np.linspace(0.0, 1.0, 52)
 
@@ -95,8 +87,9 @@ def test_line_splitter_handles_partial_and_oversized_lines():
     assert splitter.feed(b'zz\n{"c": 3}\n') == [b'{"c": 3}']  # the stream recovers
 
 
-def test_livelink_datagrams_from_the_capture():
-    packets = read_gesichter(SHARED / 'data' / 'livelink' / 'dao.gesichter')
+@pytest.mark.data
+def test_livelink_datagrams_from_the_capture(shared):
+    packets = read_gesichter(shared / 'data' / 'livelink' / 'dao.gesichter')
     frames = [ing.decode_livelink_datagram(p) for p in packets]
     assert all(f is not None and f.blendshapes.shape == (52,) for f in frames)
     assert all(0 <= f.blendshapes.min() and f.blendshapes.max() <= 1 for f in frames)
@@ -158,7 +151,6 @@ def test_answers_are_json_lines():
     assert refused == {'ack': None, 'commands': None, 'error': 'not JSON'}
 
 
-# ---- smoothing -------------------------------------------------------------------------
 def test_decode_answers_keeps_a_partial_line_for_the_next_read():
     first, second = ing.encode_answer(1.0, [3, 4]), ing.encode_answer(2.0, None, note='wait')
     data = first + second
@@ -167,87 +159,6 @@ def test_decode_answers_keeps_a_partial_line_for_the_next_read():
     answers, rest = ing.decode_answers(rest + data[len(first) + 5:])
     assert answers == [{'ack': 2.0, 'commands': None, 'note': 'wait'}] and rest == b''
     assert ing.decode_answers(b'') == ([], b'')
-
-
-def test_rate_limit_and_interpolation():
-    np.testing.assert_allclose(rate_limit([0, 100, 50], [30, 0, 52], 10), [10, 90, 52])
-    steps = interpolate(np.array([0.0, 10.0]), np.array([8.0, 2.0]), 4)
-    np.testing.assert_allclose(steps, [[2, 8], [4, 6], [6, 4], [8, 2]])
-    with pytest.raises(ValueError, match='steps must be at least 1'):
-        interpolate(np.zeros(2), np.ones(2), 0)
-
-
-def test_ema():
-    ema = ExponentialMovingAverage(0.5)
-    np.testing.assert_allclose(ema.update([10.0]), [10.0])
-    np.testing.assert_allclose(ema.update([20.0]), [15.0])
-    with pytest.raises(ValueError, match='alpha'):
-        ExponentialMovingAverage(0.0)
-
-
-def test_command_smoother_paper_pipeline():
-    smoother = CommandSmoother(rest=np.zeros(2), alpha=0.5, steps=4)
-    np.testing.assert_allclose(smoother.tick(), [0, 0])      # at rest before any command
-    smoother.push(np.array([80.0, 40.0]))                     # EMA from rest: (40, 20)
-    ticks = np.stack([smoother.tick() for _ in range(5)])
-    np.testing.assert_allclose(ticks, [[10, 5], [20, 10], [30, 15], [40, 20], [40, 20]])
-    smoother.push(np.array([80.0, 40.0]))                     # EMA: (60, 30)
-    smoother.tick()
-    smoother.push(np.array([0.0, 0.0]))                       # newest wins: from (45, 22.5)
-    np.testing.assert_allclose(smoother.tick(), [45 + (30 - 45) / 4, 22.5 + (15 - 22.5) / 4])
-    smoother.hold(np.array([100.0, 7.0]))                     # exact, no smoothing
-    np.testing.assert_allclose(smoother.tick(), [100, 7])
-    for _ in range(3):
-        smoother.ease_to_rest(40.0)
-    np.testing.assert_allclose(smoother.current, [0, 0])
-    assert smoother.at_rest
-
-
-# ---- automatic neutral tracking ---------------------------------------------------------
-def _still(level: np.ndarray, rng, n=10):
-    return [level + rng.normal(0, 0.005, 52) for _ in range(n)]
-
-
-def test_neutral_tracker_follows_relaxed_face_not_expressions():
-    rng = np.random.default_rng(0)
-    neutral = np.full(52, 0.1)
-    smile = neutral.copy()
-    smile[arkit.blendshape_index('mouthSmileLeft')] = 0.8
-    tracker = NeutralTracker(up_rate=0.05, down_rate=0.5)
-    t = 0.0
-    for frame in _still(neutral, rng):
-        tracker.update(t, frame)
-        t += 0.1
-    np.testing.assert_allclose(tracker.neutral, neutral, atol=0.01)
-    # Moving frames never count; a held smile only creeps in slowly.
-    for _ in range(30):
-        tracker.update(t, rng.uniform(0, 1, 52))
-        t += 0.1
-    np.testing.assert_allclose(tracker.neutral, neutral, atol=0.01)
-    for frame in _still(smile, rng):
-        tracker.update(t, frame)
-        t += 0.1
-    i = arkit.blendshape_index('mouthSmileLeft')
-    assert tracker.neutral[i] < 0.15
-    # A new user with a lower resting face is adopted quickly.
-    lower = np.full(52, 0.02)
-    for _ in range(4):
-        for frame in _still(lower, rng):
-            tracker.update(t, frame)
-            t += 0.1
-    assert np.abs(tracker.neutral - lower).max() < 0.06
-
-
-def test_neutral_tracker_ignores_frames_too_close_or_after_gaps():
-    tracker = NeutralTracker(window=3, interval=0.1)
-    assert not tracker.update(0.0, np.zeros(52))
-    assert not tracker.update(0.05, np.ones(52))   # too soon: skipped
-    assert not tracker.update(0.1, np.zeros(52))
-    assert not tracker.update(5.0, np.zeros(52))   # a gap restarts the window
-    assert tracker.neutral is None
-    assert not tracker.update(5.1, np.zeros(52))
-    assert tracker.update(5.2, np.zeros(52))
-    np.testing.assert_allclose(tracker.neutral, 0.0)
 
 
 @pytest.mark.parametrize('line', [b'[' * 100000 + b']' * 100000, b'{"t": ' + b'9' * 5000 + b'}'])

@@ -178,6 +178,7 @@ def test_bad_input_is_refused_with_a_clear_message():
         fast_adam_solve(torch.nn.Linear(6, 52), targets, x0)
 
 
+@pytest.mark.process
 def test_without_numba_the_torch_kernel_serves_every_batch():
     """A ROS install without numba still solves (torch kernel), and asking for numba says why."""
     import subprocess

@@ -10,43 +10,45 @@ from __future__ import annotations
 import time
 
 import numpy as np
-from support import node_processes, ros_context, spin_until
+import pytest
+from support import Pacer, TopicRecorder, node_processes, ros_context, spin_pause, spin_until
+
+pytestmark = [pytest.mark.process, pytest.mark.graph]
+
+TARGET = 'blendshapes/target'
+NEUTRAL = 'calibration/neutral'
 
 
 def test_targets_keep_flowing_during_a_calibrate_call(ros_domain, tmp_path):
     from std_msgs.msg import Float32MultiArray
     from std_srvs.srv import Trigger
 
-    from face_retarget.nodes.common import LATCHED_QOS, SENSOR_QOS, to_msg
+    from face_retarget.nodes.common import SENSOR_QOS, to_msg
 
     with node_processes(ros_domain, [('calibration', {'frames': 10, 'interval': 0.1})],
                         tmp_path), ros_context(ros_domain) as (node, executor):
-        targets: list[tuple[float, np.ndarray]] = []
-        neutrals: list[np.ndarray] = []
-        node.create_subscription(
-            Float32MultiArray, 'blendshapes/target',
-            lambda m: targets.append((time.monotonic(), np.asarray(m.data))), SENSOR_QOS)
-        node.create_subscription(Float32MultiArray, 'calibration/neutral',
-                                 lambda m: neutrals.append(np.asarray(m.data)), LATCHED_QOS)
+        rec = TopicRecorder(node, executor, sensor=[TARGET], latched=[NEUTRAL])
         raw = node.create_publisher(Float32MultiArray, 'blendshapes/raw', SENSOR_QOS)
         client = node.create_client(Trigger, 'calibrate')
         assert spin_until(executor, lambda: raw.get_subscription_count() > 0
                           and client.service_is_ready(), 30)
+        assert rec.wait_for_publishers(30)
+
+        def stream(face: np.ndarray, pacer: Pacer) -> None:
+            """One frame of a phone streaming at 60 Hz (pacing a sender: the rate is the test)."""
+            raw.publish(to_msg(face, 'blendshapes'))
+            pacer.wait()
 
         def call_while_streaming(face: np.ndarray) -> tuple[Trigger.Response, int, float, float]:
             """Stream `face` at 60 Hz around one calibrate call; frames sent during the call."""
-            def send_one(k: int, start: float) -> None:
-                raw.publish(to_msg(face, 'blendshapes'))
-                while (left := start + (k + 1) / 60 - time.monotonic()) > 0:
-                    executor.spin_once(timeout_sec=left)
-
-            start = time.monotonic()
-            for k in range(12):  # frames already flowing when the button is pressed
-                send_one(k, start)
+            pacer = Pacer(60.0, spin_pause(executor))
+            for _ in range(12):  # frames already flowing when the button is pressed
+                stream(face, pacer)
             future = client.call_async(Trigger.Request())
             began, sent = time.monotonic(), 0
+            pacer = Pacer(60.0, spin_pause(executor))
             while not future.done() and time.monotonic() - began < 10:
-                send_one(sent, began)
+                stream(face, pacer)
                 sent += 1
             assert future.done(), 'calibrate did not answer while frames were streaming'
             return future.result(), sent, began, time.monotonic()
@@ -56,23 +58,28 @@ def test_targets_keep_flowing_during_a_calibrate_call(ros_domain, tmp_path):
         first, _, began, ended = call_while_streaming(neutral)
         assert first.success, first.message
         assert 0.8 < ended - began < 3.0, 'ten frames 0.1 s apart take about 0.9 s'
-        assert spin_until(executor, lambda: len(neutrals) > 0, 5)
-        np.testing.assert_allclose(neutrals[-1], neutral, atol=1e-6)
+        assert rec.wait_for(NEUTRAL, timeout=5)
+        np.testing.assert_allclose(rec.values(NEUTRAL)[-1], neutral, atol=1e-6)
 
         # Second call: targets go on being published during the whole call.
         smile = neutral.copy()
         smile[23] = 0.6
-        targets.clear()
+        rec.clear(TARGET)
         second, sent, began, ended = call_while_streaming(smile)
         assert second.success, second.message
-        during = [t for at, t in targets if began <= at <= ended]
+        during = [m.values for m in rec.messages(TARGET) if began <= m.at <= ended]
         assert sent >= 40, (sent, ended - began)
         assert len(during) >= 0.8 * sent, f'{len(during)} targets for {sent} frames during the call'
         np.testing.assert_allclose(during[len(during) // 2][23], 0.5, atol=1e-6)  # raw - neutral
-        gaps = np.diff([at for at, _ in targets if began <= at <= ended])
+        gaps = np.diff([m.at for m in rec.messages(TARGET) if began <= m.at <= ended])
         assert gaps.max() < 0.25, f'targets stalled for {gaps.max():.2f} s during the call'
 
         # A third call is still sampling when the node is stopped: leaving the block SIGINTs
         # it, and node_processes requires a clean exit (status 0, no traceback).
-        client.call_async(Trigger.Request())
-        spin_until(executor, lambda: False, 0.3)
+        # The phone streams on for 18 frames (0.3 s of the call's 0.9 s), so that the call has
+        # frames to sample and is mid-way when the node stops (nothing observable marks it).
+        third = client.call_async(Trigger.Request())
+        pacer = Pacer(60.0, spin_pause(executor))
+        for _ in range(18):
+            stream(smile, pacer)
+        assert not third.done(), 'the third call was meant to be still sampling'

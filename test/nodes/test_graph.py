@@ -16,46 +16,25 @@ import threading
 import time
 
 import numpy as np
-from support import BAGS, VENV_BIN, node_processes, ros_context, ros_env, spin_until
+import pytest
+from support import BAGS, VENV_BIN, TopicRecorder, node_processes, ros_context, ros_env, spin_until
 
 from face_retarget.face import arkit
 from face_retarget.face.arkit import calibrate
 from face_retarget.method.model import load_model
 
+pytestmark = [pytest.mark.process, pytest.mark.graph]
+
 HUMAN_BAG = BAGS / 'human_alex_rom_3_12s'
+RAW = 'blendshapes/raw'
 
 
-class Recorder:
-    """Subscribes to the graph's topics; keeps (arrival time, values) per topic."""
-
-    TOPICS = {
-        'blendshapes/raw': 'sensor', 'blendshapes/target': 'sensor', 'commands/solved': 'command',
-        'commands/safe': 'command', 'commands/applied': 'command',
-        'blendshapes/observed': 'sensor', 'calibration/neutral': 'latched',
-    }
-
-    def __init__(self, node) -> None:
-        from std_msgs.msg import Float32MultiArray
-
-        from face_retarget.nodes.common import COMMAND_QOS, LATCHED_QOS, SENSOR_QOS
-
-        qos = {'sensor': SENSOR_QOS, 'command': COMMAND_QOS, 'latched': LATCHED_QOS}
-        self.data: dict[str, list[tuple[float, np.ndarray, str]]] = {t: [] for t in self.TOPICS}
-        self.subs = [
-            node.create_subscription(Float32MultiArray, topic,
-                                     lambda msg, t=topic: self._on(t, msg), qos[kind])
-            for topic, kind in self.TOPICS.items()
-        ]
-
-    def _on(self, topic, msg) -> None:
-        label = msg.layout.dim[0].label if msg.layout.dim else ''
-        self.data[topic].append((time.monotonic(), np.asarray(msg.data, dtype=np.float64), label))
-
-    def values(self, topic: str) -> np.ndarray:
-        return np.stack([v for _, v, _ in self.data[topic]])
-
-    def count(self, topic: str) -> int:
-        return len(self.data[topic])
+def _record_the_graph(node, executor) -> TopicRecorder:
+    return TopicRecorder(
+        node, executor,
+        sensor=['blendshapes/raw', 'blendshapes/target', 'blendshapes/observed'],
+        command=['commands/solved', 'commands/safe', 'commands/applied'],
+        latched=['calibration/neutral'])
 
 
 def _tcp_exchange(port: int, lines: list[bytes]) -> list[dict]:
@@ -98,7 +77,7 @@ def test_graph_replays_human_take(ros_domain, trained_model, robot, tmp_path):
         ('nikola_driver', {'backend': 'sim', 'watchdog_timeout': 2.0}),
         ('virtual_face', {'camera_rate': 30.0}),
     ], tmp_path) as procs, ros_context(ros_domain) as (node, executor):
-        rec = Recorder(node)
+        rec = _record_the_graph(node, executor)
         procs['blendshape_ingest'].wait_for_output('listening for tcp_json')
         port = int(re.search(r'listening for tcp_json on [\d.]+:(\d+)',
                              procs['blendshape_ingest'].output()).group(1))
@@ -108,7 +87,7 @@ def test_graph_replays_human_take(ros_domain, trained_model, robot, tmp_path):
         assert not result.success and 'no blendshape frames received yet' in result.message
 
         # ---- bad frames: each refused with its reason, nothing published, node keeps serving
-        assert spin_until(executor, lambda: rec.count('commands/applied') > 0, 20)
+        assert rec.wait_for('commands/applied', timeout=20)
         nan_line = b'{"t": 2, "blendshapes": {' + b', '.join(
             f'"{n}": {"NaN" if i == 3 else 0.1}'.encode() for i, n in enumerate(arkit.ARKIT_NAMES)) + b'}}\n'
         bad = [
@@ -120,18 +99,18 @@ def test_graph_replays_human_take(ros_domain, trained_model, robot, tmp_path):
             (b'{"t": 1, "pad": "' + b'x' * 20000 + b'"}\n', 'exceeds the limit'),
             (b'[1, 2, 3]\n', 'expected a JSON object'),
         ]
-        # A probe frame until it arrives: the best-effort subscription has matched.
-        probe = _frame(arkit.to_mapping(np.full(52, 0.3)), t=0.5)
-        assert spin_until(executor, lambda: rec.count('blendshapes/raw') > 0
-                          or bool(_tcp_exchange(port, [probe])) and False, 20, step=0.2)
-        spin_until(executor, lambda: False, 0.3)
-        probes = rec.count('blendshapes/raw')
+        # Every node up and matched with the recorder: what they publish from now on arrives.
+        assert rec.wait_for_publishers(60), {t: s.get_publisher_count()
+                                             for t, s in rec.subscriptions.items()}
+        before = rec.count(RAW)
         answers = _tcp_exchange(port, [line for line, _ in bad] + [_frame(good, t=3.5)])
         for (line, reason), answer in zip(bad, answers):
             assert answer['commands'] is None and reason in answer['error'], (line[:60], answer)
-        spin_until(executor, lambda: rec.count('blendshapes/raw') > probes, 5)
-        spin_until(executor, lambda: False, 0.3)
-        after = rec.values('blendshapes/raw')[probes:]
+        # The good frame went last on the connection, so a bad frame published by mistake
+        # would arrive before it: once it is in, everything published for these lines is.
+        assert rec.wait_for(RAW, start=before, timeout=5,
+                            predicate=lambda v: np.allclose(v, 0.2, atol=1e-6)), 'good frame lost'
+        after = rec.values(RAW, start=before)
         assert len(after) == 1, 'only the one good frame may be published'
         np.testing.assert_allclose(after[0], 0.2, atol=1e-6)
         assert answers[-1]['ack'] == 3.5 and 'error' not in answers[-1]
@@ -139,23 +118,24 @@ def test_graph_replays_human_take(ros_domain, trained_model, robot, tmp_path):
         assert answers[-1]['commands'] is None and 'no safe commands yet' in answers[-1]['note']
 
         # ---- stream the committed human take; calibrate on its still first frame
-        raw_before = rec.count('blendshapes/raw')
+        raw_before = rec.count(RAW)
         stream = subprocess.Popen(
             [str(VENV_BIN / 'face-retarget'), 'stream', '--bag', str(HUMAN_BAG), '--port', str(port),
              '--protocol', 'tcp_json', '--speed', '2', '--hold-first', '2.5'],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ros_env(ros_domain))
-        assert spin_until(executor, lambda: rec.count('blendshapes/raw') > raw_before + 3, 20)
+        # The stream's process starts (imports) first: slow on a loaded machine.
+        assert rec.wait_for(RAW, 4, start=raw_before, timeout=60), stream.poll()
         box = {}
         calib = threading.Thread(target=lambda: box.update(r=_call_calibrate(node, executor)))
         calib.start()
         calib.join(15)
         assert box['r'].success, box['r'].message
         calibrated_at = time.monotonic()
-        assert spin_until(executor, lambda: stream.poll() is not None, 40)
+        assert rec.wait_until(lambda: stream.poll() is not None, 40)
         out, err = stream.communicate()
         assert stream.returncode == 0, err
-        spin_until(executor, lambda: False, 1.0)  # the last frames through the graph
-        # ---- the phone stopped: a calibration now is refused, saying so
+        # ---- the phone stopped: a calibration now is refused, saying so. (Its second of
+        # sampling spins the executor: the last frames through the graph arrive meanwhile.)
         result = _call_calibrate(node, executor)
         assert not result.success and 'frames stopped coming' in result.message, result.message
         ingest_log = procs['blendshape_ingest'].output()
@@ -168,7 +148,7 @@ def test_graph_replays_human_take(ros_domain, trained_model, robot, tmp_path):
 
     # ---- what arrived on each topic
     neutral = rec.values('calibration/neutral')[-1]
-    first_frame = rec.values('blendshapes/raw')[raw_before]
+    first_frame = rec.values(RAW)[raw_before]
     np.testing.assert_allclose(neutral, first_frame, atol=1e-6)  # the held still face
     for topic, size, label in [('blendshapes/raw', 52, 'blendshapes'),
                                ('blendshapes/target', 52, 'blendshapes'),
@@ -177,13 +157,13 @@ def test_graph_replays_human_take(ros_domain, trained_model, robot, tmp_path):
                                ('commands/safe', robot.num_actuators, 'actuators'),
                                ('commands/applied', robot.num_actuators, 'actuators')]:
         assert rec.count(topic) > 0, topic
-        assert {v.size for _, v, _ in rec.data[topic]} == {size}, topic
-        assert {lab for _, _, lab in rec.data[topic]} == {label}, topic
+        assert {m.values.size for m in rec.messages(topic)} == {size}, topic
+        assert {m.label for m in rec.messages(topic)} == {label}, topic
     for topic in ('blendshapes/raw', 'blendshapes/target', 'blendshapes/observed'):
         values = rec.values(topic)
         assert values.min() >= 0 and values.max() <= 1, topic
     # Targets are raw minus the neutral: the take's frames, calibrated.
-    raw = rec.values('blendshapes/raw')[raw_before:]
+    raw = rec.values(RAW, start=raw_before)
     target = rec.values('blendshapes/target')
     assert target.max() > 0.3, 'the take has expressions'
     expected = {tuple(np.round(calibrate(r, neutral), 4)) for r in raw}
@@ -198,9 +178,9 @@ def test_graph_replays_human_take(ros_domain, trained_model, robot, tmp_path):
     # overall and on the shapes the target asks for (> 0.1; many human shapes are out of the
     # robot's reach, so the overall gain is smaller)
     default = load_model(trained_model).robot_default
-    t_times = np.array([t for t, _, _ in rec.data['blendshapes/target']])
+    t_times = np.array([m.at for m in rec.messages('blendshapes/target')])
     errors, rest_errors, active_errors, active_rest = [], [], [], []
-    for t_obs, obs, _ in rec.data['blendshapes/observed']:
+    for t_obs, obs, _ in rec.messages('blendshapes/observed'):
         if t_obs < calibrated_at + 1.0:
             continue
         k = np.searchsorted(t_times, t_obs - 0.3) - 1  # the target ~0.3 s earlier (graph lag)

@@ -1,39 +1,48 @@
-"""The graph's edges in separate processes: Live Link UDP into blendshape_ingest, and the
-nikola_driver's tcp backend against a real local TCP server (reconnects, watchdog)."""
+"""The graph's edges in separate processes: blendshape_ingest (Live Link UDP and tcp_json
+clients, bad parameters, loopback by default) and the nikola_driver's tcp backend against a
+real local TCP server (reconnects, watchdog)."""
 
 from __future__ import annotations
 
 import json
 import re
 import socket
-import subprocess
-import time
 
 import numpy as np
 import pytest
-from support import BAGS, SHARED, NodeProcess, node_processes, ros_context, spin_until
+from support import (
+    NodeProcess,
+    Pacer,
+    TopicRecorder,
+    assert_clean_exit,
+    node_processes,
+    ros_context,
+    spin_pause,
+    wait_for_subscribers,
+)
 
 from face_retarget.data.livelink import encode_livelink_packet, parse_livelink_packet, read_gesichter
+from face_retarget.testing.sockets import tcp_sockets
+
+pytestmark = pytest.mark.process
+
+RAW = 'blendshapes/raw'
+APPLIED = 'commands/applied'
 
 
-def test_livelink_udp_ingest_filters_clients_and_bad_packets(ros_domain, tmp_path):
-    from std_msgs.msg import Float32MultiArray
-
-    from face_retarget.nodes.common import SENSOR_QOS
-
-    packets = read_gesichter(SHARED / 'data' / 'livelink' / 'dao.gesichter')[:40]
+@pytest.mark.data
+@pytest.mark.graph
+def test_livelink_udp_ingest_filters_clients_and_bad_packets(ros_domain, tmp_path, shared):
+    packets = read_gesichter(shared / 'data' / 'livelink' / 'dao.gesichter')[:40]
     with node_processes(ros_domain, [
         ('blendshape_ingest', {'protocol': 'livelink_udp', 'port': 0,
                                'allowed_clients': ['127.0.0.2']}),
     ], tmp_path) as procs, ros_context(ros_domain) as (node, executor):
-        got = []
-        node.create_subscription(Float32MultiArray, 'blendshapes/raw',
-                                 lambda m: got.append(np.asarray(m.data)), SENSOR_QOS)
+        rec = TopicRecorder(node, executor, sensor=[RAW])
         ingest = procs['blendshape_ingest']
         ingest.wait_for_output('listening for livelink_udp')
         port = int(re.search(r'on [\d.]+:(\d+)', ingest.output()).group(1))
-        assert spin_until(executor, lambda: node.count_publishers('blendshapes/raw') > 0, 20)
-        spin_until(executor, lambda: False, 0.5)  # let the subscription match
+        assert rec.wait_for_publishers(20), 'the ingest node never matched our subscription'
         stranger = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         stranger.bind(('127.0.0.1', 0))
         phone = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -44,11 +53,14 @@ def test_livelink_udp_ingest_filters_clients_and_bad_packets(ros_domain, tmp_pat
         phone.sendto(poison[:-10], ('127.0.0.1', port))        # truncated
         phone.sendto(poison[:1], ('127.0.0.1', port))          # truncated header
         for packet in packets:
+            # One at a time: the best-effort subscription keeps only the newest few messages.
+            # Not asserted here: best effort may drop one (counted below).
+            before = rec.count(RAW)
             phone.sendto(packet, ('127.0.0.1', port))
-            spin_until(executor, lambda: False, 0.01)
-        spin_until(executor, lambda: len(got) >= len(packets), 5)
+            rec.wait_for(RAW, start=before, timeout=1.0)
         stranger.close()
         phone.close()
+        got = [m.values for m in rec.messages(RAW)]
         log = ingest.output()
     assert len(packets) * 0.8 <= len(got) <= len(packets)  # best effort may drop, never add
     sent = [parse_livelink_packet(p).blendshapes.astype(np.float32) for p in packets]
@@ -94,6 +106,7 @@ class ControllerServer:
         self.sock.close()
 
 
+@pytest.mark.graph
 def test_driver_tcp_backend_reconnects_smooths_and_rests(ros_domain, robot, tmp_path):
     from std_msgs.msg import Float32MultiArray
 
@@ -105,28 +118,28 @@ def test_driver_tcp_backend_reconnects_smooths_and_rests(ros_domain, robot, tmp_
         ('nikola_driver', {'backend': 'tcp', 'port': server.port, 'control_rate': 50.0,
                            'reconnect_max': 0.4, 'watchdog_timeout': 0.6, 'rest_speed': 5000.0}),
     ], tmp_path) as procs, ros_context(ros_domain) as (node, executor):
-        applied = []
-        node.create_subscription(Float32MultiArray, 'commands/applied',
-                                 lambda m: applied.append(np.asarray(m.data)), COMMAND_QOS)
+        rec = TopicRecorder(node, executor, command=[APPLIED])
         pub = node.create_publisher(Float32MultiArray, 'commands/safe', COMMAND_QOS)
         driver = procs['nikola_driver']
         # Controller down: the driver keeps ticking (the executor never blocks on the link).
-        assert spin_until(executor, lambda: len(applied) > 20, 20)
+        assert rec.wait_for(APPLIED, 21, timeout=20)
         driver.wait_for_output('unreachable')
         server.listen()
         hello = server.accept()
         assert hello['hello'] == 'face_retarget.nikola/1'
         assert hello['actuators'] == list(robot.actuator_names)
-        assert spin_until(executor, lambda: pub.get_subscription_count() > 0, 10)
+        assert wait_for_subscribers(pub, 10, executor)
+        # A controller sending commands at 20 Hz (pacing a sender, not waiting for anything).
+        pacer = Pacer(20.0, spin_pause(executor))
         for _ in range(12):  # EMA (alpha 0.5) of a repeated command: within 0.1 after 12
             pub.publish(to_msg(target, 'actuators'))
-            spin_until(executor, lambda: False, 0.05)
+            pacer.wait()
         frames = [server.read() for _ in range(10)]
         seqs = [f['seq'] for f in frames]
         assert seqs == sorted(seqs) and len(set(seqs)) == len(seqs)
         sent = np.array([f['commands'] for f in frames])
         assert sent.shape[1] == robot.num_actuators and not robot.violations(sent).any()
-        assert spin_until(executor, lambda: any(np.array_equal(a, target) for a in applied), 5), \
+        assert rec.wait_for(APPLIED, predicate=lambda a: np.array_equal(a, target), timeout=5), \
             'EMA + interpolation converge to a repeated command'
         # Controller restarts: the driver notices and reconnects with backoff.
         server.drop()
@@ -134,41 +147,16 @@ def test_driver_tcp_backend_reconnects_smooths_and_rests(ros_domain, robot, tmp_
         server.listen()
         assert server.accept()['hello'] == 'face_retarget.nikola/1'
         # Watchdog: no command for a while -> the face eases to rest.
-        assert spin_until(executor, lambda: np.array_equal(applied[-1], robot.rest), 10)
+        assert rec.wait_until(lambda: np.array_equal(rec.messages(APPLIED)[-1].values, robot.rest),
+                              10)
         rest_frame = server.read()
         while not np.array_equal(rest_frame['commands'], robot.rest):
             rest_frame = server.read()
         server.drop()
-        assert not robot.violations(np.stack(applied)).any()
+        assert not robot.violations(rec.values(APPLIED)).any()
         log = driver.output()
     assert 'lost robot controller' in log or log.count('connected to robot controller') >= 2
     assert 'watchdog: no commands, face at rest' in log
-
-
-def test_optimiser_refuses_a_model_for_another_robot(ros_domain, trained_model, tmp_path):
-    other = tmp_path / 'other.yaml'
-    other.write_text('name: tiny\nactuators:\n  - {name: a, min: 0, max: 255, rest: 0}\n'
-                     '  - {name: b, min: 0, max: 255, rest: 0}\n')
-    proc = NodeProcess('optimiser', ros_domain, {'model': str(trained_model), 'robot': str(other)},
-                       log_dir=tmp_path)
-    proc.proc.wait(60)
-    out = proc.output()
-    assert proc.proc.returncode == 1
-    assert 'cannot start' in out and "model is for robot 'nikola'" in out and "not 'tiny'" in out
-    assert 'Traceback' not in out
-
-
-@pytest.mark.parametrize('params, message', [
-    ({'method': 'amortized'}, 'has no amortized network'),
-    ({'method': 'guess'}, "method 'guess' is not 'adam' or one of"),
-])
-def test_optimiser_refuses_a_method_the_model_cannot_do(ros_domain, trained_model, tmp_path,
-                                                        params, message):
-    proc = NodeProcess('optimiser', ros_domain, {'model': str(trained_model), **params},
-                       log_dir=tmp_path)
-    proc.proc.wait(60)
-    out = proc.output()
-    assert proc.proc.returncode == 1 and message in out and 'Traceback' not in out
 
 
 @pytest.mark.parametrize('params, message', [
@@ -177,56 +165,19 @@ def test_optimiser_refuses_a_method_the_model_cannot_do(ros_domain, trained_mode
 ])
 def test_ingest_refuses_bad_parameters(ros_domain, tmp_path, params, message):
     proc = NodeProcess('blendshape_ingest', ros_domain, params, log_dir=tmp_path)
-    proc.proc.wait(60)
-    out = proc.output()
-    assert proc.proc.returncode == 1 and message in out and 'Traceback' not in out, out
+    code, out = proc.wait(60)
+    assert_clean_exit('blendshape_ingest', code, out, expected=1)
+    assert message in out, out
 
 
-def test_stream_cli_sends_livelink_udp_at_the_take_rate(tmp_path):
-    from support import BAGS, VENV_BIN
-
-    from face_retarget.data.bagio import read_multiarray_topic
-
-    receiver = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    receiver.bind(('127.0.0.1', 0))
-    receiver.settimeout(10)
-    bag = BAGS / 'human_alex_rom_3_12s'
-    proc = subprocess.Popen(
-        [str(VENV_BIN / 'face-retarget'), 'stream', '--bag', str(bag), '--protocol', 'livelink_udp',
-         '--port', str(receiver.getsockname()[1]), '--speed', '12'],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    packets, arrivals = [], []
-    _, frames = read_multiarray_topic(bag, 'blendshapes/raw')
-    while len(packets) < len(frames):
-        packets.append(parse_livelink_packet(receiver.recv(4096)))
-        arrivals.append(time.monotonic())
-    out, err = proc.communicate(timeout=30)
-    receiver.close()
-    assert proc.returncode == 0, err
-    assert f'{len(frames)} frames' in out
-    assert [p.frame for p in packets] == list(range(len(frames)))
-    np.testing.assert_allclose(np.stack([p.blendshapes for p in packets]), frames, atol=1e-6)
-    # 12 s of take at 12x: about one second, not as fast as the socket allows.
-    assert 0.6 < arrivals[-1] - arrivals[0] < 3.0
-
-
-def test_stream_cli_errors_are_one_line(tmp_path):
-    from support import VENV_BIN
-
-    missing = subprocess.run(
-        [str(VENV_BIN / 'face-retarget'), 'stream', '--csv', str(tmp_path / 'no.csv')],
-        capture_output=True, text=True)
-    assert missing.returncode == 2 and 'face-retarget stream: error:' in missing.stderr
-    assert 'cannot read' in missing.stderr and 'Traceback' not in missing.stderr
-    closed = socket.socket()
-    closed.bind(('127.0.0.1', 0))
-    port = closed.getsockname()[1]  # bound, not listening: connection refused
-    bag = BAGS / 'human_alex_rom_3_12s'
-    refused = subprocess.run(
-        [str(VENV_BIN / 'face-retarget'), 'stream', '--bag', str(bag), '--port', str(port)],
-        capture_output=True, text=True)
-    closed.close()
-    assert refused.returncode == 2 and f'cannot connect to 127.0.0.1:{port}' in refused.stderr
+def test_ingest_listens_on_loopback_by_default(ros_domain, tmp_path):
+    with node_processes(ros_domain, [('blendshape_ingest', {'port': 0})], tmp_path) as procs:
+        ingest = procs['blendshape_ingest']
+        ingest.wait_for_output('listening for tcp_json')
+        match = re.search(r'on ([\d.]+):(\d+)', ingest.output())
+        assert match.group(1) == '127.0.0.1'
+        listening = [s.local[0] for s in tcp_sockets(int(match.group(2))) if s.state == 'LISTEN']
+        assert listening == ['127.0.0.1']  # nothing else
 
 
 def test_tcp_ingest_closes_clients_not_allowed_and_serves_the_others(ros_domain, tmp_path):

@@ -1,15 +1,13 @@
 """Ingest under attack, short version of `face-retarget reliability --only ingest_fuzz`: a few
-hundred malformed inputs per protocol against a real blendshape_ingest process; and the
-listening socket is on loopback unless `host` says otherwise."""
+hundred malformed inputs per protocol against a real blendshape_ingest process."""
 
 from __future__ import annotations
 
-import re
-from pathlib import Path
-
-from support import node_processes
+import pytest
 
 from face_retarget.reliability.ingest_fuzz import fuzz_ingest
+
+pytestmark = [pytest.mark.process, pytest.mark.graph]
 
 
 def _check(stats):
@@ -38,22 +36,3 @@ def test_livelink_udp_ingest_survives_malformed_datagrams(tmp_path):
     stats = fuzz_ingest('livelink_udp', 300, tmp_path, seed=12)
     _check(stats)
     assert stats.total == 300 and len(stats.inputs) >= 8
-
-
-def _listening(port: int) -> list[str]:
-    """Local addresses (hex, as in /proc/net/tcp) of sockets listening on `port`."""
-    found = []
-    for line in Path('/proc/net/tcp').read_text().splitlines()[1:]:
-        local, state = line.split()[1], line.split()[3]
-        if state == '0A' and int(local.split(':')[1], 16) == port:
-            found.append(local.split(':')[0])
-    return found
-
-
-def test_ingest_listens_on_loopback_by_default(ros_domain, tmp_path):
-    with node_processes(ros_domain, [('blendshape_ingest', {'port': 0})], tmp_path) as procs:
-        ingest = procs['blendshape_ingest']
-        ingest.wait_for_output('listening for tcp_json')
-        match = re.search(r'on ([\d.]+):(\d+)', ingest.output())
-        assert match.group(1) == '127.0.0.1'
-        assert _listening(int(match.group(2))) == ['0100007F']  # 127.0.0.1, nothing else

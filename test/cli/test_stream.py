@@ -1,0 +1,58 @@
+"""`face-retarget stream` as a user runs it: a committed human bag sent as Live Link UDP to a
+socket of this test, and its one-line errors."""
+
+from __future__ import annotations
+
+import socket
+import subprocess
+import time
+
+import numpy as np
+import pytest
+from support import BAGS, VENV_BIN
+
+from face_retarget.data.bagio import read_multiarray_topic
+from face_retarget.data.livelink import parse_livelink_packet
+
+pytestmark = pytest.mark.process
+
+
+def test_stream_sends_livelink_udp_at_the_take_rate(tmp_path):
+    receiver = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    receiver.bind(('127.0.0.1', 0))
+    receiver.settimeout(10)
+    bag = BAGS / 'human_alex_rom_3_12s'
+    proc = subprocess.Popen(
+        [str(VENV_BIN / 'face-retarget'), 'stream', '--bag', str(bag), '--protocol', 'livelink_udp',
+         '--port', str(receiver.getsockname()[1]), '--speed', '12'],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    packets, arrivals = [], []
+    _, frames = read_multiarray_topic(bag, 'blendshapes/raw')
+    while len(packets) < len(frames):
+        packets.append(parse_livelink_packet(receiver.recv(4096)))
+        arrivals.append(time.monotonic())
+    out, err = proc.communicate(timeout=30)
+    receiver.close()
+    assert proc.returncode == 0, err
+    assert f'{len(frames)} frames' in out
+    assert [p.frame for p in packets] == list(range(len(frames)))
+    np.testing.assert_allclose(np.stack([p.blendshapes for p in packets]), frames, atol=1e-6)
+    # 12 s of take at 12x: about one second, not as fast as the socket allows.
+    assert 0.6 < arrivals[-1] - arrivals[0] < 3.0
+
+
+def test_stream_errors_are_one_line(tmp_path):
+    missing = subprocess.run(
+        [str(VENV_BIN / 'face-retarget'), 'stream', '--csv', str(tmp_path / 'no.csv')],
+        capture_output=True, text=True)
+    assert missing.returncode == 2 and 'face-retarget stream: error:' in missing.stderr
+    assert 'cannot read' in missing.stderr and 'Traceback' not in missing.stderr
+    closed = socket.socket()
+    closed.bind(('127.0.0.1', 0))
+    port = closed.getsockname()[1]  # bound, not listening: connection refused
+    bag = BAGS / 'human_alex_rom_3_12s'
+    refused = subprocess.run(
+        [str(VENV_BIN / 'face-retarget'), 'stream', '--bag', str(bag), '--port', str(port)],
+        capture_output=True, text=True)
+    closed.close()
+    assert refused.returncode == 2 and f'cannot connect to 127.0.0.1:{port}' in refused.stderr

@@ -1,0 +1,42 @@
+"""`face-retarget train` as a user runs it, on the collection bag committed in bags/."""
+
+from __future__ import annotations
+
+import subprocess
+
+import numpy as np
+import pytest
+import torch
+from support import BAGS, VENV_BIN
+
+from face_retarget.data.bagio import bag_custom_data
+from face_retarget.data.dataset import load_collection_bag, split_indices
+from face_retarget.method.model import load_model
+
+pytestmark = pytest.mark.process
+
+# Recorded through collector + nikola_driver + virtual_face.
+COLLECTION_BAG = BAGS / 'collection_virtual_nikola_400'
+
+
+def test_committed_collection_bag_trains_a_surrogate(robot, tmp_path):
+    """The bag recorded through collector + virtual_face trains with `face-retarget train`."""
+    data = load_collection_bag(COLLECTION_BAG)
+    assert len(data) >= 300 and data.robot.fingerprint() == robot.fingerprint()
+    assert bag_custom_data(COLLECTION_BAG)['face'] == 'ros'
+    assert not robot.violations(data.commands).any()
+    out = tmp_path / 'model.pt'
+    proc = subprocess.run(
+        [str(VENV_BIN / 'face-retarget'), 'train', str(COLLECTION_BAG), '--out', str(out),
+         '--grid', 'tiny', '--inverse-grid', 'none', '--max-epochs', '60', '--quiet'],
+        capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    bundle = load_model(out, robot=robot)
+    assert bundle.metadata['training']['sources'] == [str(COLLECTION_BAG.resolve())]
+    # Better than predicting the training mean on the held-out validation split.
+    train, val, _ = split_indices(len(data), seed=0)
+    x = torch.as_tensor(robot.normalise(data.commands[val]), dtype=torch.float32)
+    with torch.no_grad():
+        model_mae = float(np.abs(bundle.surrogate(x).numpy() - data.targets[val]).mean())
+    mean_mae = float(np.abs(data.targets[train].mean(axis=0) - data.targets[val]).mean())
+    assert model_mae < 0.6 * mean_mae, (model_mae, mean_mae)
