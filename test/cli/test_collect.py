@@ -10,6 +10,7 @@ import sys
 import numpy as np
 import pytest
 from support import REPO, SUPPORT, VENV_BIN, node_processes, ros_env, wait_until
+from support.face_graph import wait_face_follows
 
 from face_retarget.data.bagio import bag_custom_data, bag_topics
 from face_retarget.data.collection import RAW_TOPIC, sample_commands_at
@@ -142,6 +143,7 @@ def test_collect_with_the_ros_face(ros_domain, robot, tmp_path):
     face = [(exe, params | {'robot': str(fast)}) for exe, params in ROS_FACE]
     out = tmp_path / 'cli_bag'
     with node_processes(ros_domain, face, tmp_path):
+        wait_face_follows(ros_domain, robot)
         result = subprocess.run(
             [str(VENV_BIN / 'face-retarget'), 'collect', '--face', 'ros', '--robot', str(fast),
              '--samples', '12', '--seed', '2', '--out', str(out), '--quiet'],

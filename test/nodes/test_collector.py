@@ -7,6 +7,7 @@ import signal
 import numpy as np
 import pytest
 from support import NodeProcess, assert_clean_exit, node_processes, wait_until
+from support.face_graph import wait_face_follows
 
 from face_retarget.data.bagio import bag_custom_data
 from face_retarget.data.collection import sample_commands_at
@@ -31,6 +32,7 @@ def test_collector_resumes_after_a_crash(ros_domain, robot, tmp_path):
     # settle_time: long enough that the camera has surely seen the command on 2 busy cores.
     params = {'out': str(bag), 'samples': 30, 'seed': 5, 'settle_time': 0.1, 'checkpoint_every': 10}
     with node_processes(ros_domain, FACE, tmp_path):
+        wait_face_follows(ros_domain, robot)
         first = NodeProcess('collector', ros_domain, params, log_dir=tmp_path)
         wait_until(lambda: _committed(bag) >= 10, 60)
         first.proc.send_signal(signal.SIGKILL)  # a crash: no clean-up at all
