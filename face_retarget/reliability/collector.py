@@ -19,14 +19,15 @@ from face_retarget.data.collection import COMMANDS_TOPIC, sample_commands_at
 from face_retarget.data.dataset import load_collection_bag
 from face_retarget.face.robot import load_robot
 from face_retarget.reliability import CheckResult, register
-from face_retarget.testing.observer import wait_until
-from face_retarget.testing.processes import NodeProcess, ros_domain
+from face_retarget.testing.processes import NodeProcess, exit_problems, ros_domain
+from face_retarget.testing.waiting import wait_until
 
 FACE = [('nikola_driver', {'control_rate': 100.0, 'watchdog_timeout': 5.0}),
         ('virtual_face', {'camera_rate': 100.0, 'dynamics': False})]  # plumbing, not settling
 
 
 def committed(bag: Path) -> int:
+    """Samples the bag says are durable (0 before its first checkpoint)."""
     try:
         return int(bag_custom_data(bag).get('samples_committed', 0))
     except BagError:
@@ -51,7 +52,7 @@ def bag_info_problems(bag: Path) -> list[str]:
         for topic, _, _ in iter_messages(bag):
             actual[topic] = actual.get(topic, 0) + 1
     except BagError as exc:
-        return problems + [f'rosbags cannot read it: {exc}']
+        return [*problems, f'rosbags cannot read it: {exc}']
     listed = {t['topic_metadata']['name']: t['message_count'] for t in meta['topics_with_message_count']}
     if listed != actual:
         problems.append(f'metadata counts {listed} != messages in the files {actual}')
@@ -77,9 +78,13 @@ def kill_and_resume_trial(workdir: Path, trial: int, rng: np.random.Generator, s
             for k in range(kills + 1):
                 collector = NodeProcess('collector', domain_id, params, log_dir=workdir)
                 if k < kills:
-                    # Wait for the first checkpoint of this run, then a random moment more.
+                    # Wait for the first checkpoint of this run, then a random moment more
+                    # (the fault schedule: when the kill lands, not a wait for anything).
                     start = committed(bag)
-                    wait_until(lambda s=start, c=collector: committed(bag) > s or not c.alive(), 60)
+                    def progressed(before: int = start, node: NodeProcess = collector) -> bool:
+                        return committed(bag) > before or not node.alive()
+
+                    wait_until(progressed, 60)
                     time.sleep(float(rng.uniform(0.0, 0.5)))
                     before = committed(bag)
                     collector.kill()
@@ -94,11 +99,10 @@ def kill_and_resume_trial(workdir: Path, trial: int, rng: np.random.Generator, s
                             notes.append(f'trial {trial} kill {k}: bag differs from the draw')
                             lost += after
                 else:
-                    collector.proc.wait(300)  # exits by itself when complete
-                    out = collector.output()
-                    collector.kill()
-                    if collector.proc.returncode != 0 or 'Traceback' in out:
-                        notes.append(f'trial {trial}: last run exited {collector.proc.returncode}: '
+                    code, out = collector.wait(300)  # exits by itself when complete
+                    problems = exit_problems('collector', code, out)
+                    if problems:
+                        notes.append(f'trial {trial}: last run: {"; ".join(problems)}: '
                                      f'{out.strip()[-300:]}')
         finally:
             for node in face:
@@ -117,6 +121,7 @@ def kill_and_resume_trial(workdir: Path, trial: int, rng: np.random.Generator, s
 
 @register('collector_sigkill')
 def check_collector_sigkill(quick: bool, workdir: Path) -> CheckResult:
+    """SIGKILL the collector node at random moments, restart it on the same bag, compare."""
     trials, samples, kills = (1, 60, 2) if quick else (4, 150, 3)
     rng = np.random.default_rng(1)
     lost = duplicated = landed = 0

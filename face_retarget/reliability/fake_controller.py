@@ -13,6 +13,7 @@ import sys
 
 
 def main(argv: list[str]) -> int:
+    """`python -m ...fake_controller PORT LOG`: serve drivers, log every line received."""
     port, log_path = int(argv[0]), argv[1]
     server = socket.socket()
     server.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)

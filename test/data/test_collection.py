@@ -126,7 +126,7 @@ def test_not_a_bag_and_wrong_bag(tmp_path):
     with pytest.raises(BagError, match='not a bag'):
         load_collection_bag(tmp_path)
     (tmp_path / 'metadata.yaml').write_text('::: not yaml')
-    with pytest.raises(BagError, match='malformed metadata.yaml'):
+    with pytest.raises(BagError, match=r'malformed metadata\.yaml'):
         load_collection_bag(tmp_path)
     plain = tmp_path / 'plain'
     writer = SplitBagWriter(plain, [Topic('blendshapes/raw')])

@@ -90,7 +90,7 @@ def test_a_broken_clock_stops_the_collection_naming_the_face(tmp_path, fault, ne
 def test_a_camera_that_never_delivers_is_noticed(tmp_path):
     robot = dataclasses.replace(ROBOT, settle_time=0.05)
     face = TimedOnlyFace(robot, fault='hang', after=100)
-    with pytest.raises(SettleError, match='stalled: no frame within 1.1 s'):
+    with pytest.raises(SettleError, match=r'stalled: no frame within 1\.1 s'):
         collect(face, robot, tmp_path / 'bag', 200, seed=1, checkpoint_every=5)
 
 

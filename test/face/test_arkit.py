@@ -4,7 +4,6 @@ import csv
 
 import numpy as np
 import pytest
-from support import SHARED
 
 from face_retarget.face import arkit
 
@@ -26,8 +25,9 @@ def test_unknown_name_is_named():
         arkit.blendshape_index('mouthSmile')
 
 
-def test_livelink_csv_header_maps_by_name_not_position():
-    with open(SHARED / 'data/human-arkit/alex_rom_3.csv', newline='') as fh:
+@pytest.mark.data
+def test_livelink_csv_header_maps_by_name_not_position(shared):
+    with open(shared / 'data/human-arkit/alex_rom_3.csv', newline='') as fh:
         header = next(csv.reader(fh))
     # The export puts JawRight before JawLeft and MouthRight before MouthLeft.
     assert header.index('JawRight') < header.index('JawLeft')
@@ -42,7 +42,7 @@ def test_livelink_csv_header_maps_by_name_not_position():
 
 def test_mediapipe_categories():
     # MediaPipe: alphabetical, a `_neutral` first, no tongueOut.
-    names = ['_neutral'] + sorted(n for n in arkit.ARKIT_NAMES if n != 'tongueOut')
+    names = ['_neutral', *sorted(n for n in arkit.ARKIT_NAMES if n != 'tongueOut')]
     values = {n: (i + 1) / 100 for i, n in enumerate(names)}
     vec = arkit.from_mapping(values, require_all=False)
     assert vec[arkit.blendshape_index('tongueOut')] == 0.0

@@ -101,7 +101,7 @@ def test_bad_dynamics_are_refused_naming_the_field(block, needle):
 def test_sim_yaml_errors_in_dynamics_name_the_file(tmp_path, robot):
     path = tmp_path / 'bad_sim.yaml'
     path.write_text('dynamics: {default: {delay: -0.01}}\n')
-    with pytest.raises(SimParameterError, match='bad_sim.yaml: dynamics.default.delay'):
+    with pytest.raises(SimParameterError, match=r'bad_sim\.yaml: dynamics\.default\.delay'):
         load_sim_parameters(path, robot)
 
 

@@ -136,7 +136,7 @@ def test_parameter_file_errors_name_the_field():
     with pytest.raises(SimParameterError, match="unknown blendshape name 'smile'"):
         sim_parameters_from_dict(
             {'actuators': {'jaw_open': {'effects': {'smile': 1}}}}, ROBOT, 'p.yaml')
-    with pytest.raises(SimParameterError, match='not .nikola.'):
+    with pytest.raises(SimParameterError, match=r"not 'nikola'"):
         sim_parameters_from_dict({'robot': 'other'}, ROBOT, 'p.yaml')
 
 

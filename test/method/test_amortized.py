@@ -112,7 +112,7 @@ def test_the_network_round_trips_through_the_model_file(small, trained, tmp_path
 def test_missing_or_broken_network_is_a_clear_error(small):
     bundle = load_model(small['model'])
     assert not has_amortized(bundle)
-    with pytest.raises(AmortizedError, match='no amortized network.*train-amortized'):
+    with pytest.raises(AmortizedError, match=r'no amortized network.*train-amortized'):
         amortized_solve(bundle, np.zeros((1, 52)))
     bundle.extra_state['amortized'] = {'nonsense': torch.zeros(2)}
     bundle.metadata['amortized'] = {'architecture': {'num_actuators': 32, 'hidden': 8, 'depth': 1}}

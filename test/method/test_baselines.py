@@ -65,7 +65,7 @@ def test_linear_regression_fits_a_linear_relation_exactly():
 
 
 def test_random_baseline_follows_the_sampling_rule_and_its_seed(train):
-    robot, commands, targets = train
+    robot, _commands, _targets = train
     a = RandomBaseline(robot, seed=9)(np.zeros((50, 52)))
     b = RandomBaseline(robot, seed=9)(np.zeros((50, 52)))
     np.testing.assert_array_equal(a, b)

@@ -135,7 +135,7 @@ def test_abs_gradient_is_zero_where_target_equals_prediction(kernel):
 
 
 def test_weights_refresh_after_in_place_update():
-    model, targets, x0, mask = make_problem('elu', rows=1, seed=5)
+    model, targets, x0, _mask = make_problem('elu', rows=1, seed=5)
     before = fast_adam_solve(model, targets, x0, steps=5, kernel='numba')
     with torch.no_grad():
         model.output.bias.add_(0.5)
@@ -154,7 +154,7 @@ def test_zero_steps_is_the_clamped_start():
 
 
 def test_bad_input_is_refused_with_a_clear_message():
-    model, targets, x0, mask = make_problem('silu', rows=2, seed=7)
+    model, targets, x0, _mask = make_problem('silu', rows=2, seed=7)
     w = SurrogateWeights.from_module(model)
     with pytest.raises(ValueError, match='projection'):
         solve_normalised_np(w, targets.numpy(), x0.numpy(), projection='sometimes')
@@ -178,6 +178,7 @@ def test_bad_input_is_refused_with_a_clear_message():
         fast_adam_solve(torch.nn.Linear(6, 52), targets, x0)
 
 
+@pytest.mark.process
 def test_without_numba_the_torch_kernel_serves_every_batch():
     """A ROS install without numba still solves (torch kernel), and asking for numba says why."""
     import subprocess

@@ -90,5 +90,5 @@ def test_model_for_another_robot_is_refused(tmp_path):
     path = tmp_path / 'm.pt'
     save_model(path, bundle())
     other = robot_from_yaml(ROBOT.to_yaml().replace('name: nikola', 'name: nikola_mk2'))
-    with pytest.raises(ModelFileError, match="model is for robot 'nikola'.*not 'nikola_mk2'"):
+    with pytest.raises(ModelFileError, match=r"model is for robot 'nikola'.*not 'nikola_mk2'"):
         load_model(path, robot=other)

@@ -64,7 +64,7 @@ def test_solve_returns_safe_integer_commands(setup):
 
 
 def test_start_strategies(setup):
-    r, split = setup
+    r, _split = setup
     train_set = r.bundle.extra_state['train_set']
     k = 7
     target = train_set['y'][k:k + 1].numpy()

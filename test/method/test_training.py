@@ -129,5 +129,5 @@ def test_bad_solver_settings_in_a_model_file_are_refused(tmp_path):
                        solver={'init': 'sideways', 'lr': 0.05, 'steps': 10, 'projection': 'final'})
     path = tmp_path / 'model.pt'
     save_model(path, bundle)
-    with pytest.raises(ModelFileError, match='bad solver settings.*sideways'):
+    with pytest.raises(ModelFileError, match=r'bad solver settings.*sideways'):
         load_retargeter(path)
