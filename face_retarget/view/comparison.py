@@ -138,16 +138,17 @@ class LiveComparison:
             self._counts[f'refused_{topic}'] += 1
             self._version += 1
 
-    def _response(self, default: Vector) -> tuple[ResponseTime | None, str]:
-        if len(self._history_target) < 2 or len(self._history_robot) < 2:
+    def _response(self, default: Vector, targets: list[tuple[float, Vector]],
+                  readings: list[tuple[float, Vector]]) -> tuple[ResponseTime | None, str]:
+        if len(targets) < 2 or len(readings) < 2:
             return None, 'waiting for both streams'
-        t_target = np.array([t for t, _ in self._history_target])
-        t_robot = np.array([t for t, _ in self._history_robot])
+        t_target = np.array([t for t, _ in targets])
+        t_robot = np.array([t for t, _ in readings])
         recent = t_target >= t_robot[-1] - self.window
-        target = np.array([v for _, v in self._history_target])[:, self.shapes]
+        target = np.array([v for _, v in targets])[:, self.shapes]
         if not recent.any() or np.ptp(target[recent], axis=0).max() < self.min_motion:
             return None, f'the person held still over the last {self.window:g} s'
-        robot = np.clip(np.array([v for _, v in self._history_robot]) - default, 0.0, 1.0)
+        robot = np.clip(np.array([v for _, v in readings]) - default, 0.0, 1.0)
         found = best_alignment_lag(t_target, target, t_robot, robot[:, self.shapes],
                                    max_lag=self.max_lag)
         if found is None:
@@ -155,23 +156,24 @@ class LiveComparison:
         return ResponseTime(found[0], found[1], self.window), ''
 
     def snapshot(self) -> Snapshot:
+        """The current picture; the arithmetic runs outside the lock, on copies."""
         with self._lock:
-            default = self._default
-            robot = None
-            if self._raw is not None:
-                robot = self._raw if default is None else np.clip(self._raw - default, 0.0, 1.0)
-            person = self._person
-            differences: list[tuple[str, float, float]] = []
-            if person is not None and robot is not None:
-                gap = np.abs(person[self.shapes] - robot[self.shapes])
-                for k in np.argsort(-gap, kind='stable')[: self.top]:
-                    i = int(self.shapes[k])
-                    differences.append((ARKIT_NAMES[i], float(person[i]), float(robot[i])))
-            if default is None:
-                response, note = None, 'robot default not known yet'
-            else:
-                response, note = self._response(default)
-            source = self._source or ('pending: raw reading shown until '
-                                      f'{self.rest_frames} frames at rest are seen')
-            return Snapshot(self._version, person, robot, default is not None, source,
-                            differences, response, note, dict(self._counts))
+            default, raw, person = self._default, self._raw, self._person
+            targets, readings = list(self._history_target), list(self._history_robot)
+            version, counts, source = self._version, dict(self._counts), self._source
+        robot = None
+        if raw is not None:
+            robot = raw if default is None else np.clip(raw - default, 0.0, 1.0)
+        differences: list[tuple[str, float, float]] = []
+        if person is not None and robot is not None:
+            gap = np.abs(person[self.shapes] - robot[self.shapes])
+            for k in np.argsort(-gap, kind='stable')[: self.top]:
+                i = int(self.shapes[k])
+                differences.append((ARKIT_NAMES[i], float(person[i]), float(robot[i])))
+        if default is None:
+            response, note = None, 'robot default not known yet'
+        else:
+            response, note = self._response(default, targets, readings)
+        source = source or f'pending: raw reading shown until {self.rest_frames} frames at rest are seen'
+        return Snapshot(version, person, robot, default is not None, source, differences,
+                        response, note, counts)
