@@ -18,6 +18,7 @@ NODES = {
     'collector': 'face_retarget.nodes.collector',
     'bag_record': 'face_retarget.nodes.bags.record',
     'bag_replay': 'face_retarget.nodes.bags.replay',
+    'face_view': 'face_retarget.nodes.face_view',
 }
 
 setup(

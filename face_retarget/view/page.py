@@ -20,10 +20,12 @@ header { padding: 8px 16px; background: #3b2f2a; color: #fff; font-size: 15px; }
 header span { opacity: 0.8; margin-left: 12px; }
 main { display: flex; flex-wrap: wrap; gap: 16px; padding: 12px 16px; }
 figure { margin: 0; width: 280px; }
-figcaption { font-size: 13px; margin-bottom: 4px; min-height: 34px; }
+figcaption { font-size: 13px; margin-bottom: 4px; }
+.note { font-size: 12px; color: #555; margin: 4px 0 0 0; }
 .face { width: 280px; height: 336px; background: #fff; border: 1px solid #ddd; }
 .face svg { width: 100%; height: 100%; }
-section { font-size: 13px; min-width: 220px; }
+section { font-size: 13px; width: 330px; }
+h3 { font-size: 14px; margin: 6px 0; }
 table { border-collapse: collapse; }
 td, th { padding: 2px 8px; text-align: right; }
 td:first-child, th:first-child { text-align: left; }
@@ -74,10 +76,10 @@ def page_html(*, max_clients: int, title: str = 'face_retarget: live faces') -> 
 <body data-max-clients="{max_clients}" data-version="0" data-connected="false">
 <header>{escape(title)}<span id="status">connecting</span></header>
 <main>
-<figure id="person"><figcaption>person: <code>blendshapes/target</code> (calibrated)</figcaption>
-<div class="face"></div></figure>
-<figure id="robot"><figcaption>robot: <code>blendshapes/observed</code>, <span id="robot-note">
-waiting</span></figcaption><div class="face"></div></figure>
+<figure id="person"><figcaption>person: <code>blendshapes/target</code></figcaption>
+<div class="face"></div><p class="note">calibrated with the person's neutral</p></figure>
+<figure id="robot"><figcaption>robot: <code>blendshapes/observed</code></figcaption>
+<div class="face"></div><p class="note" id="robot-note">waiting</p></figure>
 <section><h3>response time</h3><p id="response">waiting</p>
 <h3>largest differences</h3>
 <table id="differences"><thead><tr><th>shape</th><th>person</th><th>robot</th></tr></thead>

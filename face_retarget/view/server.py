@@ -13,6 +13,7 @@ from __future__ import annotations
 import asyncio
 import threading
 from collections.abc import Callable
+from contextlib import suppress
 from dataclasses import dataclass, field
 
 from aiohttp import WSMsgType, web
@@ -95,7 +96,9 @@ class FaceViewServer:
                                 'already watching (the most it serves); close one and reload\n')
         client = _Client()
         self._clients.add(client)     # before the first await: two requests cannot both pass
-        ws = web.WebSocketResponse(heartbeat=10.0)
+        # No per-message deflate: a frame is a few tens of kB, and deflate's background write
+        # task outlives a socket that closes under it.
+        ws = web.WebSocketResponse(heartbeat=10.0, compress=False)
         sender: asyncio.Task[None] | None = None
         try:
             await ws.prepare(request)
@@ -111,6 +114,8 @@ class FaceViewServer:
             self._clients.discard(client)
             if sender is not None:
                 sender.cancel()
+                with suppress(asyncio.CancelledError):
+                    await sender
         return ws
 
     async def _send(self, ws: web.WebSocketResponse, client: _Client) -> None:
