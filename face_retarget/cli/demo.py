@@ -30,6 +30,7 @@ from face_retarget.data.bagio import bag_custom_data
 from face_retarget.data.collection import collect
 from face_retarget.data.dataset import load_collections
 from face_retarget.evaluation.closed_loop import model_split
+from face_retarget.evaluation.faces import faces_section, human_take_faces
 from face_retarget.evaluation.machine import machine_info
 from face_retarget.evaluation.metrics import SIGMA_FLOOR_FRACTION
 from face_retarget.evaluation.report import write_markdown
@@ -92,6 +93,9 @@ def cmd_demo(args: argparse.Namespace) -> int:
     plots = Path(args.plots)
     run = run_evaluation(args, retargeter, split, eval_backend, robot_split=True,
                          humans=[str(h) for h in humans], plots_dir=plots, face_label=args.face)
+    # Fig. 5's counterpart: faces of each human take, person beside ours and the best baseline.
+    faces = human_take_faces(humans, run.results[-len(humans):], split.context, eval_backend,
+                             plots, samples=args.human_samples)
     timings['evaluate'] = time.perf_counter() - start
 
     t = bundle.metadata['training']
@@ -144,6 +148,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     sections = ([('How to read this', notes)] + run.sections()
                 + [('Acceptance checks (computed)', acceptance_markdown(run.results)),
                    ('Training', training)])
+    sections.append(('Faces (Fig. 5)', faces_section(faces, Path(args.report).resolve().parent)))
     if run.plots:
         report_dir = Path(args.report).resolve().parent
         links = '\n'.join(f'![{p.stem}]({os.path.relpath(p.resolve(), report_dir)})'
@@ -154,6 +159,9 @@ def cmd_demo(args: argparse.Namespace) -> int:
     print(f'\n{args.report}: report written ({", ".join(str(p) for p in run.plots)}); '
           f'results as JSON in {out / "evaluation.json"}')
     print('wall time: ' + provenance['wall time'])
+    print(f'faces: {", ".join(str(f.path) for f in faces)}\nlive view: with the graph running '
+          f'(docs/NODES.md), `face_view --ros-args -r __ns:=/face -p model:={model_path}`, then '
+          'open http://127.0.0.1:8080/ in a browser')
     return 0
 
 
