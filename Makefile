@@ -8,7 +8,7 @@ RUNS := runs
 PYTEST_WORKERS ?= 2
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 
-.PHONY: venv test lint demo bench reliability clean
+.PHONY: venv test lint browser demo bench reliability clean
 
 venv: $(STAMP)
 
@@ -21,11 +21,19 @@ $(STAMP): requirements.txt setup.py setup.cfg package.xml
 lint: $(STAMP)
 	$(VENV)/bin/ruff check face_retarget test launch setup.py
 
-test: $(STAMP) lint
+# The page tests (test/nodes/test_face_view.py) load face_view in a real headless Chromium:
+# Debian's package, installed here when missing (the tests run as root).
+browser:
+	command -v chromium >/dev/null || (apt-get update && apt-get install -y --no-install-recommends chromium)
+
+test: $(STAMP) lint browser
 	$(VENV)/bin/pytest -q -n $(PYTEST_WORKERS) test
 
 demo: $(STAMP)
 	$(VENV)/bin/face-retarget demo --out $(RUNS)/demo
+	@echo 'Live faces in a browser: start the graph (docs/NODES.md) with face_view, e.g.'
+	@echo '  $(VENV)/bin/face_view --ros-args -r __ns:=/face -p model:=$(RUNS)/demo/model.pt'
+	@echo 'then open http://127.0.0.1:8080/'
 
 # Needs the model `make demo` trained; writes BENCHMARKS.md.
 bench: $(STAMP)

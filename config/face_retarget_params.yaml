@@ -52,3 +52,14 @@
     sim_parameters: ''
     seed: 0
     camera_rate: 60.0
+
+/**/face_view:
+  ros__parameters:
+    host: 127.0.0.1
+    port: 8080
+    max_clients: 4
+    refresh_rate: 20.0
+    window: 5.0
+    robot: ''
+    model: ''
+    rest_frames: 10

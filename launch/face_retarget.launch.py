@@ -18,7 +18,9 @@ PACKAGE = 'face_retarget'
 NAMESPACE = 'face'
 # The executables this file starts (test_install_layout checks each exists in lib/face_retarget).
 EXECUTABLES = ('blendshape_ingest', 'calibration', 'optimiser', 'safety_filter', 'nikola_driver',
-               'virtual_face')
+               'virtual_face', 'face_view')
+# Started only when the launch argument of the same name is true.
+OPTIONAL = ('virtual_face', 'face_view')
 PARAMS_FILE = 'face_retarget_params.yaml'
 
 
@@ -31,12 +33,12 @@ def generate_launch_description():
         'blendshape_ingest': {'protocol': protocol},
         'optimiser': {'model': model},
         'nikola_driver': {'backend': backend},
+        'face_view': {'model': model, 'port': LaunchConfiguration('face_view_port')},
     }
     nodes = [
         Node(package=PACKAGE, executable=name, name=name, namespace=NAMESPACE, output='screen',
              parameters=[params, overrides.get(name, {})],
-             condition=IfCondition(LaunchConfiguration('virtual_face')) if name == 'virtual_face'
-             else None)
+             condition=IfCondition(LaunchConfiguration(name)) if name in OPTIONAL else None)
         for name in EXECUTABLES
     ]
     return LaunchDescription([
@@ -46,5 +48,9 @@ def generate_launch_description():
                               description='ingest protocol: tcp_json or livelink_udp'),
         DeclareLaunchArgument('virtual_face', default_value='true',
                               description='start the virtual face (no robot needed)'),
+        DeclareLaunchArgument('face_view', default_value='false',
+                              description='serve the live faces page (face_view) on loopback'),
+        DeclareLaunchArgument('face_view_port', default_value='8080',
+                              description='port of the face_view page'),
         *nodes,
     ])

@@ -67,7 +67,7 @@ def test_colcon_style_install_runs_every_node(ros_domain, trained_model, tmp_pat
         else:
             os.environ['AMENT_PREFIX_PATH'] = old
     nodes = _literal(REPO / 'setup.py', 'NODES')
-    assert len(nodes) == 9
+    assert len(nodes) == 10
     executables = {}
     for name in nodes:
         found = _ros2_run_candidates(prefix, name)
@@ -97,9 +97,10 @@ def test_colcon_style_install_runs_every_node(ros_domain, trained_model, tmp_pat
         'bag_record': {'topics': ['blendshapes/raw'], 'out': str(tmp_path / 'recorded')},
         'bag_replay': {'bag': str(BAGS / 'human_alex_rom_3_12s'), 'exit_when_done': False},
         'blendshape_ingest': {'port': 0},
+        'face_view': {'port': 0},
     }
     in_params_file = {'blendshape_ingest', 'calibration', 'optimiser', 'safety_filter',
-                      'nikola_driver', 'virtual_face'}
+                      'nikola_driver', 'virtual_face', 'face_view'}
     procs = []
     try:
         for name, path in executables.items():
