@@ -79,7 +79,7 @@ class Feeder:
 
 
 def page_url(process) -> str:
-    out = process.wait_for_output('in a browser')
+    out = process.wait_for_output('in a browser', timeout=60)   # torch loads slowly on a busy host
     return re.search(r'open (http://\S+/) in a browser', out).group(1)
 
 
@@ -206,3 +206,57 @@ def test_bad_input_keeps_the_last_good_faces(ros_domain, tmp_path: Path) -> None
     observed_lines = [line for line in log.splitlines() if 'blendshapes/observed:' in line]
     assert 1 <= len(target_lines) < 10 and 1 <= len(observed_lines) < 10   # rate-limited
     assert 'keeping the last good face' in target_lines[0]
+
+
+def test_robot_default_from_the_model_file_and_startup_errors(ros_domain, tmp_path: Path,
+                                                              trained_model) -> None:
+    import asyncio
+    import json
+    import socket
+
+    import aiohttp
+
+    from face_retarget.method.model import load_model
+    from face_retarget.testing.processes import NodeProcess
+
+    default = load_model(trained_model).robot_default
+    reading = default.copy()
+    reading[blendshape_index('jawOpen')] += 0.5
+    specs = [('face_view', {'port': 0, 'model': str(trained_model)})]
+    with node_processes(ros_domain, specs, tmp_path) as procs:
+        url = page_url(procs['face_view'])
+        observer = GraphObserver(ros_domain, name='face_view_test', background=True)
+        feeder = Feeder(observer.node)
+        feeder.set('blendshapes/observed', reading)    # no driver: the model's default is used
+        feeder.set('blendshapes/target', shapes())
+
+        async def first_robot_frame() -> dict:
+            async with aiohttp.ClientSession() as session:
+                ws = await session.ws_connect(url + 'ws', max_msg_size=0)
+                while True:
+                    message = json.loads(await ws.receive_str(timeout=20))
+                    if message['robot_svg'] and message['differences']:
+                        await ws.close()
+                        return message
+        try:
+            message = asyncio.run(first_robot_frame())
+        finally:
+            feeder.close()
+            observer.close()
+        assert message['robot_calibrated'] and f'from the model file {trained_model}' in message['robot_note']
+        assert message['differences'][0][0] == 'jawOpen'
+        assert abs(message['differences'][0][2] - 0.5) < 1e-3
+
+    missing = NodeProcess('face_view', ros_domain, {'model': str(tmp_path / 'none.pt'), 'port': 0},
+                          log_dir=tmp_path)
+    missing.proc.wait(30)
+    code, out = missing.stop()
+    assert code == 1 and 'face_view: cannot start:' in out and 'no such model file' in out
+    with socket.socket() as taken:
+        taken.bind(('127.0.0.1', 0))
+        taken.listen()
+        busy = NodeProcess('face_view', ros_domain, {'port': taken.getsockname()[1]},
+                           log_dir=tmp_path)
+        busy.proc.wait(30)
+        code, out = busy.stop()
+    assert code == 1 and 'face_view: cannot start:' in out and 'Traceback' not in out
