@@ -145,9 +145,11 @@ def test_demo_writes_a_generated_report_with_plots(tmp_path):
     assert 'Amortized (one network pass)' in text and 'Amortized + 10 Adam steps' in text
     assert 'do not edit by hand' in text and '**cpu**' in text and '**command**' in text
     for heading in ('held-out test split', 'alex_rom_3.csv', 'alex_rom_4.csv',
-                    'Solver start and projection', 'Fig. 4', 'Acceptance checks'):
+                    'Solver start and projection', 'Fig. 4', 'Acceptance checks', 'Faces (Fig. 5)',
+                    'largest sum of calibrated target'):
         assert heading in text
-    for name in ('methods_bd_wbd', 'per_blendshape_robot', 'per_blendshape_alex_rom_4', 'steps_fig4'):
+    for name in ('methods_bd_wbd', 'per_blendshape_robot', 'per_blendshape_alex_rom_4', 'steps_fig4',
+                 'faces_alex_rom_3', 'faces_alex_rom_4'):
         png = tmp_path / 'plots' / f'{name}.png'
         assert png.read_bytes()[:4] == b'\x89PNG'
         assert f'({Path("plots") / png.name})' in text
