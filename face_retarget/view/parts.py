@@ -20,10 +20,11 @@ Points = npt.NDArray[np.float64]
 CANVAS_WIDTH = 200.0
 CANVAS_HEIGHT = 240.0
 
-# Regions of the canvas (x0, y0, x1, y1) that tests and viewers can crop: where the mouth and
-# the eyes are drawn whatever the blendshapes (the jaw at its widest opening included).
-MOUTH_REGION = (56.0, 150.0, 144.0, 222.0)
-EYES_REGION = (40.0, 62.0, 160.0, 116.0)
+# Regions of the canvas (x0, y0, x1, y1) that tests and viewers can crop: the lips, the mouth
+# opening and the chin at their widest (smile + stretch + mouthLeft, jaw open and forward), and
+# the eyes and brows. Nothing the jaw or mouth shapes move reaches the eyes region.
+MOUTH_REGION = (46.0, 150.0, 154.0, 236.0)
+EYES_REGION = (40.0, 52.0, 160.0, 116.0)
 
 
 @dataclass(frozen=True)

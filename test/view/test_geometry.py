@@ -150,3 +150,25 @@ def test_bad_input_is_refused(values: np.ndarray, message: str) -> None:
 def test_unknown_part_names_the_parts() -> None:
     with pytest.raises(KeyError, match='upper_lip'):
         face_geometry(np.zeros(NUM_BLENDSHAPES)).part('moustache')
+
+
+def test_the_regions_hold_what_they_name() -> None:
+    from face_retarget.view import EYES_REGION, MOUTH_REGION
+
+    widest = {'mouthSmileLeft': 1, 'mouthStretchLeft': 1, 'mouthDimpleLeft': 1, 'mouthLeft': 1,
+              'mouthSmileRight': 1, 'mouthStretchRight': 1, 'jawOpen': 1, 'jawForward': 1,
+              'mouthLowerDownLeft': 1, 'mouthFunnel': 0.0, 'tongueOut': 1, 'browInnerUp': 1,
+              'browOuterUpLeft': 1, 'eyeWideLeft': 1}
+    vector = np.zeros(NUM_BLENDSHAPES)
+    for name, value in widest.items():
+        vector[blendshape_index(name)] = value
+    face = face_geometry(vector)
+
+    def inside(part: str, box: tuple[float, float, float, float]) -> bool:
+        pts = face.part(part).points
+        return bool((pts[:, 0] >= box[0]).all() and (pts[:, 0] <= box[2]).all()
+                    and (pts[:, 1] >= box[1]).all() and (pts[:, 1] <= box[3]).all())
+    for part in ('upper_lip', 'lower_lip', 'mouth_opening', 'tongue'):
+        assert inside(part, MOUTH_REGION), part
+    for part in ('brow_left', 'brow_right', 'eye_left', 'eye_right'):
+        assert inside(part, EYES_REGION), part
