@@ -8,7 +8,7 @@ RUNS := runs
 PYTEST_WORKERS ?= 2
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 
-.PHONY: venv test unit lint demo bench reliability clean
+.PHONY: venv test unit lint browser demo bench reliability clean
 
 venv: $(STAMP)
 
@@ -24,7 +24,12 @@ lint: $(STAMP)
 	$(VENV)/bin/mypy
 	$(VENV)/bin/lint-imports
 
-test: $(STAMP) lint
+# The page tests (test/nodes/test_face_view.py) load face_view in a real headless Chromium:
+# Debian's package, installed here when missing (the tests run as root).
+browser:
+	command -v chromium >/dev/null || (apt-get update && apt-get install -y --no-install-recommends chromium)
+
+test: $(STAMP) lint browser
 	$(VENV)/bin/pytest -q -n $(PYTEST_WORKERS) test
 
 # The unit tests only: no node processes, no subprocesses, no shared data (markers in setup.cfg).
@@ -33,6 +38,9 @@ unit: $(STAMP)
 
 demo: $(STAMP)
 	$(VENV)/bin/face-retarget demo --out $(RUNS)/demo
+	@echo 'Live faces in a browser: start the graph (docs/NODES.md) with face_view, e.g.'
+	@echo '  $(VENV)/bin/face_view --ros-args -r __ns:=/face -p model:=$(RUNS)/demo/model.pt'
+	@echo 'then open http://127.0.0.1:8080/'
 
 # Needs the model `make demo` trained; writes BENCHMARKS.md.
 bench: $(STAMP)
