@@ -17,6 +17,7 @@ import urllib.request
 from pathlib import Path
 
 import numpy as np
+import pytest
 from matplotlib.image import imsave
 from support import node_processes
 from support.browser import HeadlessChromium, Tab, region
@@ -25,6 +26,9 @@ from face_retarget.face.arkit import NUM_BLENDSHAPES, blendshape_index
 from face_retarget.face.robot import load_robot
 from face_retarget.testing.observer import GraphObserver, wait_until
 from face_retarget.view import CANVAS_HEIGHT, CANVAS_WIDTH, EYES_REGION, MOUTH_REGION
+
+pytestmark = [pytest.mark.process, pytest.mark.graph]
+
 
 CANVAS = (CANVAS_WIDTH, CANVAS_HEIGHT)
 # Mean |pixel difference| of a region that moved, and the most the robot's face jitters with the

@@ -4,8 +4,11 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from support import node_processes, ros_context, spin_until
 from support.models import intact_target, orphan_target, truncated_train_set_model
+
+pytestmark = [pytest.mark.process, pytest.mark.graph]
 
 
 def test_a_failing_solve_is_logged_and_the_next_target_is_answered(ros_domain, robot, tmp_path):

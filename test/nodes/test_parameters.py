@@ -8,10 +8,13 @@ import re
 import time
 
 import numpy as np
+import pytest
 from support import node_processes, ros_context, spin_until
 from support.sockets import LineClient
 
 from face_retarget.live.ingest import encode_json_frame
+
+pytestmark = [pytest.mark.process, pytest.mark.graph]
 
 
 class ParameterClient:
