@@ -90,6 +90,46 @@ def test_bad_robot_file_and_existing_output(tmp_path):
     assert proc.returncode == 2 and 'already exists; pass --resume' in proc.stderr
 
 
+def test_collect_with_a_users_timed_face(tmp_path):
+    """A face with only the timed protocol, from PYTHONPATH: collected with settle detection,
+    robot time and settle times printed and kept in the bag."""
+    out = tmp_path / 'timed'
+    proc = run('collect', '--face', 'timed_face:make_face', '--samples', 40, '--seed', 4,
+               '--out', out, '--quiet')
+    assert 'settle auto' in proc.stdout and 'robot time' in proc.stdout, proc.stdout
+    meta = bag_custom_data(out)
+    assert meta['face'] == 'timed_face:make_face' and meta['settle'] == 'auto'
+    assert float(meta['robot_seconds']) > 0
+    data = load_collection_bag(out)
+    np.testing.assert_array_equal(data.commands, sample_commands_at(load_robot(), 4, 0, 40))
+    truth = make_virtual_face(load_robot(), seed=3).expected(data.commands)
+    assert np.abs(data.observed - truth).max() < 0.06
+
+
+def test_sigkill_mid_timed_collection_then_resume(tmp_path):
+    """Killing a timed collection mid-sample loses nothing that was recorded; the resumed
+    bag is exactly an uninterrupted draw and keeps the robot time of both runs."""
+    out = tmp_path / 'c'
+    args = [*TOOL, 'collect', '--face', 'timed_face:make_face', '--samples', '120',
+            '--seed', '6', '--checkpoint-every', '10', '--out', str(out), '--quiet']
+    env = dict(os.environ, PYTHONPATH=str(SUPPORT), TIMED_FACE_READ_DELAY='0.002')
+    proc = subprocess.Popen(args, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    assert wait_until(lambda: (out / 'metadata.yaml').exists() and int(
+        bag_custom_data(out).get('samples_committed', 0)) >= 30, 90), 'no checkpoint of 30'
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    first = bag_custom_data(out)
+    committed = int(first['samples_committed'])
+    assert 30 <= committed < 120 and load_collection_bag(out).commands.shape[0] == committed
+    run('collect', '--samples', 120, '--seed', 6, '--out', out, '--resume', '--quiet',
+        '--face', 'timed_face:make_face')
+    data = load_collection_bag(out)
+    np.testing.assert_array_equal(data.commands, sample_commands_at(load_robot(), 6, 0, 120))
+    final = bag_custom_data(out)
+    assert final['complete'] == 'true'
+    assert float(final['robot_seconds']) > float(first['robot_seconds']) > 0
+
+
 def test_sigkill_mid_collection_then_resume(tmp_path):
     out = tmp_path / 'c'
     args = [*TOOL, 'collect', '--face', 'external_face:make_face', '--samples', '400',

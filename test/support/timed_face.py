@@ -4,12 +4,15 @@ timed protocol (camera_rate, apply, read), no observe, as a lab's robot and came
 It runs the virtual face on its own clock. TIMED_FACE_FAULT injects a fault after
 TIMED_FACE_FAULT_AFTER frames: `backwards` (the clock jumps back), `stall` (the next frame
 comes 10 s later), `nan` (one frame of NaN), `hang` (read never returns).
+TIMED_FACE_READ_DELAY (seconds per frame, wall time) slows it down, so that a test can kill a
+collection half-way.
 """
 
 from __future__ import annotations
 
 import os
 import threading
+import time
 
 import numpy as np
 
@@ -19,8 +22,9 @@ from face_retarget.face.sim import make_virtual_face
 class TimedOnlyFace:
     name = 'timed_face (a user\'s face)'
 
-    def __init__(self, robot, fault: str = '', after: int = 0) -> None:
+    def __init__(self, robot, fault: str = '', after: int = 0, delay: float = 0.0) -> None:
         self._face = make_virtual_face(robot, seed=3)
+        self.delay = delay
         self.camera_rate = self._face.camera_rate
         self.fault, self.after = fault, after
         self.frames = 0
@@ -31,6 +35,8 @@ class TimedOnlyFace:
 
     def read(self):
         self.frames += 1
+        if self.delay:
+            time.sleep(self.delay)   # a slow camera, on the wall clock
         t, frame = self._face.read()
         if self.fault and self.frames > self.after:
             if self.fault == 'backwards':
@@ -46,4 +52,5 @@ class TimedOnlyFace:
 
 def make_face(robot):
     return TimedOnlyFace(robot, os.environ.get('TIMED_FACE_FAULT', ''),
-                         int(os.environ.get('TIMED_FACE_FAULT_AFTER', '0')))
+                         int(os.environ.get('TIMED_FACE_FAULT_AFTER', '0')),
+                         float(os.environ.get('TIMED_FACE_READ_DELAY', '0')))
