@@ -82,9 +82,10 @@ def settled_face_from_args(args: argparse.Namespace, robot: RobotDescription) ->
 def add_settle_arguments(parser: argparse.ArgumentParser) -> None:
     """--settle and --settle-time, for the commands that collect."""
     parser.add_argument(
-        '--settle', choices=('auto', 'fixed'), default=None,
+        '--settle', choices=('auto', 'fixed', 'observe'), default=None,
         help='timed faces: read each sample once the camera shows the face at rest (auto, the '
-             'default) or after --settle-time (fixed, as the paper does)')
+             'default) or after --settle-time (fixed, as the paper does); observe: the face\'s '
+             'own settled reading (a face with observe(); no robot time is measured)')
     parser.add_argument(
         '--settle-time', type=float, default=None, metavar='SECONDS',
         help="the fixed wait, and auto's cap (default: the robot description's settle_time)")
