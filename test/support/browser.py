@@ -15,13 +15,14 @@ import json
 import shutil
 import subprocess
 import tempfile
-import time
 from pathlib import Path
 from typing import Any
 
 import aiohttp
 import numpy as np
 from matplotlib.image import imread
+
+from face_retarget.testing.waiting import wait_until
 
 WIDTH, HEIGHT = 1000, 720
 
@@ -49,14 +50,15 @@ class Tab:
 
     def wait_for(self, expression: str, timeout: float = 20.0) -> Any:
         """Poll a JavaScript expression until it is truthy; its value."""
-        deadline = time.monotonic() + timeout
-        while True:
-            value = self.evaluate(expression)
-            if value:
-                return value
-            if time.monotonic() > deadline:
-                raise AssertionError(f'page: {expression!r} still {value!r} after {timeout:g} s')
-            time.sleep(0.05)
+        seen: list[Any] = [None]
+
+        def truthy() -> bool:
+            seen[0] = self.evaluate(expression)
+            return bool(seen[0])
+
+        if not wait_until(truthy, timeout, step=0.05):
+            raise AssertionError(f'page: {expression!r} still {seen[0]!r} after {timeout:g} s')
+        return seen[0]
 
     def screenshot(self) -> np.ndarray:
         """(HEIGHT, WIDTH, 3) floats in [0, 1]."""
@@ -88,12 +90,13 @@ class HeadlessChromium:
         self.loop = asyncio.new_event_loop()
         self._ids = 0
         port_file = self.profile / 'DevToolsActivePort'
-        deadline = time.monotonic() + timeout
-        while not (port_file.exists() and len(port_file.read_text().splitlines()) >= 2):
-            if self.proc.poll() is not None or time.monotonic() > deadline:
-                self.close()
-                raise RuntimeError(f'chromium did not start:\n{self._output()}')
-            time.sleep(0.05)
+        def ready() -> bool:
+            return port_file.exists() and len(port_file.read_text().splitlines()) >= 2
+
+        if not wait_until(lambda: ready() or self.proc.poll() is not None, timeout, step=0.05) \
+                or not ready():
+            self.close()
+            raise RuntimeError(f'chromium did not start:\n{self._output()}')
         port, path = port_file.read_text().splitlines()[:2]
         self.loop.run_until_complete(self._connect(f'ws://127.0.0.1:{port}{path}'))
 

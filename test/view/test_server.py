@@ -96,7 +96,7 @@ def test_a_stalled_browser_holds_up_nobody(served: tuple[FaceViewServer, Frames]
     def ros_thread() -> None:       # stores frames as fast as a node's callbacks would
         while not stop.is_set():
             frames.bump()
-            time.sleep(0.001)
+            time.sleep(0.001)   # pacing the producer, not waiting for anything
 
     producer = threading.Thread(target=ros_thread)
     producer.start()
