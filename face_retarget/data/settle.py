@@ -4,7 +4,9 @@ The paper waits a fixed 1 s after every command although the face needs under 0.
 camera itself says when the face has stopped moving:
 
 1. **Noise at rest.** With the face at rest, the spread of each blendshape over a few dozen
-   frames is the camera's noise, sigma_i (floored, so a noise-free simulator still works).
+   frames is the camera's noise, sigma_i (floored, so a noise-free simulator still works; a
+   shape clipped at 0 or 1 at rest gets the median of the others, its own spread there being
+   a fraction of the noise it shows elsewhere).
 2. **Dead time.** Nothing can be seen to move before the command has travelled through the
    valves and the camera (transport delay + camera latency), so frames right after a command
    look still although the face has not started. The first samples of a run are read for the
@@ -17,8 +19,9 @@ camera itself says when the face has stopped moving:
    crawl from stillness, so the window is sized from tau (`window_for`).
 4. **Stillness.** After the dead time, the newest `window` frames are split into an older and
    a newer half; the face is at rest when no blendshape's half-means differ by more than
-   STILL_Z standard errors of that difference. The reading recorded is the newer half's mean.
-   Stillness counts only once the face has been seen to move (a shape left its previous
+   STILL_Z standard errors of that difference, in CONFIRM_FRAMES windows in a row (one
+   window can look still at the turning point of an overshoot). The reading recorded is the
+   newer half's mean. Stillness counts only once the face has been seen to move (a shape left its previous
    value by ONSET_Z sigma), or NO_MOTION_FACTOR dead times have passed without motion (a
    command that changes nothing visible): a late start, such as a network hiccup on the way to
    the robot, is waited for rather than mistaken for rest.
@@ -43,12 +46,16 @@ DEFAULT_FRAMES = 10       # the robot default: the mean of 10 frames at rest (as
 ONSET_Z = 6.0             # a shape that moved this many sigma has certainly moved
 NO_MOTION_FACTOR = 3.0    # no visible motion after this many dead times: nothing will move
 STILL_Z = 3.5             # half-means differing less than this many standard errors: at rest
+CONFIRM_FRAMES = 2        # consecutive windows that must agree: a turning point of an
+                          # overshoot, or noise, can make a single window look still
 CALIBRATION_SAMPLES = 12  # samples read for the full settle_time: dead time and time scale
 RESIDUAL_Z = 4.0          # the motion left when the window says "at rest", in sigma (an upper bound)
 TAIL_RANGE = (10.0, 1e3)  # residuals (in sigma) where a tail's decay is measured: above the
                           # noise of a maximum over 52 shapes, below a move's first frames
 MIN_SIGMA = 1e-4          # absolute floor of the noise estimate (a noise-free simulator)
 SIGMA_FLOOR_FRACTION = 0.2   # ... and relative to the median shape's noise
+CLIP_EPS = 1e-9           # a reading this close to 0 or 1 was clipped by the camera
+CLIPPED_FRACTION = 0.1    # a shape clipped in more frames than this shows clipped noise
 
 
 class SettleError(RuntimeError):
@@ -56,11 +63,19 @@ class SettleError(RuntimeError):
 
 
 def camera_noise(frames: np.ndarray) -> np.ndarray:
-    """Per-blendshape noise (B,) from frames of a face at rest (K, B), floored."""
+    """Per-blendshape noise (B,) from frames of a face at rest (K, B), floored.
+
+    A shape that sits at 0 (or 1) at rest shows clipped noise, a fraction of what it shows
+    elsewhere, which would make every other pose look restless: such a shape gets the median
+    noise of the shapes that were not clipped.
+    """
     frames = np.asarray(frames, dtype=np.float64)
     if frames.ndim != 2 or frames.shape[0] < 3:
         raise ValueError(f'need at least 3 frames at rest to measure noise, got {frames.shape}')
     sigma = frames.std(axis=0, ddof=1)
+    clipped = ((frames <= CLIP_EPS) | (frames >= 1.0 - CLIP_EPS)).mean(axis=0) > CLIPPED_FRACTION
+    if (~clipped).any():
+        sigma = np.where(clipped, np.median(sigma[~clipped]), sigma)
     floor = max(MIN_SIGMA, SIGMA_FLOOR_FRACTION * float(np.median(sigma)))
     return np.asarray(np.maximum(sigma, floor), dtype=np.float64)
 
@@ -112,11 +127,13 @@ class SettleDetector:
     window: int = 4                   # frames compared (two halves)
     dead_time: float = 0.0            # s after the command before anything can be judged
     cap: float = 1.0                  # s: settle_time, read then whatever happens
+    confirm: int = CONFIRM_FRAMES     # windows in a row that must look still
     _times: deque[float] = field(init=False, repr=False)
     _frames: deque[np.ndarray] = field(init=False, repr=False)
     _sent_at: float = field(init=False, default=0.0)
     _before: np.ndarray | None = field(init=False, default=None)
     _moved: bool = field(init=False, default=True)
+    _passes: int = field(init=False, default=0)
 
     def __post_init__(self) -> None:
         if self.window < 2 or self.window % 2:
@@ -137,6 +154,7 @@ class SettleDetector:
         self._sent_at = sent_at
         self._before = before
         self._moved = before is None
+        self._passes = 0
         self._times.clear()
         self._frames.clear()
 
@@ -158,7 +176,8 @@ class SettleDetector:
         half = self.window // 2
         stack = np.stack(self._frames)
         change = np.abs(stack[half:].mean(axis=0) - stack[:half].mean(axis=0))
-        return bool((change <= self._threshold).all())
+        self._passes = self._passes + 1 if (change <= self._threshold).all() else 0
+        return self._passes >= self.confirm
 
     @property
     def capped(self) -> bool:

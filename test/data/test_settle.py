@@ -17,10 +17,13 @@ from face_retarget.data.settle import (
 def test_camera_noise_is_the_spread_at_rest_floored():
     rng = np.random.default_rng(0)
     frames = 0.3 + rng.normal(0, 0.01, (200, 52))
-    frames[:, 5] = 0.0                                   # a shape that never moves: no noise
+    frames[:, 3] = 0.3                                   # a shape with no noise at all
+    frames[:, 5] = np.clip(rng.normal(0, 0.01, 200), 0, 1)   # clipped at 0 half the time
     sigma = camera_noise(frames)
     assert np.median(sigma) == pytest.approx(0.01, rel=0.15)
-    assert sigma[5] == pytest.approx(0.2 * np.median(sigma))
+    assert sigma[3] == pytest.approx(0.2 * np.median(sigma))   # the floor
+    # clipped at rest: its spread there (about 0.58 of the noise) would be too small
+    assert frames[:, 5].std() < 0.7 * 0.01 and sigma[5] == pytest.approx(np.median(sigma))
     with pytest.raises(ValueError, match='at least 3 frames'):
         camera_noise(frames[:2])
 
@@ -58,6 +61,16 @@ def test_still_frames_pass_a_crawl_does_not():
     results = [still.feed(k / 60, 0.5 + rng.normal(0, 0.01, 52)) for k in range(1, 20)]
     assert not any(results[:1])                           # inside the dead time: not judged
     assert any(results)
+    # A turning point of ringing (8 Hz, an overshooting valve) looks still to one window, not
+    # to two in a row.
+    times = np.arange(1, 40) / 60
+    wave = 0.5 + 0.2 * np.cos(2 * np.pi * 8.0 * times)
+    judged = {}
+    for confirm in (1, 2):
+        ringing = SettleDetector(sigma, window=4, cap=1.0, confirm=confirm)
+        ringing.start(0.0)
+        judged[confirm] = [ringing.feed(t, np.full(52, v)) for t, v in zip(times, wave)]
+    assert any(judged[1]) and not any(judged[2])
     crawl = SettleDetector(sigma, window=4, cap=0.5)
     crawl.start(0.0)
     fed = [crawl.feed(k / 60, np.full(52, 0.2 + 0.02 * k)) for k in range(1, 40)]
