@@ -21,6 +21,7 @@ from face_retarget.data.bagio import read_multiarray_topic
 from face_retarget.data.collection import RAW_TOPIC
 from face_retarget.data.livelink import encode_livelink_packet, read_livelink_csv
 from face_retarget.live.ingest import decode_answers, encode_json_frame
+from face_retarget.live.tokens import TOKEN_ENV, TokenError, load_token
 
 
 def load_take(args: argparse.Namespace) -> tuple[np.ndarray, np.ndarray]:
@@ -51,7 +52,9 @@ def schedule(
 class TcpJsonSender:
     """Frames as tcp_json lines over one connection, counting the answers and their round trips."""
 
-    def __init__(self, host: str, port: int, wait_for_answer: bool, timeout: float) -> None:
+    def __init__(self, host: str, port: int, wait_for_answer: bool, timeout: float,
+                 token: str | None = None) -> None:
+        self.token = token  # sent with the first frame only
         try:
             self.sock = socket.create_connection((host, port), timeout=timeout)
         except OSError as exc:
@@ -84,6 +87,8 @@ class TcpJsonSender:
                 if answer.get('error'):
                     self.stats['refused'] += 1
                     self.last_error = answer['error']
+                    if 'token' in self.last_error:
+                        raise CliError(f'blendshape_ingest refused the connection: {self.last_error}')
                 elif answer.get('commands') is not None:
                     self.stats['with_commands'] += 1
 
@@ -94,7 +99,8 @@ class TcpJsonSender:
             self.stats['skipped'] += 1
             return
         self.sock.setblocking(True)
-        self.sock.sendall(encode_json_frame(t, frame))
+        self.sock.sendall(encode_json_frame(t, frame, self.token))
+        self.token = None
         self.sock.setblocking(False)
         self.outstanding[float(t)] = time.monotonic()
         self.stats['sent'] += 1
@@ -128,6 +134,18 @@ class UdpSender:
         self.sock.close()
 
 
+def _token(args: argparse.Namespace) -> str | None:
+    """--token, --token-file or FACE_RETARGET_TOKEN (at most one), checked as the node does."""
+    try:
+        token = load_token(args.token or '', str(args.token_file or ''))
+    except TokenError as exc:
+        raise CliError(str(exc).replace('token_file', '--token-file')
+                       .replace('the token parameter', '--token')) from None
+    if token is not None and args.protocol != 'tcp_json':
+        raise CliError('a token is only sent over tcp_json')
+    return None if token is None else token.decode()
+
+
 def cmd_stream(args: argparse.Namespace) -> int:
     """`stream`: play a take to blendshape_ingest in real time."""
     if args.speed <= 0:
@@ -136,7 +154,8 @@ def cmd_stream(args: argparse.Namespace) -> int:
     times, frames = schedule(times, frames, args.hold_first)
     sender: TcpJsonSender | UdpSender
     if args.protocol == 'tcp_json':
-        sender = TcpJsonSender(args.host, args.port, not args.no_wait, args.timeout)
+        sender = TcpJsonSender(args.host, args.port, not args.no_wait, args.timeout,
+                               _token(args))
     else:
         sender = UdpSender(args.host, args.port)
     start = time.monotonic()
@@ -173,6 +192,9 @@ def register(subparsers: Subparsers) -> None:
     p.add_argument('--no-wait', action='store_true',
                    help='tcp_json: send every frame without waiting for the previous answer')
     p.add_argument('--timeout', type=float, default=5.0, help='connect / final answers timeout, s')
+    p.add_argument('--token', help='tcp_json: the shared token of blendshape_ingest (visible in '
+                   f'the process list: prefer --token-file or {TOKEN_ENV})')
+    p.add_argument('--token-file', type=Path, help='tcp_json: a file holding the shared token')
     p.set_defaults(func=_run)
 
 

@@ -45,6 +45,13 @@ _INDEX = {normalise_name(name): i for i, name in enumerate(ARKIT_NAMES)}
 # Names other tools send that are not blendshapes: accepted and ignored, never an error.
 _IGNORED = {normalise_name(n) for n in (*LIVELINK_ROTATIONS, '_neutral', 'neutral')}
 
+# MediaPipe's FaceLandmarker gives 52 categories: `_neutral` and the ARKit names without
+# tongueOut. A frame carrying `_neutral` is MediaPipe's, and its tongueOut is 0 (not missing).
+MEDIAPIPE_MARKER = '_neutral'
+MEDIAPIPE_ABSENT: tuple[str, ...] = ('tongueOut',)
+MEDIAPIPE_NAMES: tuple[str, ...] = (
+    MEDIAPIPE_MARKER, *sorted((n for n in ARKIT_NAMES if n not in MEDIAPIPE_ABSENT), key=str.lower))
+
 
 def blendshape_index(name: str) -> int:
     """Index of a blendshape in canonical order; raises KeyError naming the bad name."""
@@ -78,10 +85,15 @@ def from_mapping(
     """A name -> value mapping (ARKit, Live Link, MediaPipe spelling) to a canonical vector.
 
     Unknown names raise KeyError; non-blendshape channels are ignored. With `require_all`,
-    a missing blendshape raises KeyError (MediaPipe has no tongueOut: pass require_all=False).
+    a missing blendshape raises KeyError, except tongueOut in a MediaPipe frame (one with
+    `_neutral`): MediaPipe never gives it, so it is 0.
     """
     out = np.full(NUM_BLENDSHAPES, float(fill))
     missing = np.ones(NUM_BLENDSHAPES, dtype=bool)   # a NaN value is a value, not a gap
+    if any(normalise_name(name) == normalise_name(MEDIAPIPE_MARKER) for name in values):
+        for name in MEDIAPIPE_ABSENT:
+            out[blendshape_index(name)] = 0.0
+            missing[blendshape_index(name)] = False
     for name, value in values.items():
         if is_ignored_name(name):
             continue

@@ -3,7 +3,8 @@
 Two wire formats reach `blendshape_ingest`:
 
 * ``tcp_json``: newline-delimited JSON frames ``{"t": seconds, "blendshapes": {name: value}}``
-  (the paper's own app); each is answered with one JSON line ``{"ack": t, "commands": [...]}``,
+  (the paper's own app; a connection's first frame may carry ``"token"``, `live.tokens`);
+  each is answered with one JSON line ``{"ack": t, "commands": [...]}``,
   or ``"commands": null`` plus ``"error"`` when the frame was refused.
 * ``livelink_udp``: Live Link Face datagrams (`data.livelink`).
 
@@ -148,9 +149,13 @@ def decode_answers(buffer: bytes) -> tuple[list[dict[str, Any]], bytes]:
     return [json.loads(line) for line in lines], rest
 
 
-def encode_json_frame(t: float, blendshapes: np.ndarray) -> bytes:
-    """The frame a ``tcp_json`` sender writes (the inverse of decode_json_frame)."""
-    return (json.dumps({'t': float(t), 'blendshapes': arkit.to_mapping(blendshapes)}) + '\n').encode()
+def encode_json_frame(t: float, blendshapes: np.ndarray, token: str | None = None) -> bytes:
+    """The frame a ``tcp_json`` sender writes (the inverse of decode_json_frame); the first
+    frame of a connection to a node with a token carries it (`live.tokens`)."""
+    frame: dict[str, Any] = {'t': float(t), 'blendshapes': arkit.to_mapping(blendshapes)}
+    if token is not None:
+        frame['token'] = token
+    return (json.dumps(frame) + '\n').encode()
 
 
 class LineSplitter:
@@ -164,6 +169,11 @@ class LineSplitter:
         self.max_bytes = max_bytes
         self._buffer = bytearray()
         self._skipping = False
+
+    @property
+    def in_line(self) -> bool:
+        """Whether part of a line has come and its newline not yet (skipped bytes count)."""
+        return bool(self._buffer) or self._skipping
 
     def feed(self, data: bytes) -> list[bytes | IngestError]:
         """The complete lines in `data` so far, and an IngestError per oversized one."""

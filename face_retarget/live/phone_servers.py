@@ -1,9 +1,9 @@
-"""The sockets phones send frames to, without ROS: the tcp_json server and the Live Link UDP
-receiver that `blendshape_ingest` runs.
+"""The tcp_json server phones send frames to, without ROS (`blendshape_ingest` runs it; the
+Live Link UDP receiver is `live.livelink_udp`).
 
-Both validate every frame with `live.ingest` before handing it to a `publish` callback, and
-report every refusal to a `warn(reason, text)` callback (the node rate-limits it). Sockets are
-served by background threads, one per TCP client, so a slow or hostile client never stalls
+It validates every frame with `live.ingest` before handing it to a `publish` callback, and
+reports every refusal to a `warn(reason, text)` callback (the node rate-limits it). Each
+client is served by background threads of its own, so a slow or hostile client never stalls
 the caller or the other clients.
 
 tcp_json answers: each frame is answered, in order, with the first commands that arrive (via
@@ -16,11 +16,15 @@ never waits for answers (a second thread per connection sends them), so a client
 reading pauses (TCP back-pressure).
 
 Limits against hostile clients (`ServerLimits`, changeable while the server runs):
-`max_frame_bytes` per line (a longer one is refused and skipped, never buffered),
-`max_clients` simultaneous connections (more are closed at once), and `client_timeout`: a
-client that completes no line for that long (one trickling bytes of a line it never finishes,
-or an idle one) is disconnected, so such clients cannot hold every slot. `allowed` filters
-clients by address (a TCP client not allowed is closed at once, unanswered).
+`max_frame_bytes` per line (a longer one is refused and skipped, never buffered);
+`max_clients` simultaneous connections: when all are taken, a new client takes the slot of the
+connection longest without a valid frame, never a streaming one (`live.connection_slots`;
+when every slot streams the new client is closed at once); and three deadlines, so that
+half-open or silent connections cannot hold slots (slow loris): `first_frame_timeout` for a
+connection's first valid frame, `partial_line_timeout` for finishing a line once begun, and
+`client_timeout` without completing any line. `allowed` filters clients by address (a client
+not allowed is closed at once, unanswered); with a `token` (`live.tokens`) the first frame of
+every connection must carry it, else it is answered with an error and closed.
 """
 
 from __future__ import annotations
@@ -31,45 +35,29 @@ import math
 import socket
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
 
-import numpy as np
-
+from face_retarget.live.connection_slots import Connection, ConnectionSlots
 from face_retarget.live.ingest import (
     MAX_FRAME_BYTES,
     ClientFilter,
     IngestError,
     LineSplitter,
     decode_json_frame,
-    decode_livelink_datagram,
     encode_answer,
 )
+from face_retarget.live.listening import (
+    POLL,
+    DaemonThreads,
+    Publish,
+    Warn,
+    listening_socket,
+)
+from face_retarget.live.tokens import TOKEN_REFUSED, token_matches
 
-POLL = 0.2                  # seconds: how often blocking socket calls look up to see if we stop
 MAX_PENDING_ANSWERS = 256   # tcp_json frames read but not yet answered, per connection
 NO_COMMANDS_NOTE = 'frame accepted; no safe commands yet'
-
-Publish = Callable[[np.ndarray], bool]   # 52 blendshapes -> published (False: shutting down)
-Warn = Callable[[str, str], None]        # (reason key, text) of a refusal
-
-
-class ListenError(OSError):
-    """The server socket could not be bound; the message names the address and the reason."""
-
-
-def listening_socket(host: str, port: int, kind: socket.SocketKind) -> socket.socket:
-    """A socket bound to host:port (port 0: any free one), polling every POLL seconds."""
-    sock = socket.socket(socket.AF_INET6 if ':' in host else socket.AF_INET, kind)
-    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-    try:
-        sock.bind((host, port))
-    except OSError as exc:
-        sock.close()
-        raise ListenError(f'cannot listen on {host}:{port}: {exc.strerror or exc}') from None
-    sock.settimeout(POLL)
-    return sock
 
 
 @dataclass
@@ -80,6 +68,8 @@ class ServerLimits:
     answer_wait: float = 0.05                # seconds to wait for the commands of a frame
     max_clients: int = 8                     # simultaneous connections
     client_timeout: float = 5.0              # seconds a client may go without completing a line
+    first_frame_timeout: float = 3.0         # seconds a new connection has for a valid frame
+    partial_line_timeout: float = 2.0        # seconds to finish a line once its first byte came
 
 
 @dataclass
@@ -97,31 +87,20 @@ class PendingAnswer:
         return cls(t, 0, 0.0, encode_answer(t, None, error=error))
 
 
-def frame_time(line: bytes) -> float | None:
-    """The "t" of a refused frame, if it has a readable one (so the client can match it)."""
+def frame_field(line: bytes, key: str) -> object:
+    """One top-level field of a line, if it is a readable JSON object (else None)."""
     try:
-        t = json.loads(line).get('t')
+        return json.loads(line).get(key)
     except (ValueError, AttributeError, RecursionError):
         return None
+
+
+def frame_time(line: bytes) -> float | None:
+    """The "t" of a refused frame, if it has a readable one (so the client can match it)."""
+    t = frame_field(line, 't')
     if isinstance(t, bool) or not isinstance(t, (int, float)) or not math.isfinite(t):
         return None
     return float(t)
-
-
-class _Threads:
-    """The daemon threads a server starts, joined when it closes."""
-
-    def __init__(self) -> None:
-        self._threads: list[threading.Thread] = []
-
-    def spawn(self, target: Callable[..., None], *args: Any) -> None:
-        thread = threading.Thread(target=target, args=args, daemon=True)
-        thread.start()
-        self._threads = [t for t in self._threads if t.is_alive()] + [thread]
-
-    def join(self, timeout: float) -> None:
-        for thread in self._threads:
-            thread.join(timeout=timeout)
 
 
 class TcpJsonServer:
@@ -129,8 +108,9 @@ class TcpJsonServer:
 
     def __init__(self, host: str, port: int, publish: Publish, warn: Warn, *,
                  limits: ServerLimits | None = None, allowed: ClientFilter | None = None,
-                 max_pending: int = MAX_PENDING_ANSWERS) -> None:
+                 max_pending: int = MAX_PENDING_ANSWERS, token: bytes | None = None) -> None:
         self.limits = limits or ServerLimits()
+        self._token = token  # None: none required (`live.tokens`); never logged
         self.allowed = allowed or ClientFilter()
         self.max_pending = max_pending
         self.accepted = 0   # frames published
@@ -141,11 +121,10 @@ class TcpJsonServer:
         self._commands: list[float] | None = None
         self._seq = 0
         self._stop = threading.Event()
-        self._threads = _Threads()
+        self._threads = DaemonThreads()
         # A slot is given back before its socket closes, so a client that has seen the close
         # can reconnect at once (counting live threads raced with that).
-        self._open: dict[str, float] = {}  # client -> connected at (monotonic)
-        self._open_lock = threading.Lock()
+        self._slots = ConnectionSlots()
         self.sock = listening_socket(host, port, socket.SOCK_STREAM)
         self.port: int = self.sock.getsockname()[1]
         # The system's default backlog, not max_clients: a client over the limit is then
@@ -162,9 +141,7 @@ class TcpJsonServer:
 
     def open_connections(self) -> dict[str, float]:
         """Client address -> seconds it has been connected."""
-        now = time.monotonic()
-        with self._open_lock:
-            return {client: now - t for client, t in self._open.items()}
+        return self._slots.ages(time.monotonic())
 
     def close(self) -> None:
         """Stop accepting and reading, close every connection, join the threads."""
@@ -189,22 +166,46 @@ class TcpJsonServer:
                            'not in allowed_clients')
                 conn.close()
                 continue
-            max_clients = self.limits.max_clients
-            with self._open_lock:
-                now = time.monotonic()
-                held = {c: now - t for c, t in self._open.items()}
-                if len(held) < max_clients:
-                    self._open[client] = now
-            if len(held) >= max_clients:
-                self._warn('too_many_clients', f'refused {client}: max_clients ({max_clients}) '
-                           'connections open: ' + ', '.join(
-                               f'{c} for {age:.1f} s' for c, age in held.items()))
-                conn.close()
-                continue
-            self._threads.spawn(self._serve_client, conn, client)
+            self._admit(conn, client)
 
-    def _serve_client(self, conn: socket.socket, client: str) -> None:
+    def _admit(self, conn: socket.socket, client: str) -> None:
+        """A slot for a new client (evicting the quietest idle one if need be), or close it."""
+        max_clients = self.limits.max_clients
+        now = time.monotonic()
+        connection = Connection(client, now, conn)
+        admission = self._slots.admit(connection, max_clients, now)
+        if not admission.admitted:
+            self._warn('too_many_clients', f'refused {client}: max_clients ({max_clients}) '
+                       'connections open, all streaming: ' + ', '.join(
+                           f'{c} for {age:.1f} s' for c, age in admission.held))
+            conn.close()
+            return
+        if admission.evicted is not None:
+            quiet = admission.evicted.quiet_for(now)
+            self._warn('evicted', f'evicted {admission.evicted.client} to make room for {client}: '
+                       f'max_clients ({max_clients}) connections open, and it sent no valid '
+                       f'frame for {quiet:.1f} s')
+        self._threads.spawn(self._serve_client, connection)
+
+    def _deadline_passed(self, connection: Connection, last_line: float,
+                         partial_since: float | None) -> tuple[str, str] | None:
+        """(reason, text) when the connection ran out of time, else None."""
+        now, limits = time.monotonic(), self.limits
+        if now - last_line > limits.client_timeout:
+            return 'client_timeout', f'no complete line for {limits.client_timeout:g} s'
+        if connection.last_valid is None and \
+                now - connection.connected_at > limits.first_frame_timeout:
+            return 'first_frame_timeout', \
+                f'no valid frame in its first {limits.first_frame_timeout:g} s'
+        if partial_since is not None and now - partial_since > limits.partial_line_timeout:
+            return 'partial_line_timeout', \
+                f'a line left unfinished for {limits.partial_line_timeout:g} s'
+        return None
+
+    def _serve_client(self, connection: Connection) -> None:
         """Read frames and publish them as they come; a second thread answers them in order."""
+        conn, client = connection.sock, connection.client
+        assert conn is not None
         splitter = LineSplitter(self.limits.max_frame_bytes)
         conn.settimeout(POLL)
         pending: collections.deque[PendingAnswer] = collections.deque()
@@ -213,12 +214,14 @@ class TcpJsonServer:
                                     daemon=True)
         answerer.start()
         last_line = time.monotonic()  # a trickle of bytes without a newline does not count
+        partial_since: float | None = None  # when the unfinished line began
+        token_checked = False                # its first line carries the token
         try:
-            while not self._stop.is_set() and answerer.is_alive():
-                timeout = self.limits.client_timeout
-                if time.monotonic() - last_line > timeout:
-                    self._warn('client_timeout',
-                               f'dropped {client}: no complete line for {timeout:g} s')
+            while not self._stop.is_set() and answerer.is_alive() \
+                    and not connection.evicted.is_set():
+                passed = self._deadline_passed(connection, last_line, partial_since)
+                if passed is not None:
+                    self._warn(passed[0], f'dropped {client}: {passed[1]}')
                     return
                 try:
                     data = conn.recv(65536)
@@ -227,44 +230,74 @@ class TcpJsonServer:
                 except OSError:
                     return
                 if not data:
-                    return  # client closed
+                    return  # client closed (or evicted: its socket was shut down)
                 splitter.max_bytes = self.limits.max_frame_bytes
                 items = splitter.feed(data)
+                now = time.monotonic()
                 if items:
-                    last_line = time.monotonic()
+                    last_line = now
+                if not splitter.in_line:
+                    partial_since = None
+                elif items or partial_since is None:
+                    partial_since = now
                 for item in items:
                     if isinstance(item, IngestError):
                         self._refuse(client, item)
                         entry = PendingAnswer.refused(None, str(item))
+                    elif token_checked or self._token_accepted(item, client):
+                        token_checked = True
+                        entry = self._handle_line(item, connection)
                     else:
-                        entry = self._handle_line(item, client)
-                    with self._commands_lock:
-                        while len(pending) >= self.max_pending and not self._stop.is_set():
-                            self._commands_lock.wait(POLL)
-                        pending.append(entry)
-                        self._commands_lock.notify_all()
+                        self._queue(pending, PendingAnswer.refused(frame_time(item), TOKEN_REFUSED))
+                        return  # answered, then closed: nothing it sent is published
+                    self._queue(pending, entry)
         finally:
             done.set()
             with self._commands_lock:
                 self._commands_lock.notify_all()
             answerer.join(timeout=2 * POLL + self.limits.answer_wait)
-            with self._open_lock:
-                self._open.pop(client, None)
+            self._slots.release(connection)
             conn.close()
 
     # ---- frames and answers -------------------------------------------------------------
-    def _handle_line(self, line: bytes, client: str) -> PendingAnswer:
+    def _queue(self, pending: collections.deque[PendingAnswer], entry: PendingAnswer) -> None:
+        """Hand a line's answer to the answering thread (waiting while max_pending wait)."""
+        with self._commands_lock:
+            while len(pending) >= self.max_pending and not self._stop.is_set():
+                self._commands_lock.wait(POLL)
+            pending.append(entry)
+            self._commands_lock.notify_all()
+
+    def _token_accepted(self, line: bytes, client: str) -> bool:
+        """Whether a connection's first line carries the token, if one is set.
+
+        A token sent to a node without one is served, with a warning.
+        """
+        given = frame_field(line, 'token')
+        if self._token is None:
+            if given is not None:
+                self._warn('token_not_required', f'{client} sent a token, but this node has '
+                           'none configured: serving it')
+            return True
+        if token_matches(self._token, given):
+            return True
+        self._warn('bad_token', f'refused {client}: '
+                   + ('no token' if given is None else 'wrong token') + ' in its first frame')
+        return False
+
+    def _handle_line(self, line: bytes, connection: Connection) -> PendingAnswer:
         """Decode and publish one line; what its answer waits for."""
         try:
             frame = decode_json_frame(line, self.limits.max_frame_bytes)
         except IngestError as exc:
-            self._refuse(client, exc)
+            self._refuse(connection.client, exc)
             return PendingAnswer.refused(frame_time(line), str(exc))
         with self._commands_lock:
             seq = self._seq
         if not self._publish(frame.blendshapes):
             return PendingAnswer.refused(frame.t, 'ingest is shutting down')
         self.accepted += 1
+        connection.last_valid = time.monotonic()
         return PendingAnswer(frame.t, seq, time.monotonic() + self.limits.answer_wait)
 
     def _refuse(self, client: str, exc: IngestError) -> None:
@@ -303,42 +336,3 @@ class TcpJsonServer:
                 conn.sendall(answer)
             except OSError:
                 return
-
-
-class LiveLinkUdpReceiver:
-    """Live Link Face datagrams in; face-less packets are skipped silently."""
-
-    def __init__(self, host: str, port: int, publish: Publish, warn: Warn, *,
-                 allowed: ClientFilter | None = None) -> None:
-        self.allowed = allowed or ClientFilter()
-        self.accepted = 0   # frames published
-        self._publish, self._warn = publish, warn
-        self._stop = threading.Event()
-        self.sock = listening_socket(host, port, socket.SOCK_DGRAM)
-        self.port: int = self.sock.getsockname()[1]
-        self._thread = threading.Thread(target=self._receive_loop, daemon=True)
-        self._thread.start()
-
-    def _receive_loop(self) -> None:
-        while not self._stop.is_set():
-            try:
-                data, addr = self.sock.recvfrom(65536)
-            except TimeoutError:
-                continue
-            except OSError:
-                return
-            client = f'{addr[0]}:{addr[1]}'
-            try:
-                self.allowed.check(addr[0])
-                frame = decode_livelink_datagram(data)
-            except IngestError as exc:
-                self._warn(exc.reason, f'dropped frame from {client}: {exc}')
-                continue
-            if frame is not None and self._publish(frame.blendshapes):
-                self.accepted += 1
-
-    def close(self) -> None:
-        """Stop receiving: the socket is closed and the thread ends."""
-        self._stop.set()
-        self.sock.close()
-        self._thread.join(timeout=2 * POLL)

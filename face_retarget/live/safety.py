@@ -13,7 +13,7 @@ actuator driven outside its range can break. Everything that reaches a face goes
 * `enforce` is the last gate before a face: make safe, then verify; `to_wire` gives the integer
   commands a controller receives and verifies them again after rounding.
 
-`SafeSetpoints` is the driver's pipeline (EMA, interpolation, easing to rest) with every
+`SafeSetpoints` is the driver's pipeline (smoothing, easing to rest) with every
 setpoint it emits enforced, so intermediate commands are safe too.
 """
 
@@ -22,7 +22,7 @@ from __future__ import annotations
 import numpy as np
 
 from face_retarget.face.robot import RobotDescription
-from face_retarget.live.smoothing import CommandSmoother, rate_limit
+from face_retarget.live.smoothing import DriverSettings, make_smoother, rate_limit
 
 # Rejection reasons (stable keys for warning throttling and tests).
 WRONG_SIZE = 'wrong_size'
@@ -102,50 +102,38 @@ def integer_ranges(robot: RobotDescription) -> bool:
 
 
 class SafeSetpoints:
-    """The driver's setpoints: `CommandSmoother` (EMA + interpolation) behind the filter.
+    """The driver's setpoints: a smoother (`live.smoothing`, chosen by `DriverSettings`)
+    behind the filter.
 
     Commands in are validated and made safe (`UnsafeInputError` leaves the state unchanged);
-    every setpoint out, interpolated or easing to rest, is enforced again: an average of two
-    safe commands can have both sides of a pair active.
+    every setpoint out, smoothed, led or easing to rest, is enforced again: an average of two
+    safe commands can have both sides of a pair active, and a lead overshoots the range.
     """
 
-    def __init__(self, robot: RobotDescription, alpha: float = 0.5, steps: int = 4) -> None:
+    def __init__(self, robot: RobotDescription, settings: DriverSettings | None = None) -> None:
         self.safety = SkinSafetyFilter(robot)
-        self.smoother = CommandSmoother(robot.rest, alpha=alpha, steps=steps)
+        self.robot = robot
+        self.settings = settings or DriverSettings()
+        self.smoother = make_smoother(self.settings, robot.rest, robot.upper - robot.lower)
 
-    @property
-    def alpha(self) -> float:
-        """The EMA weight of a new command; a new value applies from the next command."""
-        return self.smoother.ema.alpha
+    def configure(self, settings: DriverSettings) -> None:
+        """New smoothing settings, from the current setpoint on (nothing jumps)."""
+        current = self.smoother.current.copy()
+        self.settings = settings
+        self.smoother = make_smoother(settings, self.robot.rest,
+                                      self.robot.upper - self.robot.lower, current=current)
 
-    @alpha.setter
-    def alpha(self, value: float) -> None:
-        if not 0.0 < value <= 1.0:
-            raise ValueError(f'alpha must lie in (0, 1], got {value}')
-        self.smoother.ema.alpha = value
-
-    @property
-    def steps(self) -> int:
-        """Ticks from one command to the next; a new value applies from the next command."""
-        return self.smoother.steps
-
-    @steps.setter
-    def steps(self, value: int) -> None:
-        if value < 1:
-            raise ValueError(f'steps must be at least 1, got {value}')
-        self.smoother.steps = value
-
-    def push(self, raw: object, what: str = 'commands') -> None:
-        """A command to approach smoothly (EMA, then `steps` interpolated ticks)."""
-        self.smoother.push(self.safety.enforce(self.safety.validate(raw, what)))
+    def push(self, raw: object, t: float, what: str = 'commands') -> None:
+        """A command arriving at time `t`, to approach smoothly."""
+        self.smoother.push(self.safety.enforce(self.safety.validate(raw, what)), t)
 
     def hold(self, raw: object, what: str = 'commands') -> None:
         """A command to apply exactly at the next tick (data collection)."""
         self.smoother.hold(self.safety.enforce(self.safety.validate(raw, what)))
 
-    def tick(self) -> np.ndarray:
-        """The next setpoint, enforced."""
-        return self.safety.enforce(self.smoother.tick())
+    def tick(self, t: float) -> np.ndarray:
+        """The setpoint at tick time `t`, enforced."""
+        return self.safety.enforce(self.smoother.tick(t))
 
     def ease_to_rest(self, max_step: float) -> np.ndarray:
         """One step toward rest, enforced."""

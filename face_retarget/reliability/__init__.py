@@ -1,10 +1,11 @@
 """Reliability checks: faults injected into real processes, and the RELIABILITY.md report.
 
 Each check is a function ``check(quick: bool, workdir: Path) -> CheckResult`` registered in
-CHECKS, one module per check (`collection`, `collector`, `ingest_fuzz` with its generated
-`ingest_inputs` and `ingest_attacks`, `robot_link_restart`, `optimiser_restart`,
-`watchdog_rest`). `face-retarget reliability` runs them (``--quick`` for the short versions the
-test suite also exercises) and regenerates RELIABILITY.md.
+CHECKS, one module per check (`collection`, `collector`, `disk_full`, `robot_link_restart`,
+`optimiser_restart`, `watchdog_rest`; the socket-level checks of ingest in `ingest/`:
+`ingest_fuzz` and `ingest_slow_loris`; those of the whole graph in `graph/`: `dds_fuzz`
+and `soak`). `face-retarget reliability` runs them (``--quick``
+for the short versions the test suite also exercises) and regenerates RELIABILITY.md.
 """
 
 from __future__ import annotations
@@ -85,8 +86,11 @@ def load_checks() -> None:
     from face_retarget.reliability import (  # noqa: F401
         collection,
         collector,
-        ingest_fuzz,
+        disk_full,
         optimiser_restart,
         robot_link_restart,
         watchdog_rest,
     )
+    from face_retarget.reliability.graph import fuzz as graph_fuzz  # noqa: F401
+    from face_retarget.reliability.graph import soak  # noqa: F401
+    from face_retarget.reliability.ingest import fuzz, slow_loris  # noqa: F401

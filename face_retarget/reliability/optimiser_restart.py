@@ -18,7 +18,7 @@ from face_retarget.testing.waiting import Pacer
 SAFE = 'commands/safe'
 
 
-def _model_file(path: Path) -> Path:
+def model_file(path: Path) -> Path:
     """A small real model file (untrained weights suffice: this is about the link)."""
     import torch
 
@@ -38,7 +38,7 @@ def check_optimiser_restart(quick: bool, workdir: Path) -> CheckResult:
     """SIGKILL the optimiser while targets stream, start it again; it must answer again."""
     restarts = 1 if quick else 3
     robot = load_robot()
-    model = _model_file(workdir / 'model.pt')
+    model = model_file(workdir / 'model.pt')
     params = {'model': str(model), 'steps': 20, 'warm_threshold': 0.0, 'torch_threads': 1}
     recover: list[float] = []
     notes: list[str] = []

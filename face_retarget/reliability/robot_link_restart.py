@@ -24,7 +24,7 @@ import numpy as np
 
 from face_retarget.face.robot import load_robot
 from face_retarget.reliability import CheckResult, register
-from face_retarget.testing.observer import GraphObserver
+from face_retarget.testing.observer import GraphObserver, wait_for_subscribers
 from face_retarget.testing.processes import NodeProcess, exit_problems, ros_domain
 from face_retarget.testing.waiting import Pacer, wait_until
 
@@ -81,7 +81,7 @@ def check_robot_link_restart(quick: bool, workdir: Path) -> CheckResult:
     controller = _Controller(_free_port(), workdir / 'controller.jsonl')
     reconnects: list[float] = []
     outages: list[tuple[float, float]] = []   # wall clock: kill .. driver's hello again
-    flowing_during_outage: list[int] = []
+    down_times: list[tuple[float, float]] = []   # wall clock: kill .. controller listening again
     notes: list[str] = []
     with ros_domain() as domain_id:
         controller.start()
@@ -107,6 +107,11 @@ def check_robot_link_restart(quick: bool, workdir: Path) -> CheckResult:
 
             if not wait_until(lambda: controller.hellos() > 0, 30):
                 raise RuntimeError('driver never connected: ' + driver.output()[-500:])
+            # The faults start once this process hears the driver and the driver hears it:
+            # without the wait a slow discovery hid the first outage's traffic from the check.
+            if not (applied.wait_for_publishers(30) and wait_for_subscribers(safe, 30)
+                    and applied.wait_for(APPLIED, 1, timeout=30)):
+                raise RuntimeError('the check and the driver did not discover each other in 30 s')
             feeder = threading.Thread(target=feed, daemon=True)
             feeder.start()
             for k in range(restarts):
@@ -114,11 +119,11 @@ def check_robot_link_restart(quick: bool, workdir: Path) -> CheckResult:
                 # down. Durations of the fault, not waits for anything.
                 time.sleep(float(rng.uniform(0.3, 1.0)))   # connected and streaming
                 controller.kill()
-                down, down_wall = time.monotonic(), time.time()
+                down_wall = time.time()
                 time.sleep(float(rng.uniform(0.3, 1.5)))   # controller down
-                flowing_during_outage.append(len(applied.since(APPLIED, down)))
                 hellos = controller.hellos()
                 listening = controller.start()
+                down_times.append((down_wall, time.time()))
                 def greeted(before: int = hellos) -> bool:
                     return controller.hellos() > before
 
@@ -133,6 +138,10 @@ def check_robot_link_restart(quick: bool, workdir: Path) -> CheckResult:
                 notes.append('no frames after the last restart')
             stop.set()
             feeder.join()
+            # Counted by when the driver published (source timestamps), not by when this
+            # process took them: a loaded observer takes late, the driver must not publish late.
+            flowing_during_outage = [len(applied.sent_between(APPLIED, start, end))
+                                     for start, end in down_times]
         finally:
             observer.close()
             code, log = driver.stop()

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from face_retarget.face.robot import RobotDescription, load_robot
+from face_retarget.live.smoothing import TIMER_SLACK, DriverSettings
 from face_retarget.reliability import CheckResult, register
 from face_retarget.testing.observer import GraphObserver, wait_for_subscribers
 from face_retarget.testing.processes import NodeProcess, exit_problems, ros_domain
@@ -17,12 +18,10 @@ from face_retarget.testing.waiting import Pacer
 APPLIED = 'commands/applied'
 
 
-def watchdog_bound(robot: RobotDescription, command: np.ndarray, timeout: float,
-                   rest_speed: float, rate: float) -> float:
-    """Documented worst case: timeout + distance to rest / rest_speed + three ticks (the tick
-    that notices the silence, rounding of the last step, delivery)."""
-    distance = float(np.abs(np.asarray(command) - robot.rest).max())
-    return timeout + distance / rest_speed + 3.0 / rate
+def watchdog_bound(robot: RobotDescription, command: np.ndarray,
+                   driver: DriverSettings) -> float:
+    """Documented worst case (`DriverSettings.time_to_rest`) from `command` to rest."""
+    return driver.time_to_rest(float(np.abs(np.asarray(command) - robot.rest).max()))
 
 
 @register('watchdog_rest')
@@ -30,10 +29,11 @@ def check_watchdog_rest(quick: bool, workdir: Path) -> CheckResult:
     """Stop commands with the face far from rest; it must reach rest within the bound."""
     trials = 1 if quick else 5
     robot = load_robot()
-    rate, timeout, rest_speed = 20.0, 1.0, 200.0   # the driver's defaults
+    defaults = DriverSettings()
+    rate, timeout, rest_speed = defaults.control_rate, defaults.watchdog_timeout, defaults.rest_speed
     # The farthest safe command from rest: every actuator at max, then the skin rule.
     far = robot.make_safe(robot.upper)
-    bound = watchdog_bound(robot, far, timeout, rest_speed, rate)
+    bound = watchdog_bound(robot, far, defaults)
     times: list[float] = []
     notes: list[str] = []
 
@@ -88,7 +88,8 @@ def check_watchdog_rest(quick: bool, workdir: Path) -> CheckResult:
             f'driver defaults: control_rate {rate:g} Hz, watchdog_timeout {timeout:g} s, '
             f'rest_speed {rest_speed:g} units/s; largest distance to rest '
             f'{np.abs(far - robot.rest).max():g} units',
-            f'documented bound: watchdog_timeout + distance / rest_speed + 3 ticks = {bound:.3f} s',
+            f'documented bound: watchdog_timeout + distance / rest_speed + max(3 ticks, '
+            f'{TIMER_SLACK:g} s) = {bound:.3f} s',
             f'measured, last command to the face at rest: '
             f'{", ".join(f"{t:.2f}" for t in times)} s (max {max(times, default=0):.2f} s)',
             'every commands/applied message while easing to rest was safe',

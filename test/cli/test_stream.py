@@ -56,3 +56,34 @@ def test_stream_errors_are_one_line(tmp_path):
         capture_output=True, text=True)
     closed.close()
     assert refused.returncode == 2 and f'cannot connect to 127.0.0.1:{port}' in refused.stderr
+
+
+def test_stream_sends_the_token_with_its_first_frame_and_stops_when_it_is_refused(tmp_path):
+    from face_retarget.live.phone_servers import ServerLimits, TcpJsonServer
+
+    token = 'a phone-sized shared secret'
+    published, warnings = [], []
+    server = TcpJsonServer('127.0.0.1', 0, lambda b: published.append(b) is None,
+                           lambda r, t: warnings.append(r), limits=ServerLimits(answer_wait=0.0),
+                           token=token.encode())
+    right, wrong = tmp_path / 'right', tmp_path / 'wrong'
+    right.write_text(token + '\n')
+    wrong.write_text('not the shared secret at all\n')
+    bag = BAGS / 'human_alex_rom_3_12s'
+    try:
+        runs = [subprocess.run(
+            [str(VENV_BIN / 'face-retarget'), 'stream', '--bag', str(bag), '--speed', '12',
+             '--port', str(server.port), '--token-file', str(file)],
+            capture_output=True, text=True, timeout=60) for file in (right, wrong)]
+    finally:
+        server.close()
+    served, refused = runs
+    assert served.returncode == 0, served.stderr
+    assert 'refused 0' in served.stdout and len(published) > 0
+    assert refused.returncode == 2 and 'Traceback' not in refused.stderr
+    assert 'refused the connection: token missing or wrong' in refused.stderr
+    assert warnings == ['bad_token']
+    short = subprocess.run(
+        [str(VENV_BIN / 'face-retarget'), 'stream', '--bag', str(bag), '--token', 'short'],
+        capture_output=True, text=True)
+    assert short.returncode == 2 and 'the token from --token is 5 bytes' in short.stderr

@@ -40,15 +40,23 @@ def test_livelink_csv_header_maps_by_name_not_position(shared):
         arkit.column_indices([h for h in header if h != 'TongueOut'])
 
 
-def test_mediapipe_categories():
+def test_mediapipe_categories_are_accepted_with_tongue_out_zero():
     # MediaPipe: alphabetical, a `_neutral` first, no tongueOut.
-    names = ['_neutral', *sorted(n for n in arkit.ARKIT_NAMES if n != 'tongueOut')]
+    names = arkit.MEDIAPIPE_NAMES
+    assert len(names) == 52 and names[0] == '_neutral' and 'tongueOut' not in names
+    assert names[1:4] == ('browDownLeft', 'browDownRight', 'browInnerUp')
     values = {n: (i + 1) / 100 for i, n in enumerate(names)}
-    vec = arkit.from_mapping(values, require_all=False)
-    assert vec[arkit.blendshape_index('tongueOut')] == 0.0
-    assert vec[arkit.blendshape_index('browDownLeft')] == values['browDownLeft']
+    for vec in (arkit.from_mapping(values), arkit.from_mapping(values, require_all=False)):
+        assert vec[arkit.blendshape_index('tongueOut')] == 0.0
+        assert vec[arkit.blendshape_index('browDownLeft')] == values['browDownLeft']
+        assert vec[arkit.blendshape_index('noseSneerRight')] == values['noseSneerRight']
+    # Without MediaPipe's `_neutral` a missing tongueOut is still a gap, and so is any other
+    # name missing from a MediaPipe frame.
+    del values['_neutral']
     with pytest.raises(KeyError, match='missing blendshapes: tongueOut'):
         arkit.from_mapping(values)
+    with pytest.raises(KeyError, match='missing blendshapes: jawOpen'):
+        arkit.from_mapping({n: 0.1 for n in arkit.MEDIAPIPE_NAMES if n != 'jawOpen'})
 
 
 def test_mapping_round_trip_and_rotations_ignored():

@@ -16,10 +16,10 @@ from support.sockets import LineClient
 from face_retarget.data.livelink import encode_livelink_packet
 from face_retarget.face import arkit
 from face_retarget.live.ingest import ClientFilter, encode_json_frame
+from face_retarget.live.listening import ListenError
+from face_retarget.live.livelink_udp import LiveLinkUdpReceiver
 from face_retarget.live.phone_servers import (
     NO_COMMANDS_NOTE,
-    ListenError,
-    LiveLinkUdpReceiver,
     ServerLimits,
     TcpJsonServer,
 )
@@ -131,6 +131,26 @@ def test_without_new_commands_the_latest_ones_answer_after_answer_wait(graph):
     server.limits.answer_wait = 0.0  # changed while running: the next frame does not wait
     phone.send(frame(3.0))
     assert phone.answer() == {'ack': 3.0, 'commands': [1, 2, 4]}
+
+
+def test_a_mediapipe_frame_in_its_own_names_and_order_is_published_with_tongue_out_zero(graph):
+    g = graph(solve=True)
+    server = g.serve(limits=ServerLimits(answer_wait=5.0))
+    server.update_commands([0.0] * 4)
+    phone = LineClient(server.port)
+    # FaceLandmarker's 52 categories, in its order: `_neutral` first, no tongueOut.
+    values = {name: round(0.01 * (k + 1), 2) for k, name in enumerate(arkit.MEDIAPIPE_NAMES)}
+    line = '{"t": 4.25, "blendshapes": {' + ', '.join(
+        f'"{name}": {value}' for name, value in values.items()) + '}}\n'
+    phone.send(line.encode())
+    answer = phone.answer()
+    assert 'error' not in answer and answer['ack'] == 4.25
+    assert len(g.published) == 1 and g.warnings == []
+    published = g.published[0][1]
+    assert published[arkit.blendshape_index('tongueOut')] == 0.0
+    for name, value in values.items():
+        if name != '_neutral':
+            assert published[arkit.blendshape_index(name)] == pytest.approx(value)
 
 
 def test_refused_frames_are_answered_with_the_reason_and_never_published(graph):

@@ -20,6 +20,7 @@ from face_retarget.live.safety import (
     SkinSafetyFilter,
     UnsafeInputError,
 )
+from face_retarget.live.smoothing import SMOOTHING_MODES, DriverSettings
 
 NIKOLA = load_robot()
 SETTINGS = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -137,24 +138,34 @@ def test_bad_input_is_refused_and_changes_nothing(data, robot):
 
 @SETTINGS
 @given(data=st.data(), robot=any_robot(), alpha=st.floats(0.01, 1.0),
-       steps=st.integers(1, 8), rest_step=st.floats(0.5, 300))
-def test_driver_pipeline_every_setpoint_is_safe(data, robot, alpha, steps, rest_step):
-    """Pushes (EMA + interpolation), exact holds, bad input and watchdog easing, interleaved:
-    every tick's setpoint, intermediate ones included, is safe and survives the wire check."""
-    setpoints = SafeSetpoints(robot, alpha=alpha, steps=steps)
+       steps=st.integers(1, 8), rest_step=st.floats(0.5, 300),
+       mode=st.sampled_from(SMOOTHING_MODES), tau=st.floats(0.005, 0.5),
+       lead=st.sampled_from([0.0, 0.015, 0.2]))
+def test_driver_pipeline_every_setpoint_is_safe(data, robot, alpha, steps, rest_step, mode, tau,
+                                                lead):
+    """Pushes (every smoothing mode, with a lead that overshoots), exact holds, bad input and
+    watchdog easing, interleaved: every tick's setpoint, intermediate ones included, is safe
+    and survives the wire check."""
+    driver = DriverSettings(smoothing=mode, ema_alpha=alpha, interpolation_steps=steps,
+                              time_constant=tau, lead=lead)
+    setpoints = SafeSetpoints(robot, driver)
+    clock = iter(np.arange(1, 10000) / 50.0)
     wire = SkinSafetyFilter(robot)
     actions = data.draw(st.lists(st.sampled_from(['push', 'hold', 'bad', 'tick', 'rest']),
                                  min_size=3, max_size=25))
     for action in actions:
-        if action in ('push', 'hold'):
-            getattr(setpoints, action)(data.draw(commands_for(robot)))
+        if action == 'push':
+            setpoints.push(data.draw(commands_for(robot)), next(clock))
+        elif action == 'hold':
+            setpoints.hold(data.draw(commands_for(robot)))
         elif action == 'bad':
             before = setpoints.smoother.current.copy()
             with pytest.raises(UnsafeInputError):
-                setpoints.push([np.nan] * robot.num_actuators)
+                setpoints.push([np.nan] * robot.num_actuators, next(clock))
             assert np.array_equal(setpoints.smoother.current, before)
         for _ in range(steps + 1):
-            out = setpoints.ease_to_rest(rest_step) if action == 'rest' else setpoints.tick()
+            out = (setpoints.ease_to_rest(rest_step) if action == 'rest'
+                   else setpoints.tick(next(clock)))
             assert_safe(robot, out)
             assert_safe(robot, np.array(wire.to_wire(out)))
 
@@ -166,11 +177,11 @@ def test_interpolating_between_safe_commands_would_tear_without_the_final_check(
     a, b = NIKOLA.rest.copy(), NIKOLA.rest.copy()
     a[i], b[j] = 200, 200
     assert NIKOLA.violations((a + b) / 2).any()
-    setpoints = SafeSetpoints(NIKOLA, alpha=1.0, steps=4)
+    setpoints = SafeSetpoints(NIKOLA, DriverSettings(smoothing='paper', ema_alpha=1.0))
     setpoints.hold(a)
-    setpoints.tick()
-    setpoints.push(b)
-    ticks = np.stack([setpoints.tick() for _ in range(4)])
+    setpoints.tick(0.0)
+    setpoints.push(b, 0.01)
+    ticks = np.stack([setpoints.tick(0.05 * k) for k in range(1, 5)])
     assert not NIKOLA.violations(ticks).any()
     assert np.array_equal(ticks[-1], NIKOLA.make_safe(b))
 

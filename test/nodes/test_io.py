@@ -228,9 +228,11 @@ def test_tcp_ingest_max_clients_and_a_dropped_clients_slot_is_free_at_once(ros_d
         ingest = procs['blendshape_ingest']
         ingest.wait_for_output('listening for tcp_json')
         port = int(re.search(r'on [\d.]+:(\d+)', ingest.output()).group(1))
-        first, second, third = (socket.create_connection(('127.0.0.1', port), timeout=5)
-                                for _ in range(3))
+        first, second = (socket.create_connection(('127.0.0.1', port), timeout=5)
+                         for _ in range(2))
         assert answered(first, 1.0) and answered(second, 2.0)
+        # Both streaming (a valid frame just now): neither is evicted for a third client.
+        third = socket.create_connection(('127.0.0.1', port), timeout=5)
         assert not answered(third, 3.0), 'a third client is refused at max_clients 2'
         third.close()
         clients = [first, second]

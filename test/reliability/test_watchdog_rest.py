@@ -8,6 +8,7 @@ import re
 import pytest
 
 from face_retarget.face.robot import load_robot
+from face_retarget.live.smoothing import DriverSettings
 from face_retarget.reliability.watchdog_rest import check_watchdog_rest, watchdog_bound
 
 pytestmark = [pytest.mark.process, pytest.mark.graph]
@@ -22,7 +23,9 @@ def test_watchdog_brings_the_face_to_rest_within_the_documented_bound(tmp_path):
     assert result.survived, _report(result)
     measured = float(re.search(r'\(max ([\d.]+) s\)', _report(result)).group(1))
     robot = load_robot()
-    bound = watchdog_bound(robot, robot.make_safe(robot.upper), 1.0, 200.0, 20.0)
-    # 1 s of silence, then 255 units at 200 units/s (+3 ticks): not before, not after.
-    assert bound == pytest.approx(1.0 + 255 / 200 + 3 / 20)
+    driver = DriverSettings()
+    bound = watchdog_bound(robot, robot.make_safe(robot.upper), driver)
+    # the defaults: 1 s of silence, then 255 units at 200 units/s (+ max(3 ticks, 0.1 s)): not
+    # before, not after.
+    assert bound == pytest.approx(1.0 + 255 / 200 + max(3 / driver.control_rate, 0.1))
     assert 1.0 + 255 / 200 - 0.1 <= measured <= bound

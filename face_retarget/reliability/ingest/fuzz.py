@@ -1,11 +1,11 @@
 """Ingest under attack: malformed input against a real `blendshape_ingest` process.
 
 Both protocols, each in its own node process. Generated (seeded) inputs, invalid by
-construction (`ingest_inputs`): random bytes, truncated and oversized frames, wrong types,
+construction (`inputs`): random bytes, truncated and oversized frames, wrong types,
 NaN/inf, values out of range, missing and unknown names, deep nesting, integers too long to
 convert, bad UTF-8; over TCP also lines of a megabyte without a newline, slow clients that never
 finish a line, a phone closing mid-frame and more connections than `max_clients`
-(`ingest_attacks`). After every batch a valid frame must still be served. An observer
+(`attacks`). After every batch a valid frame must still be served. An observer
 subscribes to blendshapes/raw and checks every message it gets; the node's RSS is read from
 /proc throughout; at the end the node must still be running and exit cleanly on SIGINT.
 """
@@ -18,24 +18,25 @@ from pathlib import Path
 import numpy as np
 
 from face_retarget.reliability import CheckResult, register
-from face_retarget.reliability.ingest_attacks import (
+from face_retarget.reliability.ingest.attacks import tcp_attacks, udp_attacks
+from face_retarget.reliability.ingest.clients import (
     BATCH,
     CLIENT_TIMEOUT,
+    FIRST_FRAME_TIMEOUT,
     MAX_CLIENTS,
     RAW,
     RSS_GROWTH_LIMIT_KIB,
     FuzzStats,
     Published,
     serve_valid,
-    tcp_attacks,
-    udp_attacks,
 )
-from face_retarget.reliability.ingest_inputs import MAX_FRAME_BYTES
+from face_retarget.reliability.ingest.inputs import MAX_FRAME_BYTES
 from face_retarget.testing.observer import GraphObserver
 from face_retarget.testing.processes import NodeProcess, has_traceback, ros_domain
 
 
-def _port(node: NodeProcess, protocol: str) -> int:
+def node_port(node: NodeProcess, protocol: str) -> int:
+    """The port a node started with port 0 says it listens on."""
     out = node.wait_for_output(f'listening for {protocol}', timeout=30)
     match = re.search(r'on [\d.]+:(\d+)', out)
     if match is None:
@@ -49,12 +50,12 @@ def fuzz_ingest(protocol: str, n: int, workdir: Path, seed: int = 0) -> FuzzStat
     stats = FuzzStats(protocol)
     params = {'protocol': protocol, 'port': 0, 'answer_wait': 0.0,
               'max_frame_bytes': MAX_FRAME_BYTES, 'max_clients': MAX_CLIENTS,
-              'client_timeout': CLIENT_TIMEOUT}
+              'client_timeout': CLIENT_TIMEOUT, 'first_frame_timeout': FIRST_FRAME_TIMEOUT}
     with ros_domain() as domain_id:
         ingest = NodeProcess('blendshape_ingest', domain_id, params, log_dir=workdir)
         observer = None
         try:
-            port = _port(ingest, protocol)
+            port = node_port(ingest, protocol)
             observer = GraphObserver(domain_id, 'reliability_observer', background=True)
             recorder = observer.recorder(sensor=[RAW])
             published = Published(recorder)
@@ -122,8 +123,9 @@ def check_ingest_fuzz(quick: bool, workdir: Path) -> CheckResult:
         rerun='face-retarget reliability --only ingest_fuzz',
         details=[
             f'node parameters: max_frame_bytes {MAX_FRAME_BYTES}, max_clients {MAX_CLIENTS}, '
-            f'client_timeout {CLIENT_TIMEOUT:g} s, answer_wait 0; a valid frame after every '
-            f'{BATCH} malformed inputs',
+            f'client_timeout {CLIENT_TIMEOUT:g} s, first_frame_timeout {FIRST_FRAME_TIMEOUT:g} s '
+            f'(a connection sends {BATCH} malformed lines before its first valid frame), '
+            f'answer_wait 0; a valid frame after every {BATCH} malformed inputs',
             *[line for s in results for line in _describe(s)],
         ],
     )

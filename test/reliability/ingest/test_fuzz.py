@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 
-from face_retarget.reliability.ingest_fuzz import fuzz_ingest
+from face_retarget.reliability.ingest.fuzz import fuzz_ingest
 
 pytestmark = [pytest.mark.process, pytest.mark.graph]
 
@@ -26,9 +26,10 @@ def test_tcp_json_ingest_survives_malformed_input_slow_clients_and_floods(tmp_pa
     # Every malformed line got its own error answer (the megabyte line included).
     assert stats.answered_with_error == 300 + stats.inputs['megabyte_line']
     assert {'deep_nesting', 'huge_integer', 'non_finite', 'oversized'} <= set(stats.inputs)
-    # max_clients 4 of 12 simultaneous: exactly 8 refused (_check: no notes, so 4 served);
+    # 12 simultaneous beside a streaming phone, max_clients 4: the phone keeps its slot, the
+    # newest 3 are served and 9 evicted (_check: no notes, so the phone was served throughout);
     # slow clients dropped after ~1 s.
-    assert stats.flood_refused == 8
+    assert stats.flood_refused == 9
     assert 0.9 <= stats.slow_dropped_after < 5.0
 
 

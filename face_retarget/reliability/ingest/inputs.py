@@ -3,7 +3,7 @@
 tcp_json lines (random bytes, truncated and oversized frames, wrong types, NaN/inf, values out
 of range, missing and unknown names, deep nesting, integers too long to convert, bad UTF-8,
 not an object) and Live Link datagrams (random bytes, truncated, non-finite, out of range, too
-few values, trailing bytes, oversized, bad UTF-8, negative lengths). `ingest_attacks` sends
+few values, trailing bytes, oversized, bad UTF-8, negative lengths). `attacks` sends
 them; every one must be refused.
 """
 
