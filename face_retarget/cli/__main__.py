@@ -4,4 +4,7 @@ import sys
 
 from face_retarget.cli import main
 
-sys.exit(main())
+# The guard matters: training workers are spawned processes, which import the main module
+# again (as __mp_main__); without it each worker would run the whole command once more.
+if __name__ == '__main__':
+    sys.exit(main())

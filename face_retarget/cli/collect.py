@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import json
 import shutil
 import sys
 from pathlib import Path
@@ -27,9 +28,68 @@ from face_retarget.data.bagio import (
     read_metadata,
     write_bag,
 )
-from face_retarget.data.collection import RAW_TOPIC, collect
+from face_retarget.data.collection import RAW_TOPIC, CommandSampler, collect
 from face_retarget.data.dataset import load_collection_bag
 from face_retarget.data.livelink import read_livelink_csv
+from face_retarget.face.robot import RobotDescription
+from face_retarget.sampling import STRATEGIES, ActiveSettings, make_sampler
+
+ACTIVE_DEFAULTS = ActiveSettings()
+
+
+def sampler_from_args(args: argparse.Namespace, robot: RobotDescription) -> CommandSampler:
+    """The --strategy's sampler; its round lines go to the progress output."""
+    settings = ActiveSettings(
+        first_round=args.first_round, round_size=args.round_size,
+        random_share=args.random_share, prior_share=args.prior_share, noise=args.noise,
+        epochs=args.round_epochs, threads=args.round_threads)
+    return make_sampler(args.strategy, robot, args.seed, args.samples, priors=args.prior or (),
+                        settings=settings,
+                        progress=lambda line: tqdm.write(line, file=sys.stderr))
+
+
+def add_strategy_arguments(p: argparse.ArgumentParser) -> None:
+    """--strategy, --prior and the active strategy's settings."""
+    d = ACTIVE_DEFAULTS
+    p.add_argument('--strategy', choices=STRATEGIES, default='random',
+                   help='random: the paper\'s uniform commands (default); active: rounds, each '
+                        'chosen by a surrogate trained on what came before')
+    p.add_argument('--prior', action='append', metavar='CSV',
+                   help='active: a Live Link Face take of the faces retargeting will be asked for '
+                        '(repeatable; alex_rom_3.csv, never the held-out alex_rom_4.csv)')
+    p.add_argument('--first-round', type=int, default=d.first_round, metavar='N',
+                   help=f'active: random samples before the first surrogate (default {d.first_round})')
+    p.add_argument('--round-size', type=int, default=d.round_size, metavar='N',
+                   help=f'active: samples per later round (default {d.round_size})')
+    p.add_argument('--random-share', type=float, default=d.random_share, metavar='F',
+                   help=f'active: share of each round drawn at random (default {d.random_share:g})')
+    p.add_argument('--prior-share', type=float, default=d.prior_share, metavar='F',
+                   help='active: share solved for the prior\'s faces, with noise (default '
+                        f'{d.prior_share:g}; drawn at random without --prior); the rest of a '
+                        'round goes near the worst-predicted samples')
+    p.add_argument('--noise', type=float, default=d.noise, metavar='STD',
+                   help=f'active: exploration noise in normalised units (default {d.noise:g})')
+    p.add_argument('--round-epochs', type=int, default=d.epochs, metavar='N',
+                   help=f'active: epochs per warm-started round (default {d.epochs})')
+    p.add_argument('--round-threads', type=int, default=d.threads, metavar='N',
+                   help=f'active: torch threads while a round trains (default {d.threads})')
+
+
+def strategy_summary(path: Path) -> str:
+    """The bag's strategy, settings and rounds with their training times."""
+    meta = bag_custom_data(path)
+    strategy = meta.get('strategy', 'random')
+    if strategy == 'random':
+        return '  strategy random (uniform commands, one side of each antagonistic pair zeroed)'
+    rounds = json.loads(meta.get('strategy_rounds') or '[]')
+    lines = [f'  strategy {strategy}, prior {meta.get("strategy_prior")}, settings '
+             f'{meta.get("strategy_settings")}',
+             f'  {len(rounds)} trained rounds, {meta.get("strategy_train_seconds", "0")} s of '
+             'training in all:']
+    lines += [f'    round {r["round"]} at sample {r["start"]}: trained {r["train_seconds"]} s '
+              f'({r["epochs"]} epochs, val loss {r["val_loss"]:.6f}); {r["random"]} random, '
+              f'{r["prior"]} prior, {r["error"]} error' for r in rounds]
+    return '\n'.join(lines)
 
 
 def cmd_collect(args: argparse.Namespace) -> int:
@@ -38,6 +98,7 @@ def cmd_collect(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.exists() and not args.resume:
         raise CliError(f'{out}: already exists; pass --resume to continue it or choose another path')
+    sampler = sampler_from_args(args, robot)     # bad settings or prior: refused before the face starts
     backend = face_from_args(args, robot)
     try:
         with tqdm(total=args.samples, desc='collect', unit='sample', file=sys.stderr,
@@ -52,6 +113,7 @@ def cmd_collect(args: argparse.Namespace) -> int:
                 face_spec=args.face, progress=bar.update, settle=args.settle,
                 settle_time=args.settle_time,
                 warn=lambda text: tqdm.write(f'warning: {text}', file=sys.stderr),
+                sampler=sampler,
             )
     finally:
         # Also after an error: a ROS face's executor thread must not outlive the process.
@@ -63,6 +125,7 @@ def cmd_collect(args: argparse.Namespace) -> int:
     summary = settle_summary(result)
     if summary:
         print(summary)
+    print(strategy_summary(result.path))
     summarise_collection(result.path)
     return 0
 
@@ -140,6 +203,7 @@ def register(subparsers: Subparsers) -> None:
     p.add_argument('--checkpoint-every', type=int, default=100, metavar='N',
                    help='make samples durable every N samples (default 100)')
     add_settle_arguments(p)
+    add_strategy_arguments(p)
     p.add_argument('--quiet', action='store_true', help='no progress bar')
     p.set_defaults(func=cmd_collect)
 

@@ -20,7 +20,7 @@ from face_retarget.method.solver.settings import (
     SolverSettings,
     default_solver_settings,
 )
-from face_retarget.method.training import GRIDS, TrainConfig, fit_model, grid_configs
+from face_retarget.method.training import GRIDS, TrainConfig, describe_grid, fit_model, grid_configs
 
 register_user_error(ModelFileError)
 
@@ -56,12 +56,17 @@ def add_common_arguments(p: argparse.ArgumentParser) -> None:
 def add_training_arguments(p: argparse.ArgumentParser) -> None:
     """Add the training options `train` and `demo` share."""
     p.add_argument('--grid', default='small', choices=sorted(GRIDS),
-                   help='surrogate hyper-parameter grid (default small: 2 configs; wide: 36)')
+                   help='surrogate hyper-parameter grid over hidden x depth x lr x batch '
+                        f'(default small: {len(GRIDS["small"])} configs; medium: '
+                        f'{len(GRIDS["medium"])}; wide: {len(GRIDS["wide"])})')
     p.add_argument('--inverse-grid', default='small', choices=[*sorted(GRIDS), 'none'],
                    help="grid for the inverse-network baseline ('none' skips it)")
     p.add_argument('--max-epochs', type=int, default=TrainConfig.max_epochs,
                    help=f'epochs per config at most (default {TrainConfig.max_epochs})')
     p.add_argument('--split-seed', type=int, default=0, help='train/val/test split seed')
+    p.add_argument('--workers', type=int, default=2, metavar='N',
+                   help='processes training grid configurations in parallel, one thread each '
+                        '(default 2: the machine\'s cores; 1: one after another, per-epoch progress)')
     p.add_argument('--device', default='cpu', help="'cpu' (default) or 'cuda'")
     p.add_argument('--solver-init', choices=INIT_STRATEGIES, default=None,
                    help=f"start strategy recorded in the model (default {default_solver_settings()['init']})")
@@ -93,25 +98,33 @@ def solver_from_args(args: argparse.Namespace) -> SolverSettings:
     return solver
 
 
+def training_grids(args: argparse.Namespace) -> tuple[list[TrainConfig], list[TrainConfig]]:
+    """The surrogate's and the inverse network's grids the options ask for."""
+    base = replace(TrainConfig(), max_epochs=args.max_epochs)
+    inverse = [] if args.inverse_grid == 'none' else grid_configs(args.inverse_grid, base, inverse=True)
+    return grid_configs(args.grid, base), inverse
+
+
 def train_from_args(args: argparse.Namespace, bags: list[str], quiet: bool = False) -> ModelBundle:
     """Shared by `train` and `demo`: load bags, grid-search, return the bundle."""
-    if args.max_epochs < 1:
-        raise CliError('--max-epochs must be at least 1')
+    if args.max_epochs < 1 or args.workers < 1:
+        raise CliError('--max-epochs and --workers must be at least 1')
     device = resolve_device(args.device)
     data = load_collections(bags)
     if len(data) < 30:
         raise CliError(f'{len(data)} samples is too few to train on (need at least 30)')
-    base = replace(TrainConfig(), max_epochs=args.max_epochs)
-    configs = grid_configs(args.grid, base)
-    inverse = [] if args.inverse_grid == 'none' else grid_configs(args.inverse_grid, base, inverse=True)
-    total = (len(configs) + len(inverse)) * args.max_epochs
-    bar = tqdm(total=total, desc='train', unit='epoch', file=sys.stderr, disable=quiet)
+    configs, inverse = training_grids(args)
+    workers = 1 if device != 'cpu' else args.workers
+    # In parallel each configuration reports once, when it is done: count configurations.
+    per_config = 1 if workers > 1 else args.max_epochs
+    bar = tqdm(total=(len(configs) + len(inverse)) * per_config, desc='train',
+               unit='config' if workers > 1 else 'epoch', file=sys.stderr, disable=quiet)
     wrapped_state: dict[str, int | None] = {'last': None}
 
     def tracked(label: str, epoch: int, max_epochs: int, val: float) -> None:
         # a new config starts at epoch 1: credit the skipped epochs of the previous one
         last = wrapped_state['last']
-        if epoch == 1 and last is not None:
+        if workers == 1 and epoch == 1 and last is not None:
             bar.update(max_epochs - last)
         wrapped_state['last'] = epoch
         bar.update(1)
@@ -119,10 +132,13 @@ def train_from_args(args: argparse.Namespace, bags: list[str], quiet: bool = Fal
 
     start = time.perf_counter()
     bundle = fit_model(data, configs, inverse, seed=args.split_seed, device=device,
-                       solver=solver_from_args(args), progress=tracked)
+                       solver=solver_from_args(args), progress=tracked, workers=workers)
     bar.close()
     bundle.metadata['training']['seconds'] = round(time.perf_counter() - start, 1)
     bundle.metadata['training']['threads'] = torch.get_num_threads()
+    bundle.metadata['training']['workers'] = workers
+    bundle.metadata['training']['grid_searched'] = {
+        'name': args.grid, 'axes': describe_grid(args.grid), 'configs': len(configs)}
     bundle.metadata['training']['device'] = device
     return bundle
 
@@ -137,7 +153,8 @@ def print_training_summary(bundle: ModelBundle, out: Path) -> None:
         c = row['config']
         mark = '*' if row['config'] == t['best']['config'] else ' '
         print(f"  {mark} h{c['hidden']} d{c['depth']} lr{c['lr']:g} b{c['batch']}: val loss "
-              f"{row['val_loss']:.6f} (best epoch {row['best_epoch']}/{row['epochs']}, {row['seconds']} s)")
+              f"{row['val_loss']:.6f} (best epoch {row['best_epoch']}/{row['epochs']}, "
+              f"{row.get('stopped', '')}, {row['seconds']} s)")
     print(f"  surrogate validation MAE per blendshape: {t['val_mae']:.4f}")
     if 'inverse_nn' in bundle.metadata:
         inv = bundle.metadata['inverse_nn']

@@ -1,7 +1,8 @@
 """Data: rosbag2 bags, the paper's automatic collection, datasets, and Live Link Face formats.
 
 - `bagio`: rosbag2 bags (MCAP, format 9) through `rosbags`, crash-safe split bags;
-- `collection`: random commands -> the face -> a resumable collection bag (paper, III-A);
+- `collection`: commands (random, or a `CommandSampler`'s) -> the face -> a resumable
+  collection bag (paper, III-A);
 - `dataset`: collection bags -> arrays, calibrated targets, the seeded 8:1:1 split;
 - `livelink`: Live Link Face's CSV takes, UDP packets and `.gesichter` captures.
 
@@ -10,6 +11,7 @@ No torch, no ROS.
 
 from face_retarget.data.bagio import (
     BagError,
+    BagSpaceError,
     SplitBagWriter,
     Topic,
     bag_custom_data,
@@ -27,6 +29,8 @@ from face_retarget.data.collection import (
     RAW_TOPIC,
     ROBOT_DEFAULT_TOPIC,
     CollectionResult,
+    CommandSampler,
+    RandomSampler,
     collect,
     read_robot_default,
     sample_commands_at,
@@ -48,11 +52,11 @@ from face_retarget.data.livelink import (
 )
 
 __all__ = [
-    'COMMANDS_TOPIC', 'OBSERVED_TOPIC', 'RAW_TOPIC', 'ROBOT_DEFAULT_TOPIC', 'BagError',
-    'CollectionData', 'CollectionResult', 'LiveLinkFormatError', 'LiveLinkPacket', 'Recording',
-    'SplitBagWriter', 'Topic', 'bag_custom_data', 'bag_topics', 'collect', 'decode_multiarray',
-    'encode_livelink_packet', 'encode_multiarray', 'iter_messages', 'load_collection_bag',
-    'load_collections', 'parse_livelink_packet', 'read_gesichter', 'read_livelink_csv',
-    'read_metadata', 'read_multiarray_topic', 'read_robot_default', 'sample_commands_at',
-    'split_indices', 'write_bag',
+    'COMMANDS_TOPIC', 'OBSERVED_TOPIC', 'RAW_TOPIC', 'ROBOT_DEFAULT_TOPIC', 'BagError', 'BagSpaceError',
+    'CollectionData', 'CollectionResult', 'CommandSampler', 'LiveLinkFormatError',
+    'LiveLinkPacket', 'RandomSampler', 'Recording', 'SplitBagWriter', 'Topic', 'bag_custom_data',
+    'bag_topics', 'collect', 'decode_multiarray', 'encode_livelink_packet', 'encode_multiarray',
+    'iter_messages', 'load_collection_bag', 'load_collections', 'parse_livelink_packet',
+    'read_gesichter', 'read_livelink_csv', 'read_metadata', 'read_multiarray_topic',
+    'read_robot_default', 'sample_commands_at', 'split_indices', 'write_bag',
 ]

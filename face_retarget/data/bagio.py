@@ -10,6 +10,8 @@ resume. Nothing that was checkpointed is lost and nothing is written twice.
 
 from __future__ import annotations
 
+import contextlib
+import errno
 import os
 import shutil
 from collections.abc import Iterable, Iterator
@@ -40,6 +42,27 @@ METADATA = 'metadata.yaml'
 
 class BagError(RuntimeError):
     """A bag that is missing, malformed or does not hold what was expected."""
+
+
+class BagSpaceError(BagError):
+    """A checkpoint that could not be written (the disk full, a file size limit, I/O): the bag
+    is as of its last checkpoint; the message names the bag and the space left."""
+
+
+def _space_error(path: Path, exc: OSError, messages: int) -> BagSpaceError:
+    """The clear error for a checkpoint that failed with `exc`."""
+    try:
+        usage = shutil.disk_usage(path)
+        space = f'{usage.free / 2**20:.1f} MiB free of {usage.total / 2**20:.0f} MiB on its file system'
+    except OSError:
+        space = 'free space unknown'
+    name = errno.errorcode.get(exc.errno or 0, 'OSError')
+    why = {errno.ENOSPC: 'the disk is full', errno.EDQUOT: 'the disk quota is used up',
+           errno.EFBIG: 'a file would exceed the size limit (ulimit -f)'}.get(exc.errno or 0,
+                                                                               'it could not write')
+    return BagSpaceError(f'{path}: checkpoint of {messages} messages not written: {why} '
+                         f'({name}: {exc.strerror or exc}); {space}; the bag keeps what its last '
+                         'checkpoint listed')
 
 
 def encode_multiarray(values: ArrayLike, label: str) -> bytes:
@@ -130,7 +153,8 @@ class SplitBagWriter:
     """Crash-safe, resumable bag writer: buffer messages, `checkpoint()` makes them durable.
 
     Opening an existing bag (``resume=True``) keeps everything its metadata lists and removes
-    files a crash left unlisted. Without ``resume`` the path must not exist.
+    files a crash left unlisted, except the files named in `keep` (a writer's own resume state,
+    which it replaces atomically itself). Without ``resume`` the path must not exist.
     """
 
     def __init__(
@@ -140,8 +164,10 @@ class SplitBagWriter:
         *,
         resume: bool = False,
         custom_data: dict[str, str] | None = None,
+        keep: Iterable[str] = (),
     ) -> None:
         self.path = Path(path)
+        self.keep = frozenset(keep)
         self.topics = {t.name: t for t in topics}
         self.custom_data = dict(custom_data or {})
         self._pending: list[tuple[str, int, bytes]] = []
@@ -164,7 +190,7 @@ class SplitBagWriter:
     def _remove_orphans(self) -> None:
         listed = self._listed()
         for child in self.path.iterdir():
-            if child.name in (METADATA,) or child.name in listed:
+            if child.name == METADATA or child.name in listed or child.name in self.keep:
                 continue
             if child.is_dir():
                 shutil.rmtree(child)
@@ -186,14 +212,24 @@ class SplitBagWriter:
         """Write the buffered messages as one finished file and list it in metadata.yaml."""
         if custom_data:
             self.custom_data.update(custom_data)
-        if not self._pending and self.metadata is not None:
-            if custom_data:  # metadata-only update: no empty storage file
-                self.metadata['custom_data'] = dict(self.custom_data)
-                _atomic_write(
-                    self.path / METADATA,
-                    yaml.safe_dump({'rosbag2_bagfile_information': self.metadata}),
-                )
-            return
+        try:
+            if self._pending or self.metadata is None:
+                self._write_segment()
+            elif custom_data:  # metadata-only update: no empty storage file
+                meta = dict(self.metadata, custom_data=dict(self.custom_data))
+                _atomic_write(self.path / METADATA,
+                              yaml.safe_dump({'rosbag2_bagfile_information': meta}))
+                self.metadata = meta
+        except OSError as exc:
+            # What was written of this checkpoint is not listed (resume would remove it):
+            # removing it now gives the space back at once.
+            with contextlib.suppress(OSError):
+                self._remove_orphans()
+            raise _space_error(self.path, exc, len(self._pending)) from None
+        self._pending.clear()
+
+    def _write_segment(self) -> None:
+        """The buffered messages as one finished file, then metadata.yaml listing it."""
         index = len(self._listed())
         stem = f'{self.path.name}_{index}'
         staging = self.path / '.staging'
@@ -228,7 +264,6 @@ class SplitBagWriter:
         _atomic_write(self.path / METADATA, yaml.safe_dump({'rosbag2_bagfile_information': merged}))
         self.metadata = merged
         shutil.rmtree(staging)
-        self._pending.clear()
 
     def close(self) -> None:
         """Checkpoint what is still buffered."""

@@ -9,6 +9,10 @@ A face with the timed protocol is read one command at a time (`data.timed`): wit
 and `robot_seconds` (face-clock time from the first command to the last recorded frame, summed
 over resumed runs) and the settle-time statistics. A face with only `observe` is read in
 batches (`settle='observe'`: the backend settles itself; its robot time is not measured).
+
+Where the commands come from is a seam (`CommandSampler`): `RandomSampler` is the paper's rule
+above; a strategy that learns while it collects (`face_retarget.sampling`) plugs in the same
+way, and every row it proposes must obey the ranges and the skin rule before it is sent.
 """
 
 from __future__ import annotations
@@ -17,13 +21,14 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import cast
+from typing import Protocol, cast
 
 import numpy as np
 from numpy.typing import NDArray
 
 from face_retarget.data.bagio import (
     BagError,
+    BagSpaceError,
     SplitBagWriter,
     Topic,
     encode_multiarray,
@@ -57,6 +62,50 @@ def sample_commands_at(
         for index in range(start, start + count)
     ]
     return np.array(rows).reshape(count, robot.num_actuators)
+
+
+class CommandSampler(Protocol):
+    """Where a collection's commands come from: the sampling-strategy seam of `collect`.
+
+    `collect` calls `open` once (the bag folder, the custom_data it already held, the samples
+    it holds), then `next_commands(start, limit)` for the rows of samples start.. (between 1
+    and `limit` of them); `metadata()` goes into the bag's custom_data at every checkpoint.
+    `sidecars` names files in the bag folder the sampler keeps its resume state in.
+    """
+
+    name: str
+    sidecars: tuple[str, ...]
+
+    def open(self, bag: Path, previous: dict[str, str], done: int) -> None:
+        """Get ready to continue at sample `done`; refuse (BagError) a bag it cannot continue."""
+
+    def next_commands(self, start: int, limit: int) -> NDArray[np.float64]:
+        """Commands (n, C) of samples start..start+n-1, 1 <= n <= limit, in actuator units."""
+
+    def metadata(self) -> dict[str, str]:
+        """The strategy, its settings and its state, for the bag's custom_data."""
+
+
+@dataclass
+class RandomSampler:
+    """The paper's rule (`sample_commands_at`): uniform commands, one side of each pair zeroed."""
+
+    robot: RobotDescription
+    seed: int
+    name: str = 'random'
+    sidecars: tuple[str, ...] = ()
+
+    def open(self, bag: Path, previous: dict[str, str], done: int) -> None:
+        """Nothing to restore: sample i is drawn from generator (seed, i)."""
+
+    def next_commands(self, start: int, limit: int) -> NDArray[np.float64]:
+        """Samples start..start+limit-1 of the seeded draw."""
+        return sample_commands_at(self.robot, self.seed, start, limit)
+
+    def metadata(self) -> dict[str, str]:
+        """The strategy's name and rule."""
+        return {'strategy': self.name,
+                'sampling': 'uniform per actuator, one side of each antagonistic pair zeroed'}
 
 
 def read_robot_default(
@@ -126,19 +175,23 @@ def collect(
     settle: str | None = None,
     settle_time: float | None = None,
     warn: Warn | None = None,
+    sampler: CommandSampler | None = None,
 ) -> CollectionResult:
     """Collect `samples` (command, reading) pairs into the bag `out`.
 
     With `resume`, an interrupted collection is continued: it must have the same robot, seed
     and settle mode. Every `checkpoint_every` samples are made durable; a crash loses at most
     the samples since. `settle` ('auto', 'fixed'; default: 'auto' for timed faces) and
-    `settle_time` (default: the robot description's) apply to timed faces.
+    `settle_time` (default: the robot description's) apply to timed faces. `sampler` chooses
+    the commands (default: `RandomSampler`, the paper's rule); a resumed bag must have been
+    collected with the same strategy.
     """
     if samples < 1:
         raise ValueError('samples must be at least 1')
     if checkpoint_every < 1:
         raise ValueError('checkpoint_every must be at least 1')
     out = Path(out)
+    sampler = sampler or RandomSampler(robot, seed)
     custom = {
         'robot_description': robot.to_yaml(),
         'robot_fingerprint': robot.fingerprint(),
@@ -146,9 +199,10 @@ def collect(
         'seed': str(seed),
         'samples_requested': str(samples),
         'face': face_spec,
-        'sampling': 'uniform per actuator, one side of each antagonistic pair zeroed',
+        **sampler.metadata(),
     }
-    writer = SplitBagWriter(out, COLLECTION_TOPICS, resume=resume, custom_data=custom)
+    writer = SplitBagWriter(out, COLLECTION_TOPICS, resume=resume, custom_data=custom,
+                            keep=sampler.sidecars)
     done = 0
     last_stamp = 0
     previous = writer.existing_custom_data
@@ -167,6 +221,10 @@ def collect(
         if previous.get('settle', 'observe') != custom['settle']:
             raise BagError(f'{out}: collected with settle {previous.get("settle", "observe")!r}, '
                            f'not {custom["settle"]!r}; refusing to mix')
+        # A bag from before strategies existed was collected with the paper's random rule.
+        if previous.get('strategy', 'random') != sampler.name:
+            raise BagError(f'{out}: collected with strategy {previous.get("strategy", "random")!r}, '
+                           f'not {sampler.name!r}; refusing to mix')
         done = int(previous.get('samples_committed', 0))
         meta = writer.metadata or {}
         last_stamp = int(meta['starting_time']['nanoseconds_since_epoch']) + int(
@@ -176,25 +234,26 @@ def collect(
         raise BagError(f'{out}: already holds {done} samples, more than the {samples} asked for')
     clock = _StampClock(last_stamp)
     earlier_seconds = float(previous.get('robot_seconds', 0.0) or 0.0)
-    sampler = None
+    sampler.open(out, previous, done)
+    timed = None
     if custom['settle'] != 'observe':
-        sampler = TimedSampler(cast(TimedFace, backend), robot, custom['settle'], settle_time, warn)
+        timed = TimedSampler(cast(TimedFace, backend), robot, custom['settle'], settle_time, warn)
     try:
-        if sampler is not None:
-            default = sampler.start()   # the rest pose, every run: the noise is measured again
+        if timed is not None:
+            default = timed.start()   # the rest pose, every run: the noise is measured again
         if done == 0 and writer.metadata is None:
-            if sampler is None:
+            if timed is None:
                 default = read_robot_default(cast(FaceBackend, backend), robot)
             writer.write(ROBOT_DEFAULT_TOPIC, clock(), encode_multiarray(default, 'blendshapes'))
         start = done
         while done < samples:
-            count = min(checkpoint_every, samples - done)
-            commands = sample_commands_at(robot, seed, done, count)
+            commands = _checked_commands(sampler, robot, done, min(checkpoint_every, samples - done))
+            count = commands.shape[0]
             try:
-                if sampler is None:
+                if timed is None:
                     readings = iter(observe_checked(cast(FaceBackend, backend), commands))
                 else:
-                    readings = sampler.readings(commands)
+                    readings = timed.readings(commands)
                 for row_c, row_b in zip(commands, readings):
                     stamp = clock()
                     writer.write(COMMANDS_TOPIC, stamp, encode_multiarray(row_c, 'actuators'))
@@ -204,17 +263,37 @@ def collect(
                 # What was read before a fault is kept; nothing of the sample it hit is written.
                 writer.checkpoint({'samples_committed': str(done),
                                    'complete': str(done >= samples).lower(),
-                                   **_settle_metadata(sampler, earlier_seconds)})
+                                   **sampler.metadata(),
+                                   **_settle_metadata(timed, earlier_seconds)})
             if progress:
                 progress(count)
         if writer.metadata is None or writer.existing_custom_data.get('complete') != 'true':
             writer.checkpoint({'samples_committed': str(done), 'complete': 'true'})
+    except BagSpaceError as exc:
+        kept = ((writer.metadata or {}).get('custom_data') or {}).get('samples_committed', '0')
+        raise BagSpaceError(f'{exc}: {kept} of {samples} samples; make space, then resume it '
+                            '(collect --resume, or start the collector again)') from None
     finally:
-        if sampler is not None:
-            sampler.close()
-    total = None if sampler is None else earlier_seconds + sampler.stats.robot_seconds
+        if timed is not None:
+            timed.close()
+    total = None if timed is None else earlier_seconds + timed.stats.robot_seconds
     return CollectionResult(out, done, done - start, done >= samples, custom['settle'], total,
-                            None if sampler is None else sampler.stats)
+                            None if timed is None else timed.stats)
+
+
+def _checked_commands(sampler: CommandSampler, robot: RobotDescription, start: int,
+                      limit: int) -> NDArray[np.float64]:
+    """The sampler's next rows, refused (ValueError) unless every one may be sent to the face."""
+    commands = np.asarray(sampler.next_commands(start, limit), dtype=np.float64)
+    if commands.ndim != 2 or not 1 <= commands.shape[0] <= limit \
+            or commands.shape[1] != robot.num_actuators:
+        raise ValueError(f'strategy {sampler.name!r} gave commands of shape {commands.shape} for '
+                         f'at most {limit} samples of {robot.num_actuators} actuators')
+    bad = robot.violations(commands)
+    if bad.any():
+        raise ValueError(f'strategy {sampler.name!r}: {int(bad.sum())} of {commands.shape[0]} '
+                         'command rows break a range or the skin rule; nothing was sent')
+    return commands
 
 
 def _settle_metadata(sampler: TimedSampler | None, earlier_seconds: float) -> dict[str, str]:

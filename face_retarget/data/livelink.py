@@ -241,3 +241,14 @@ def read_gesichter(path: str | Path) -> list[bytes]:
         packets.append(blob[pos:pos + length])
         pos += length
     return packets
+
+
+def recording_from_capture(path: str | Path) -> Recording:
+    """A `.gesichter` capture's packets with a face as a take: times from its first frame."""
+    packets = [parse_livelink_packet(p) for p in read_gesichter(path)]
+    faces = [p for p in packets if p.has_face]
+    if not faces:
+        raise LiveLinkFormatError(f'{path}: no packet carries a face')
+    times = np.array([p.time for p in faces])
+    return Recording(times=times - times[0], blendshapes=np.stack([p.blendshapes for p in faces]),
+                     source=str(path))

@@ -117,6 +117,7 @@ class TimedSampler:
         self._stall = 2.0 * self.cap
         self._watchdog = _Watchdog(face)
         self._last_t: float | None = None
+        self._paused = False      # the caller paused between batches: no stall to judge
         self._detector: SettleDetector | None = None
         self._before: np.ndarray | None = None
         self._onsets: list[float] = []
@@ -137,10 +138,10 @@ class TimedSampler:
                 if t <= self._last_t:
                     raise SettleError(f'{face_name(self.face)}: the face clock went backwards or '
                                       f'repeated a frame ({t:.6f} s after {self._last_t:.6f} s)')
-                if t - self._last_t > self._stall:
+                if t - self._last_t > self._stall and not self._paused:
                     raise SettleError(f'{face_name(self.face)}: the camera stalled: '
                                       f'{t - self._last_t:.2f} s between frames')
-            self._last_t = t
+            self._last_t, self._paused = t, False
             if frame.shape != (arkit.NUM_BLENDSHAPES,) or not np.isfinite(frame).all():
                 self.warn(f'{face_name(self.face)}: dropped a frame at {t:.3f} s '
                           f'({"NaN or inf" if frame.size == arkit.NUM_BLENDSHAPES else frame.shape})')
@@ -197,6 +198,9 @@ class TimedSampler:
         """One settled reading (52,) per command row, in order."""
         if self._detector is None:
             self.start()
+        # Between batches the caller may have worked for a while (an active strategy trains):
+        # the first gap is its pause, not the camera's.
+        self._paused = True
         # A sample reads for at most settle_time, then a frame; any more is a stall.
         budget = self.cap + self._stall + 1.0
         for row in np.atleast_2d(commands):

@@ -8,10 +8,11 @@ A grid search trains each configuration and keeps the one with the lowest valida
 
 from __future__ import annotations
 
-import itertools
+import dataclasses
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field, replace
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Generic, TypeVar
 
@@ -21,62 +22,16 @@ from numpy.typing import NDArray
 from torch import nn
 
 from face_retarget.data.dataset import CollectionData, split_indices
+from face_retarget.method.grids import GRIDS, INVERSE_GRIDS, TrainConfig, describe_grid, grid_configs
 from face_retarget.method.model import ModelBundle, SurrogateMLP
 from face_retarget.method.solver.settings import SolverSettings, default_solver_settings
 
+TRAINER = 'face_retarget.method.training.fit_model'
 Progress = Callable[[str, int, int, float], None]   # (label, epoch, max_epochs, val_loss)
 Net = TypeVar('Net', bound=nn.Module)
-
-
-@dataclass(frozen=True)
-class TrainConfig:
-    """One training run's architecture and optimiser settings (a grid point)."""
-
-    hidden: int = 256
-    depth: int = 3
-    lr: float = 1e-3
-    batch: int = 256
-    activation: str = 'silu'
-    max_epochs: int = 200
-    plateau_patience: int = 40      # the paper: lr x0.1 after a 40-epoch plateau
-    early_stop_patience: int = 60   # longer than the plateau, so a decay gets its chance
-    plateau_factor: float = 0.1
-
-    def label(self) -> str:
-        """Short name for progress lines: width, depth, learning rate, batch."""
-        return f'h{self.hidden} d{self.depth} lr{self.lr:g} b{self.batch}'
-
-
-# Grids: the default is small so that 20k samples train in minutes on 2 CPU cores;
-# `--grid wide` searches more. Each entry overrides TrainConfig fields.
-GRIDS: dict[str, list[dict[str, Any]]] = {
-    'tiny': [dict(hidden=64, depth=2, lr=3e-3, batch=256)],
-    'small': [
-        dict(hidden=256, depth=3, lr=1e-3, batch=256),
-        dict(hidden=128, depth=3, lr=2e-3, batch=128),
-    ],
-    'wide': [
-        dict(hidden=h, depth=d, lr=lr, batch=b)
-        for h, d, lr, b in itertools.product((128, 256, 512), (2, 3, 4), (1e-3, 3e-3), (128, 256))
-    ],
-}
-INVERSE_GRIDS: dict[str, list[dict[str, Any]]] = {
-    'tiny': [dict(hidden=64, depth=2, lr=3e-3, batch=256)],
-    'small': [dict(hidden=256, depth=3, lr=1e-3, batch=256)],
-    'wide': [
-        dict(hidden=h, depth=d, lr=lr, batch=256)
-        for h, d, lr in itertools.product((128, 256, 512), (2, 3), (1e-3, 3e-3))
-    ],
-}
-
-
-def grid_configs(name: str, base: TrainConfig | None = None, inverse: bool = False) -> list[TrainConfig]:
-    """The TrainConfigs of a named grid ('tiny', 'small', 'wide') on top of `base`."""
-    grids = INVERSE_GRIDS if inverse else GRIDS
-    if name not in grids:
-        raise ValueError(f'unknown grid {name!r}; choose from {sorted(grids)}')
-    base = base or TrainConfig()
-    return [replace(base, **entry) for entry in grids[name]]
+__all__ = ['GRIDS', 'INVERSE_GRIDS', 'MLPBuilder', 'SplitData', 'TrainConfig', 'TrainResult',
+           'build_bundle', 'describe_grid', 'fit_model', 'grid_configs', 'grid_search',
+           'train_inverse', 'train_network', 'train_surrogate']
 
 
 @dataclass
@@ -91,6 +46,11 @@ class TrainResult(Generic[Net]):
     seconds: float
     history: list[tuple[float, float]] = field(default_factory=list)  # (train, val) per epoch
 
+    @property
+    def stopped_early(self) -> bool:
+        """Whether early stopping ended the run (not the epoch cap)."""
+        return self.epochs < self.config.max_epochs
+
     def summary(self) -> dict[str, Any]:
         """What a model file records about this run."""
         return {
@@ -98,6 +58,7 @@ class TrainResult(Generic[Net]):
             'val_loss': self.val_loss,
             'best_epoch': self.best_epoch,
             'epochs': self.epochs,
+            'stopped': 'early stopping' if self.stopped_early else 'epoch cap',
             'seconds': round(self.seconds, 2),
         }
 
@@ -136,11 +97,15 @@ def train_network(
     xv = torch.as_tensor(x_val, dtype=torch.float32, device=device)
     yv = torch.as_tensor(y_val, dtype=torch.float32, device=device)
     optimiser = torch.optim.Adam(model.parameters(), lr=config.lr)
+    # A plateau, for the lr decay as for early stopping: no epoch `min_improvement` below the
+    # best so far (without it, ever smaller gains kept every config running to the cap).
     scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(
-        optimiser, mode='min', factor=config.plateau_factor, patience=config.plateau_patience)
+        optimiser, mode='min', factor=config.plateau_factor, patience=config.plateau_patience,
+        threshold=config.min_improvement, threshold_mode='rel')
     best = float('inf')
     best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
     best_epoch = 0
+    progress_loss, progress_epoch = float('inf'), 0    # the last 1% step
     history: list[tuple[float, float]] = []
     epoch = 0
     for epoch in range(1, config.max_epochs + 1):
@@ -160,13 +125,39 @@ def train_network(
         if val < best:
             best, best_epoch = val, epoch
             best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
+        if val < progress_loss * (1.0 - config.min_improvement):
+            progress_loss, progress_epoch = val, epoch
         if progress:
             progress(config.label(), epoch, config.max_epochs, val)
-        if epoch - best_epoch >= config.early_stop_patience:
+        if epoch - progress_epoch >= config.early_stop_patience:
             break
     model.load_state_dict(best_state)
     model = model.cpu().eval()
     return TrainResult(model, config, best, best_epoch, epoch, time.perf_counter() - start, history)
+
+
+@dataclass(frozen=True)
+class MLPBuilder:
+    """A picklable `config -> SurrogateMLP(inputs, outputs, ...)`, for worker processes."""
+
+    inputs: int
+    outputs: int
+
+    def __call__(self, config: TrainConfig) -> SurrogateMLP:
+        """A fresh network of the config's architecture."""
+        return SurrogateMLP(self.inputs, self.outputs, config.hidden, config.depth,
+                            config.activation)
+
+
+def _train_in_worker(build: MLPBuilder, config: TrainConfig,
+                     data: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+                     seed: int, device: str) -> tuple[dict[str, torch.Tensor], TrainResult[nn.Module]]:
+    torch.set_num_threads(1)    # one core per configuration: the workers are the parallelism
+    torch.manual_seed(seed)
+    result: TrainResult[nn.Module] = train_network(build(config), *data, config, seed=seed,
+                                                   device=device)
+    # the weights travel as a state dict; the parent rebuilds the network around them
+    return result.model.state_dict(), dataclasses.replace(result, model=nn.Identity())
 
 
 def grid_search(
@@ -177,11 +168,35 @@ def grid_search(
     seed: int = 0,
     device: str = 'cpu',
     progress: Progress | None = None,
+    workers: int = 1,
 ) -> tuple[TrainResult[Net], list[TrainResult[Net]]]:
-    """Train every config (same seed); the best is the lowest validation loss."""
+    """Train every config (same seed); the best is the lowest validation loss.
+
+    With `workers` > 1 (and a picklable `build`, such as MLPBuilder) the configurations train
+    in that many processes at once, one torch thread each; `progress` then hears of each
+    configuration once, when it is done. The results are the same as one at a time.
+    """
     if not configs:
         raise ValueError('empty grid')
-    results = []
+    results: list[TrainResult[Net]] = []
+    make = build        # typed as the caller's network, whatever isinstance narrows below
+    if workers > 1 and len(configs) > 1 and isinstance(build, MLPBuilder):
+        import multiprocessing
+
+        context = multiprocessing.get_context('spawn')   # no forked torch state
+        with ProcessPoolExecutor(max_workers=min(workers, len(configs)), mp_context=context) as pool:
+            futures = [pool.submit(_train_in_worker, build, c, data, seed, device) for c in configs]
+            for config, future in zip(configs, futures):
+                state, done = future.result()
+                model = make(config)
+                model.load_state_dict(state)
+                model.eval()
+                results.append(TrainResult(model, done.config, done.val_loss, done.best_epoch,
+                                           done.epochs, done.seconds, done.history))
+                result = results[-1]
+                if progress:
+                    progress(config.label(), config.max_epochs, config.max_epochs, result.val_loss)
+        return min(results, key=lambda r: r.val_loss), results
     for config in configs:
         torch.manual_seed(seed)   # same initial weights for the same architecture
         results.append(train_network(build(config), *data, config, seed=seed, device=device,
@@ -210,21 +225,21 @@ class SplitData:
 
 def train_surrogate(
     split: SplitData, configs: Sequence[TrainConfig], *, seed: int = 0, device: str = 'cpu',
-    progress: Progress | None = None,
+    progress: Progress | None = None, workers: int = 1,
 ) -> tuple[TrainResult[SurrogateMLP], list[TrainResult[SurrogateMLP]]]:
     """Grid-search the surrogate: normalised commands -> calibrated blendshapes."""
     c = split.x.shape[1]
     return grid_search(
         configs,
-        lambda cfg: SurrogateMLP(c, 52, cfg.hidden, cfg.depth, cfg.activation),
+        MLPBuilder(c, 52),
         (split.x[split.train], split.y[split.train], split.x[split.val], split.y[split.val]),
-        seed=seed, device=device, progress=progress,
+        seed=seed, device=device, progress=progress, workers=workers,
     )
 
 
 def train_inverse(
     split: SplitData, configs: Sequence[TrainConfig], *, seed: int = 0, device: str = 'cpu',
-    progress: Progress | None = None,
+    progress: Progress | None = None, workers: int = 1,
 ) -> tuple[TrainResult[SurrogateMLP], list[TrainResult[SurrogateMLP]]]:
     """Grid-search the inverse baseline: calibrated blendshapes -> commands.
 
@@ -235,9 +250,9 @@ def train_inverse(
     u = (split.x + 1.0) / 2.0
     return grid_search(
         configs,
-        lambda cfg: SurrogateMLP(52, c, cfg.hidden, cfg.depth, cfg.activation),
+        MLPBuilder(52, c),
         (split.y[split.train], u[split.train], split.y[split.val], u[split.val]),
-        seed=seed, device=device, progress=progress,
+        seed=seed, device=device, progress=progress, workers=workers,
     )
 
 
@@ -268,6 +283,8 @@ def build_bundle(
     }
     meta: dict[str, Any] = {
         'training': {
+            # Who trained it, for the reports' provenance (benchmarks, evaluation).
+            'trainer': f'{TRAINER} (torch {torch.__version__})',
             'sources': [str(Path(s).resolve()) for s in data.sources],
             'collection_seed': data.seed,
             'split_seed': split.seed,
@@ -294,14 +311,17 @@ def fit_model(
     device: str = 'cpu',
     solver: SolverSettings | None = None,
     progress: Progress | None = None,
+    workers: int = 1,
 ) -> ModelBundle:
-    """Collection -> model bundle: split, grid-search surrogate (and inverse baseline)."""
+    """Collection -> model bundle: split, grid-search surrogate (and inverse baseline);
+    `workers` processes train configurations in parallel."""
     split = SplitData.from_collection(data, seed)
-    best, grid = train_surrogate(split, configs, seed=seed, device=device, progress=progress)
+    best, grid = train_surrogate(split, configs, seed=seed, device=device, progress=progress,
+                                 workers=workers)
     inverse = None
     if inverse_configs:
         tagged = None if progress is None else (
             lambda label, *rest: progress(f'inverse {label}', *rest))
         inverse, _ = train_inverse(split, inverse_configs, seed=seed, device=device,
-                                   progress=tagged)
+                                   progress=tagged, workers=workers)
     return build_bundle(data, split, best, grid, inverse, solver or default_solver_settings())

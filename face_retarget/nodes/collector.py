@@ -6,9 +6,12 @@ rest; `fixed` waits `settle_time`, as the paper does; `observe` the ROS face's o
 read), record the pair: this is `data.collection.collect` with the ROS-backed face
 (`RosFaceBackend`), written into a crash-safe split bag with rosbags. Started again on an
 unfinished bag it resumes where the last checkpoint left off (same robot and seed), drawing
-exactly the samples an uninterrupted run would have. When done it exits (or keeps idling with
-`exit_when_done: false`; that one parameter may be changed at run time, the others are
-read-only).
+exactly the samples an uninterrupted run would have. `strategy: active` (with `prior`, the
+Live Link takes of the faces it will be asked for) collects in rounds chosen by a surrogate, as
+`face-retarget collect --strategy active` does (`face_retarget.sampling`). When done it exits
+(or keeps idling with `exit_when_done: false`; that one parameter may be changed at run time,
+the others are read-only). When the disk fills it stops collecting, says so naming the bag and
+the space, and stays up idle; started again once there is space, it resumes.
 """
 
 from __future__ import annotations
@@ -20,13 +23,14 @@ from pathlib import Path
 import rclpy
 from rclpy.node import Node
 
-from face_retarget.data.bagio import BagError, bag_custom_data
+from face_retarget.data.bagio import BagError, BagSpaceError, bag_custom_data
 from face_retarget.data.collection import CollectionResult, collect
 from face_retarget.data.settle import SettleError
 from face_retarget.face.backend import FaceBackendError
 from face_retarget.face.robot import RobotDescriptionError, load_robot
 from face_retarget.nodes.common import StartupError, declare, run_node, setter
 from face_retarget.nodes.ros_face import RosFaceBackend
+from face_retarget.sampling import STRATEGIES, ActiveSettings, make_sampler
 
 
 class CollectorNode(Node):
@@ -50,6 +54,28 @@ class CollectorNode(Node):
                                         lo=1, hi=100000, integer=True)
         self.exit_when_done = declare(self, 'exit_when_done', True, 'shut down when the bag is complete',
                                       on_set=setter(self, 'exit_when_done'))
+        d = ActiveSettings()
+        strategy = declare(self, 'strategy', 'random',
+                           'random (the paper) or active (rounds chosen by a surrogate)')
+        prior = declare(self, 'prior', '', 'active: Live Link Face takes, comma-separated')
+        settings = ActiveSettings(
+            first_round=declare(self, 'first_round', d.first_round,
+                                'active: random samples before the first surrogate',
+                                lo=30, hi=10_000_000, integer=True),
+            round_size=declare(self, 'round_size', d.round_size, 'active: samples per round',
+                               lo=1, hi=10_000_000, integer=True),
+            random_share=declare(self, 'random_share', d.random_share,
+                                 'active: share of a round drawn at random', lo=0.0, hi=1.0),
+            prior_share=declare(self, 'prior_share', d.prior_share,
+                                "active: share solved for the prior's faces", lo=0.0, hi=1.0),
+            noise=declare(self, 'noise', d.noise, 'active: exploration noise (normalised units)',
+                          lo=0.0, hi=2.0),
+            epochs=declare(self, 'round_epochs', d.epochs, 'active: epochs per warm-started round',
+                           lo=1, hi=10000, integer=True),
+            threads=declare(self, 'round_threads', d.threads, 'active: torch threads of a round',
+                            lo=1, hi=256, integer=True))
+        if strategy not in STRATEGIES:
+            raise StartupError(f'strategy {strategy!r} is not one of {", ".join(STRATEGIES)}')
         if not out:
             raise StartupError('parameter out (the collection bag folder) is required')
         try:
@@ -66,6 +92,13 @@ class CollectorNode(Node):
             except BagError as exc:
                 raise StartupError(str(exc)) from None
             self.get_logger().info(f'resuming {self.out} at {done} samples')
+        try:
+            self.sampler = make_sampler(
+                strategy, self.robot, self.seed, self.samples,
+                priors=[p.strip() for p in prior.split(',') if p.strip()], settings=settings,
+                progress=lambda line: self.get_logger().info(line))
+        except ValueError as exc:    # a prior that is not a usable take, too few samples
+            raise StartupError(str(exc)) from None
         self.backend = RosFaceBackend(self.robot, node=self,
                                       settle_time=None if settle < 0 else settle)
         self.result: CollectionResult | None = None
@@ -81,7 +114,15 @@ class CollectorNode(Node):
                 face_spec='ros', progress=None, settle=self.settle,
                 settle_time=self.backend.settle_time,
                 warn=lambda text: self.get_logger().warning(text),
+                sampler=self.sampler,
             )
+        except BagSpaceError as exc:
+            # The disk is full: the bag is as of its last checkpoint. The node stays up (a
+            # launch file would otherwise restart it into the same full disk); restart it once
+            # there is space and it resumes.
+            self.error = str(exc)
+            self.get_logger().error(f'collection stopped, node idle: {exc}')
+            return
         except (FaceBackendError, BagError, SettleError, ValueError) as exc:
             self.error = str(exc)
             self.get_logger().error(f'collection stopped: {exc}')

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from support import REPO, SUPPORT, VENV_BIN, node_processes, ros_env, wait_until
 from support.face_graph import wait_face_follows
+from support.takes import write_take
 
 from face_retarget.data.bagio import bag_custom_data, bag_topics
 from face_retarget.data.collection import RAW_TOPIC, sample_commands_at
@@ -68,7 +69,7 @@ def test_collect_with_a_users_face_and_robot(tmp_path):
     ('external_face:missing', "has no 'missing'"),
     ('external_face:NOT_CALLABLE', 'is not callable'),
     ('external_face:no_observe', 'without observe()'),
-    ('banana', "expected one of 'ros', 'sim' or MODULE:ATTR"),
+    ('banana', "expected one of 'ros', 'sim', 'sim-hard' or MODULE:ATTR"),
 ])
 def test_bad_face_is_one_line_error(tmp_path, face, needle):
     out = tmp_path / 'c'
@@ -207,3 +208,58 @@ def test_collect_ros_face_without_a_graph_fails_in_one_line(ros_domain, tmp_path
     assert result.returncode == 2, result.stderr
     assert 'face-retarget collect: error: --face ros: no driver on commands/direct' in result.stderr
     assert 'Traceback' not in result.stderr
+
+
+ACTIVE = ['--strategy', 'active', '--first-round', '60', '--round-size', '40',
+          '--round-epochs', '3', '--round-threads', '1']
+
+
+def test_active_collection_killed_inside_a_round_resumes_with_its_plan(tmp_path):
+    """`collect --strategy active`: rounds printed and in the metadata; killed inside a trained
+    round, the resumed run sends the rest of that round's plan, nothing twice, nothing lost."""
+    import torch
+
+    from face_retarget.sampling.active import STATE_FILE
+
+    take = write_take(tmp_path / 'take.csv')
+    out = tmp_path / 'c'
+    args = [*TOOL, 'collect', '--face', 'external_face:make_face', '--samples', '200',
+            '--seed', '2', '--checkpoint-every', '10', '--out', str(out), '--quiet',
+            '--prior', str(take), *ACTIVE]
+    env = dict(os.environ, PYTHONPATH=str(SUPPORT), EXTERNAL_FACE_DELAY='0.01')
+    proc = subprocess.Popen(args, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    assert wait_until(lambda: (out / 'metadata.yaml').exists() and int(
+        bag_custom_data(out).get('samples_committed', 0)) >= 110, 90), 'no checkpoint of 110'
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    committed = int(bag_custom_data(out)['samples_committed'])
+    state = torch.load(out / STATE_FILE, weights_only=True)
+    start, plan = int(state['start']), state['plan'].numpy()
+    assert start <= committed < 200
+    before = load_collection_bag(out).commands
+    proc = run('collect', '--samples', 200, '--seed', 2, '--out', out, '--resume',
+               '--face', 'external_face:make_face', '--prior', take, *ACTIVE)
+    assert 'strategy active, prior take.csv' in proc.stdout
+    assert re.search(r'round 4 at sample 180: trained [0-9.]+ s', proc.stdout), proc.stdout
+    assert 'breaking the skin rule or a range: 0' in proc.stdout
+    data = load_collection_bag(out)
+    assert data.commands.shape[0] == 200
+    np.testing.assert_array_equal(data.commands[:committed], before)
+    end = min(200, start + plan.shape[0])
+    np.testing.assert_array_equal(data.commands[committed:end], plan[committed - start:end - start])
+    assert bag_custom_data(out)['complete'] == 'true'
+
+
+@pytest.mark.parametrize('extra,needle', [
+    (['--samples', '50'], '--samples 50 is smaller than one round'),
+    (['--prior', 'PRIOR_DIR/alex_rom_4.csv'], 'alex_rom_4.csv: held out for evaluation'),
+    (['--prior', 'PRIOR_DIR/notes.csv'], 'notes.csv: missing column Timecode'),
+])
+def test_bad_active_input_is_one_line_error(tmp_path, extra, needle):
+    write_take(tmp_path / 'alex_rom_4.csv')
+    (tmp_path / 'notes.csv').write_text('a,b\n1,2\n')
+    extra = [e.replace('PRIOR_DIR', str(tmp_path)) for e in extra]
+    out = tmp_path / 'c'
+    proc = run('collect', '--samples', 100, '--out', out, *ACTIVE, *extra, check=False)
+    assert proc.returncode == 2 and needle in proc.stderr, proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1 and not out.exists()

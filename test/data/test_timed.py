@@ -135,3 +135,33 @@ def test_settled_face_gives_a_timed_only_face_observe():
     truth = face._face.expected(commands)
     assert np.abs(readings - truth).max() < 0.06
     settled.close()
+
+
+class PausingClock:
+    """The virtual face, its clock jumped ahead on request (the collector paused, the robot's
+    clock went on)."""
+
+    def __init__(self, face):
+        self.face, self.offset, self.camera_rate = face, 0.0, face.camera_rate
+
+    def apply(self, commands):
+        return self.face.apply(commands) + self.offset
+
+    def read(self):
+        t, frame = self.face.read()
+        return t + self.offset, frame
+
+
+def test_a_pause_between_batches_is_not_a_stall_but_one_inside_a_batch_is():
+    face = PausingClock(make_virtual_face(ROBOT, seed=0))
+    sampler = TimedSampler(face, ROBOT, 'fixed', settle_time=0.2)
+    commands = ROBOT.sample_commands(np.random.default_rng(3), 4)
+    assert len(list(sampler.readings(commands[:2]))) == 2
+    face.offset += 30.0                # e.g. an active round training between two batches
+    assert len(list(sampler.readings(commands[2:]))) == 2
+    batch = sampler.readings(commands)
+    next(batch)
+    face.offset += 30.0
+    with pytest.raises(SettleError, match='the camera stalled'):
+        next(batch)
+    sampler.close()

@@ -71,6 +71,50 @@ def test_early_stopping_stops_before_max_epochs():
     assert result.epochs == 4 and result.best_epoch == 1     # lr 0: never improves
 
 
+def test_gains_under_one_percent_are_not_progress_so_training_stops_before_the_cap():
+    data = small_collection(200)
+    split = SplitData.from_collection(data, seed=0)
+    # a tiny learning rate: the loss creeps down every epoch, far less than 1% per epoch
+    config = replace(FAST, lr=1e-7, max_epochs=12, early_stop_patience=3, plateau_patience=100)
+    torch.manual_seed(0)
+    result = train_network(SurrogateMLP(data.robot.num_actuators, 52, 8, 1),
+                           split.x[split.train], split.y[split.train],
+                           split.x[split.val], split.y[split.val], config)
+    assert result.epochs == 4 and result.stopped_early
+    assert result.best_epoch > 1                   # it was still (barely) improving
+    assert result.summary()['stopped'] == 'early stopping'
+    loose = replace(config, min_improvement=0.0)   # any gain is progress: runs to the cap
+    torch.manual_seed(0)
+    capped = train_network(SurrogateMLP(data.robot.num_actuators, 52, 8, 1),
+                           split.x[split.train], split.y[split.train],
+                           split.x[split.val], split.y[split.val], loose)
+    assert capped.epochs == 12 and not capped.stopped_early
+
+
+@pytest.mark.process  # the worker processes (spawned)
+def test_configurations_in_parallel_processes_train_as_they_do_one_by_one():
+    data = small_collection(200)
+    split = SplitData.from_collection(data, seed=0)
+    configs = [replace(FAST, max_epochs=2), replace(FAST, max_epochs=2, hidden=16)]
+    _, one = train_surrogate(split, configs, workers=1)
+    best, two = train_surrogate(split, configs, workers=2)
+    assert [r.config for r in two] == configs
+    for a, b in zip(one, two):
+        assert b.val_loss == pytest.approx(a.val_loss, rel=1e-5)
+        assert (a.epochs, a.best_epoch) == (b.epochs, b.best_epoch)
+        for key, value in a.model.state_dict().items():
+            torch.testing.assert_close(b.model.state_dict()[key], value)
+    assert best is min(two, key=lambda r: r.val_loss)
+
+
+def test_grids_are_products_over_the_papers_axes():
+    from face_retarget.method.grids import GRIDS, describe_grid
+
+    assert describe_grid('small') == 'hidden {128, 256} x depth {3} x lr {0.003} x batch {256}'
+    assert len(GRIDS['medium']) == 16 and len(GRIDS['wide']) == 36
+    assert {tuple(sorted(c)) for c in GRIDS['medium']} == {('batch', 'depth', 'hidden', 'lr')}
+
+
 def test_grid_search_keeps_the_lowest_validation_loss():
     data = small_collection()
     split = SplitData.from_collection(data, seed=0)

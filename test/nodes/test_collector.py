@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import json
 import signal
 
 import numpy as np
 import pytest
 from support import NodeProcess, assert_clean_exit, node_processes, wait_until
 from support.face_graph import wait_face_follows
+from support.takes import write_take
 
 from face_retarget.data.bagio import bag_custom_data
 from face_retarget.data.collection import sample_commands_at
@@ -59,3 +61,37 @@ pytestmark = [pytest.mark.process, pytest.mark.graph]
 
 # The face without dynamics: these tests are about the collection's plumbing and resuming,
 # not about settling (test/data/test_timed.py); every frame shows the settled face.
+
+
+def test_collector_runs_the_active_strategy(ros_domain, robot, tmp_path):
+    """strategy: active through the graph: a random first round, then a trained round, its
+    composition and training time in the bag; every command safe."""
+    take = write_take(tmp_path / 'take.csv')
+    bag = tmp_path / 'active'
+    params = {'out': str(bag), 'samples': 45, 'seed': 5, 'settle_time': 0.5,
+              'checkpoint_every': 15, 'strategy': 'active', 'prior': str(take),
+              'first_round': 30, 'round_size': 15, 'round_epochs': 3, 'round_threads': 1}
+    with node_processes(ros_domain, FACE, tmp_path):
+        wait_face_follows(ros_domain, robot)
+        code, out = NodeProcess('collector', ros_domain, params, log_dir=tmp_path).wait(120)
+        assert_clean_exit('collector', code, out)
+    assert 'active round 1: trained on 30 samples' in out
+    data = load_collection_bag(bag)
+    assert len(data) == 45 and not robot.violations(data.commands).any()
+    np.testing.assert_array_equal(data.commands[:30], sample_commands_at(robot, 5, 0, 30))
+    meta = bag_custom_data(bag)
+    assert meta['strategy'] == 'active' and meta['strategy_prior'].startswith('take.csv')
+    (only,) = json.loads(meta['strategy_rounds'])
+    assert only['start'] == 30 and only['prior'] == 6 and only['train_seconds'] >= 0
+
+
+@pytest.mark.parametrize('params,needle', [
+    ({'strategy': 'banana'}, "strategy 'banana' is not one of random, active"),
+    ({'strategy': 'active', 'samples': 20, 'first_round': 30}, '--samples 20 is smaller than one round'),
+])
+def test_collector_refuses_a_bad_strategy_at_start(ros_domain, tmp_path, params, needle):
+    proc = NodeProcess('collector', ros_domain, {'out': str(tmp_path / 'bag'), **params},
+                       log_dir=tmp_path)
+    code, out = proc.wait(60)
+    assert code != 0 and needle in out, out
+    assert not (tmp_path / 'bag').exists()

@@ -1,0 +1,239 @@
+"""Learning curves: accuracy against samples (and robot hours) for each sampling strategy.
+
+Each strategy collects once, up to the largest size; the model of size n is trained on the
+first n samples, which is the collection a run of n samples would have made (random draws
+sample i from generator (seed, i); active's rounds do not depend on the total asked for).
+Every model is trained the same way (the same grid, no inverse network) and scored with
+`surrogate_adam` on the same settled targets: the held-out split of one random collection of
+its own seed that no model trained on (`evaluation.closed_loop.targets_split`, as
+`evaluate --targets` does), and a human take held out from everything (alex_rom_4), with the
+take's block-bootstrap intervals. The paper's baselines are scored once, trained on the
+largest random collection.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+from face_retarget.data.bagio import bag_custom_data
+from face_retarget.data.collection import CommandSampler, RandomSampler, collect
+from face_retarget.data.dataset import CollectionData, load_collection_bag
+from face_retarget.data.livelink import read_livelink_csv
+from face_retarget.evaluation.closed_loop import (
+    DEFAULT_HUMAN_SAMPLES,
+    EvaluationResult,
+    evaluate_methods,
+    human_take,
+    take_interval,
+    targets_split,
+)
+from face_retarget.evaluation.methods import BASELINES, build_methods
+from face_retarget.evaluation.metrics import DEFAULT_BLOCK_SECONDS, MeanCI
+from face_retarget.face.backend import FaceBackend, TimedFace, has_observe
+from face_retarget.face.robot import RobotDescription
+from face_retarget.method.model import ModelBundle, load_model, save_model
+from face_retarget.method.solver.retargeter import Retargeter
+from face_retarget.method.solver.settings import SolverSettings
+from face_retarget.method.training import TrainConfig, fit_model
+from face_retarget.sampling.active import ActiveSampler, ActiveSettings
+from face_retarget.sampling.prior import load_prior
+
+DEFAULT_SIZES = (1000, 2000, 5000, 10000, 20000)
+SECONDS_PER_SAMPLE_OVERHEAD = 1.0    # without measured robot time: 1 s + settle time a sample
+
+
+@dataclass
+class CurveSpec:
+    """What the study runs: sizes, strategies, data and training."""
+
+    sizes: Sequence[int] = DEFAULT_SIZES
+    strategies: Sequence[str] = ('random', 'active')
+    prior: Path | None = None               # alex_rom_3: what active may learn from
+    human: Path | None = None               # alex_rom_4: held out, scored only
+    collect_seed: int = 0
+    targets_samples: int = 5000             # the robot targets' collection (its test split scored)
+    targets_seed: int = 1000
+    split_seed: int = 0
+    configs: Sequence[TrainConfig] = (TrainConfig(hidden=128, depth=3, lr=3e-3, batch=256),)
+    baseline_configs: Sequence[TrainConfig] = ()     # the inverse network of the baselines
+    active: ActiveSettings = field(default_factory=ActiveSettings)
+    human_samples: int = DEFAULT_HUMAN_SAMPLES
+    block_seconds: float = DEFAULT_BLOCK_SECONDS
+    baselines: bool = True
+    solver: SolverSettings | None = None             # recorded in every model (default: the package's)
+
+    def check(self) -> None:
+        """ValueError for sizes the study cannot run."""
+        if not self.sizes or min(self.sizes) < 30:
+            raise ValueError('learning-curve sizes must be at least 30 samples')
+        if 'active' in self.strategies and min(self.sizes) < self.active.first_round:
+            raise ValueError(f'learning-curve size {min(self.sizes)} is smaller than the active '
+                             f'first round ({self.active.first_round})')
+
+
+@dataclass
+class CurvePoint:
+    """One model: its strategy and size, robot time, and its scores."""
+
+    strategy: str
+    samples: int
+    robot_hours: float
+    robot_time_measured: bool
+    rounds_train_seconds: float
+    model_train_seconds: float
+    robot: dict[str, MeanCI]      # 'bd', 'wbd' on the robot targets
+    human: dict[str, MeanCI]      # ... on the held-out human take
+
+    def to_json(self) -> dict[str, Any]:
+        """Plain data for the results JSON."""
+        return {'strategy': self.strategy, 'samples': self.samples,
+                'robot_hours': self.robot_hours, 'robot_time_measured': self.robot_time_measured,
+                'rounds_train_seconds': self.rounds_train_seconds,
+                'model_train_seconds': self.model_train_seconds,
+                **{f'robot_{k}': [v.mean, v.ci] for k, v in self.robot.items()},
+                **{f'human_{k}': [v.mean, v.ci] for k, v in self.human.items()}}
+
+
+@dataclass
+class CurveResult:
+    """The study: every point, the baselines (largest random collection), and how it ran."""
+
+    spec: CurveSpec
+    points: list[CurvePoint]
+    baselines: list[EvaluationResult]
+    settle: str
+    targets_label: str
+    human_label: str
+    seconds: dict[str, float]
+
+    def point(self, strategy: str, samples: int) -> CurvePoint | None:
+        """The point of that strategy and size, if it was run."""
+        return next((p for p in self.points if p.strategy == strategy and p.samples == samples),
+                    None)
+
+
+Say = Callable[[str], None]
+
+
+def _sampler(name: str, robot: RobotDescription, spec: CurveSpec, say: Say) -> CommandSampler:
+    if name == 'random':
+        return RandomSampler(robot, spec.collect_seed)
+    if name != 'active':
+        raise ValueError(f'unknown strategy {name!r}')
+    prior = load_prior([spec.prior]) if spec.prior is not None else None
+    return ActiveSampler(robot, spec.collect_seed, spec.active, prior, progress=say)
+
+
+def _prefix(data: CollectionData, n: int) -> CollectionData:
+    """The first n samples: what a collection of n samples would have been."""
+    return replace(data, commands=data.commands[:n], observed=data.observed[:n])
+
+
+def _robot_seconds(meta: dict[str, str], robot: RobotDescription, n: int,
+                   total: int) -> tuple[float, bool]:
+    """Robot time of the first n samples: measured (a timed face), else 1 s + settle time each."""
+    if meta.get('robot_seconds'):
+        return float(meta['robot_seconds']) * n / total, True
+    return n * (SECONDS_PER_SAMPLE_OVERHEAD + robot.settle_time), False
+
+
+def _rounds_seconds(meta: dict[str, str], n: int) -> float:
+    rounds = json.loads(meta.get('strategy_rounds') or '[]')
+    return float(sum(r['train_seconds'] for r in rounds if r['start'] < n))
+
+
+def _model(spec: CurveSpec, robot: RobotDescription, out: Path, name: str, bag: Path,
+           data: CollectionData, n: int, with_baselines: bool,
+           say: Say) -> tuple[ModelBundle, CollectionData]:
+    """The model of the first n samples (trained, or the one an earlier run saved)."""
+    model_path = out / f'model_{name}_{n}.pt'
+    subset = _prefix(data, n)
+    if model_path.exists():
+        return load_model(model_path, robot=robot), subset
+    say(f'learning curves: training on {n} samples of {name}')
+    begin = time.perf_counter()
+    bundle = fit_model(subset, spec.configs, spec.baseline_configs if with_baselines else (),
+                       seed=spec.split_seed, solver=spec.solver)
+    bundle.metadata['training']['seconds'] = round(time.perf_counter() - begin, 1)
+    bundle.metadata['training']['prefix_of'] = f'{bag} (first {n} samples)'
+    save_model(model_path, bundle)
+    return bundle, subset
+
+
+def run_curves(spec: CurveSpec, robot: RobotDescription,
+               face: Callable[[], FaceBackend | TimedFace], scoring_face: FaceBackend,
+               out: Path, say: Say = lambda line: None) -> CurveResult:
+    """Collect (or resume) each strategy's bag, train a model per size, score them all.
+
+    `face()` makes the face to collect from; `scoring_face` reads the models' commands.
+    Bags and models in `out` are reused, so a stopped study goes on where it was.
+    """
+    spec.check()
+    if spec.human is None:
+        raise ValueError('the learning curves need a held-out human take')
+    out.mkdir(parents=True, exist_ok=True)
+    sizes = sorted(set(spec.sizes))
+    seconds: dict[str, float] = {}
+    probe = face()
+    settle = 'observe' if has_observe(probe) else None    # settled readings when the face has them
+    start = time.perf_counter()
+    targets_bag = out / 'targets'
+    collect(probe, robot, targets_bag, spec.targets_samples, spec.targets_seed,
+            resume=targets_bag.exists(), settle=settle)
+    targets = load_collection_bag(targets_bag)
+    recording = read_livelink_csv(spec.human)
+    human, times = human_take(recording, spec.human_samples)
+    interval = take_interval(times, spec.block_seconds, spec.human.name)
+    seconds['targets'] = time.perf_counter() - start
+    points: list[CurvePoint] = []
+    baselines: list[EvaluationResult] = []
+    used_settle, n_targets = '', 0
+    collected: dict[str, tuple[Path, dict[str, str], CollectionData]] = {}
+    for name in spec.strategies:
+        start = time.perf_counter()
+        bag = out / name
+        say(f'learning curves: collecting {max(sizes)} samples, strategy {name}')
+        result = collect(face(), robot, bag, max(sizes), spec.collect_seed, resume=bag.exists(),
+                         settle=settle, sampler=_sampler(name, robot, spec, say))
+        used_settle = result.settle
+        seconds[f'collect {name}'] = time.perf_counter() - start
+        collected[name] = (bag, bag_custom_data(bag), load_collection_bag(bag))
+    # Smallest sizes first, strategies side by side: the goals' points come early.
+    for n in sizes:
+        for name, (bag, meta, data) in collected.items():
+            start = time.perf_counter()
+            with_baselines = spec.baselines and name == 'random' and n == max(sizes)
+            bundle, subset = _model(spec, robot, out, name, bag, data, n, with_baselines, say)
+            split = targets_split(Retargeter(bundle), subset, targets, split_seed=spec.split_seed)
+            names = ['surrogate_adam']
+            if with_baselines:
+                names = [m for m in BASELINES if m != 'inverse_nn'
+                         or 'inverse_nn' in bundle.extra_state] + names
+            methods = build_methods(split.context, names)
+            on_robot = evaluate_methods(methods, split.test_targets, scoring_face, robot,
+                                        split.robot_default, split.weights,
+                                        label=f'robot targets ({targets_bag.name})')
+            on_human = evaluate_methods(methods, human, scoring_face, robot, split.robot_default,
+                                        split.weights, label=f'human take {spec.human.name}',
+                                        interval=interval)
+            if with_baselines:
+                baselines = [on_robot, on_human]
+            ours_r, ours_h = on_robot.methods['surrogate_adam'], on_human.methods['surrogate_adam']
+            robot_seconds, measured = _robot_seconds(meta, robot, n, len(data))
+            n_targets = split.test_targets.shape[0]
+            points.append(CurvePoint(
+                name, n, robot_seconds / 3600.0, measured, _rounds_seconds(meta, n),
+                float(bundle.metadata['training'].get('seconds', 0.0)),
+                {'bd': ours_r.bd, 'wbd': ours_r.wbd}, {'bd': ours_h.bd, 'wbd': ours_h.wbd}))
+            say(f'learning curves: {name} {n}: robot BD {ours_r.bd}, wBD {ours_r.wbd}; human BD '
+                f'{ours_h.bd}, wBD {ours_h.wbd}')
+            seconds[f'models {name}'] = seconds.get(f'models {name}', 0.0) + (
+                time.perf_counter() - start)
+    return CurveResult(spec, points, baselines, used_settle,
+                       f'{n_targets} held-out targets of a random collection of '
+                       f'{len(targets)} (seed {spec.targets_seed})', spec.human.name, seconds)
