@@ -8,7 +8,7 @@ RUNS := runs
 PYTEST_WORKERS ?= 2
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 
-.PHONY: venv test unit lint browser demo bench reliability clean
+.PHONY: venv test unit lint browser demo unseen bench reliability clean
 
 venv: $(STAMP)
 
@@ -42,14 +42,28 @@ demo: $(STAMP)
 	@echo '  $(VENV)/bin/face_view --ros-args -r __ns:=/face -p model:=$(RUNS)/demo/model.pt'
 	@echo 'then open http://127.0.0.1:8080/'
 
+# The demo on faces nothing was tuned on (EVALUATION.md links them): a random Nikola face and
+# a 20-actuator robot. Each is a full demo (UNSEEN_SAMPLES samples); run it before `make demo`
+# so that EVALUATION.md links the fresh reports.
+UNSEEN_SAMPLES ?= 20000
+unseen: $(STAMP)
+	$(VENV)/bin/face-retarget demo --robot evaluation/unseen/nikola_random_face.yaml --face-seed 7 \
+	  --out $(RUNS)/unseen_nikola_random_face --samples $(UNSEEN_SAMPLES) \
+	  --report evaluation/unseen/nikola_random_face.md --plots evaluation/unseen/plots_nikola_random_face --quiet
+	$(VENV)/bin/face-retarget demo --robot evaluation/unseen/other20.yaml --face-seed 3 \
+	  --out $(RUNS)/unseen_other20 --samples $(UNSEEN_SAMPLES) \
+	  --report evaluation/unseen/other20.md --plots evaluation/unseen/plots_other20 --quiet
+
 # Needs the model `make demo` trained; writes BENCHMARKS.md.
 bench: $(STAMP)
 	$(VENV)/bin/face-retarget bench --model $(RUNS)/demo/model.pt \
 	  --human ../shared/data/human-arkit/alex_rom_3.csv ../shared/data/human-arkit/alex_rom_4.csv
 
-# Fault injection into real processes; writes RELIABILITY.md.
+# Fault injection into real processes; writes RELIABILITY.md. The soak streams a human take
+# through the whole graph for SOAK_MINUTES (the report's 30; the whole target takes ~40 min).
+SOAK_MINUTES ?= 30
 reliability: $(STAMP)
-	$(VENV)/bin/face-retarget reliability
+	$(VENV)/bin/face-retarget reliability --minutes $(SOAK_MINUTES)
 
 clean:
 	rm -rf $(VENV) $(RUNS) build *.egg-info

@@ -25,8 +25,10 @@ def cmd_train_amortized(args: argparse.Namespace) -> int:
     if has_amortized(bundle) and not args.replace:
         raise CliError(f'{args.model}: already has an amortized network (pass --replace to retrain it)')
     data = load_collections(args.bags)
-    split_seed = args.split_seed if args.split_seed is not None else int(
-        bundle.metadata.get('split_seed', 0))
+    # The surrogate's own split (recorded under metadata['training']): training on any other
+    # would put its test targets into the network's training set.
+    recorded = (bundle.metadata.get('training') or {}).get('split_seed', 0)
+    split_seed = args.split_seed if args.split_seed is not None else int(recorded)
     if args.threads:
         torch.set_num_threads(args.threads)
 

@@ -22,23 +22,26 @@ from face_retarget.cli.common import (
 from face_retarget.cli.train import add_common_arguments, set_threads
 from face_retarget.data.dataset import load_collections
 from face_retarget.data.livelink import read_livelink_csv
+from face_retarget.evaluation.autocal import BUTTON, CALIBRATIONS, NoNeutralError, calibrated_take
 from face_retarget.evaluation.closed_loop import (
     DEFAULT_HUMAN_SAMPLES,
     EvaluationResult,
     RobotSplit,
     evaluate_methods,
-    human_targets,
     model_split,
+    take_interval,
     targets_split,
 )
 from face_retarget.evaluation.methods import (
-    BASELINES,
     DEFAULT_METHODS,
     METHODS,
     build_methods,
     default_methods,
 )
+from face_retarget.evaluation.metrics import DEFAULT_BLOCK_SECONDS, MIN_BLOCK_SECONDS, IntervalError
 from face_retarget.evaluation.report import (
+    lr_table,
+    lr_verdict,
     methods_table,
     plot_methods,
     plot_per_blendshape,
@@ -46,14 +49,21 @@ from face_retarget.evaluation.report import (
     solver_table,
     steps_table,
 )
-from face_retarget.evaluation.studies import DEFAULT_STEP_SWEEP, best_solver, compare_solvers, steps_sweep
+from face_retarget.evaluation.studies import (
+    DEFAULT_LR_SWEEP,
+    DEFAULT_STEP_SWEEP,
+    best_solver,
+    compare_solvers,
+    lr_sweep,
+    steps_sweep,
+)
 from face_retarget.face.backend import FaceBackend
 from face_retarget.face.robot import load_robot
 from face_retarget.live.calibration import CalibrationError
 from face_retarget.method.model import ModelFileError
 from face_retarget.method.solver.retargeter import Retargeter, load_retargeter
 
-register_user_error(ModelFileError, CalibrationError)
+register_user_error(ModelFileError, CalibrationError, IntervalError, NoNeutralError)
 
 
 @dataclass
@@ -66,6 +76,8 @@ class EvaluationRun:
     solver_default: dict[str, Any] | None = None
     step_rows: list[dict[str, Any]] = field(default_factory=list)
     step_label: str = ''
+    lr_rows: list[dict[str, Any]] = field(default_factory=list)
+    lr_label: str = ''
     plots: list[Path] = field(default_factory=list)
 
     def to_json(self) -> dict[str, Any]:
@@ -78,11 +90,13 @@ class EvaluationRun:
             out['solver_comparison'] = {'targets': self.solver_label, 'rows': self.solver_rows}
         if self.step_rows:
             out['steps_sweep'] = {'targets': self.step_label, 'rows': self.step_rows}
+        if self.lr_rows:
+            out['lr_sweep'] = {'targets': self.lr_label, 'rows': self.lr_rows}
         return out
 
     def sections(self) -> list[tuple[str, str]]:
         """(title, Markdown) sections of the report, in order."""
-        out = [(r.label, f'{r.n_targets} targets.\n\n{methods_table(r)}') for r in self.results]
+        out = [(r.label, f'{r.interval_note()}.\n\n{methods_table(r)}') for r in self.results]
         if self.solver_rows:
             best = best_solver(self.solver_rows)
             name = f'{best["init"]} / {best["projection"]} / skin refine {best["skin_refine"]:g}'
@@ -106,33 +120,11 @@ class EvaluationRun:
         if self.step_rows:
             out.append(('Error and time against optimisation steps (Fig. 4)',
                         f'{self.step_label}.\n\n{steps_table(self.step_rows)}'))
+        if self.lr_rows:
+            lr = (self.solver_default or {}).get('lr')
+            out.append(('Solver learning rate', f'{self.lr_label}. '
+                        f'{lr_verdict(self.lr_rows, lr)}\n\n{lr_table(self.lr_rows, lr)}'))
         return out
-
-
-def acceptance_markdown(results: list[EvaluationResult], method: str = 'surrogate_adam') -> str:
-    """The issue's done-when checks, computed from the results (not written by hand)."""
-    lines = []
-    for result in results:
-        if method not in result.methods:
-            continue
-        ours = result.methods[method]
-        others = {n: r for n, r in result.methods.items() if n in BASELINES}
-        if not others:
-            continue
-        parts = []
-        for metric in ('bd', 'wbd'):
-            best = min(others, key=lambda n: getattr(others[n], metric).mean)
-            b, o = getattr(others[best], metric), getattr(ours, metric)
-            lowest = o.mean < b.mean
-            clear = o.mean + o.ci < b.mean - b.ci
-            parts.append(f'{metric.upper()} {o.mean:.3f} vs best baseline {best} {b.mean:.3f}: '
-                         f'{"lowest" if lowest else "NOT lowest"}, CIs '
-                         f'{"clear" if clear else "overlap"}')
-        if 'oracle' in result.methods:
-            ratio = ours.bd.mean / result.methods['oracle'].bd.mean
-            parts.append(f'BD / oracle BD = {ratio:.2f} ({"within" if ratio <= 1.6 else "above"} 1.6)')
-        lines.append(f'- {result.label}: ' + '; '.join(parts))
-    return '\n'.join(lines) or 'no results'
 
 
 def print_result(result: EvaluationResult) -> None:
@@ -198,29 +190,49 @@ def run_evaluation(
         keys.append('robot')
         print_result(run.results[-1])
     for csv in humans:
-        targets = human_targets(read_livelink_csv(csv), samples=args.human_samples)
+        calibration = getattr(args, 'calibration', BUTTON)
+        take = calibrated_take(read_livelink_csv(csv), calibration, args.human_samples)
+        # A take's frames are correlated in time: its intervals come from a block bootstrap.
+        interval = take_interval(take.times, args.block_seconds, Path(csv).name)
+        suffix = '' if calibration == BUTTON else f', calibration {calibration}'
         run.results.append(evaluate_methods(
-            methods, targets, backend, robot, split.robot_default, split.weights,
-            label=f'Human take {Path(csv).name} on {face_label}', progress=say))
+            methods, take.reference, backend, robot, split.robot_default, split.weights,
+            label=f'Human take {Path(csv).name} on {face_label}{suffix}', progress=say,
+            interval=interval, solve_targets=take.given, retargeted=take.retargeted))
+        if calibration != BUTTON:
+            run.results[-1].notes['calibration'] = take.describe()
         keys.append(Path(csv).stem)
         print_result(run.results[-1])
     # Solver studies use the *validation* split: the default is chosen there, not on the test.
     if args.compare_solvers:
         val = _subset(split.val_targets, args.solver_samples)
-        run.solver_label = f'{val.shape[0]} validation targets of the robot collection'
+        run.solver_label = (f'{val.shape[0]} validation targets of the robot collection '
+                            '(independent: 95% CI 1.96 s / sqrt(n))')
         run.solver_rows = compare_solvers(retargeter, val, backend, split.weights, progress=say)
         run.solver_default = {'init': retargeter.init, 'projection': retargeter.projection,
-                              'skin_refine': retargeter.skin_refine, 'steps': retargeter.steps}
+                              'skin_refine': retargeter.skin_refine, 'steps': retargeter.steps,
+                              'lr': retargeter.lr}
         print(f'\nSolver comparison ({run.solver_label})')
         print(solver_table(run.solver_rows, run.solver_default))
     if args.steps_sweep:
         val = _subset(split.val_targets, args.solver_samples)
-        run.step_label = (f'{val.shape[0]} validation targets, start {retargeter.init!r}, '
-                          f'projection {retargeter.projection!r}')
+        run.step_label = (f'{val.shape[0]} validation targets (independent: 95% CI 1.96 s / '
+                          f'sqrt(n)), start {retargeter.init!r}, projection '
+                          f'{retargeter.projection!r}')
         run.step_rows = steps_sweep(retargeter, val, backend, split.weights, args.steps_list,
                                     progress=say)
         print(f'\nSteps sweep ({run.step_label})')
         print(steps_table(run.step_rows))
+    if getattr(args, 'lr_sweep', False):
+        val = _subset(split.val_targets, args.solver_samples)
+        run.lr_label = (f'{val.shape[0]} validation targets (independent: 95% CI 1.96 s / '
+                        f'sqrt(n)), the model\'s solver ({retargeter.init!r}, '
+                        f'{retargeter.projection!r}, skin refine {retargeter.skin_refine:g}, '
+                        f'{retargeter.steps} steps) at each learning rate')
+        run.lr_rows = lr_sweep(retargeter, val, backend, split.weights, args.lr_list, progress=say)
+        run.solver_default = run.solver_default or {'lr': retargeter.lr}
+        print(f'\nLearning-rate sweep ({run.lr_label})')
+        print(lr_table(run.lr_rows, retargeter.lr))
     if plots_dir is not None and run.results:
         plots_dir.mkdir(parents=True, exist_ok=True)
         run.plots.append(plot_methods(run.results, plots_dir / 'methods_bd_wbd.png'))
@@ -230,7 +242,8 @@ def run_evaluation(
             run.plots.append(plot_per_blendshape(result, plots_dir / f'per_blendshape_{key}.png',
                                                  shown))
         if run.step_rows:
-            run.plots.append(plot_steps(run.step_rows, plots_dir / 'steps_fig4.png'))
+            run.plots.append(plot_steps(run.step_rows, plots_dir / 'steps_fig4.png',
+                                        run.step_label))
     return run
 
 
@@ -272,15 +285,30 @@ def add_evaluation_arguments(p: argparse.ArgumentParser) -> None:
                    help="also measure error and time against optimisation steps (Fig. 4)")
     p.add_argument('--steps-list', type=int, nargs='+', default=list(DEFAULT_STEP_SWEEP),
                    metavar='K', help='step counts of the sweep')
+    p.add_argument('--lr-sweep', action='store_true',
+                   help="also measure the solver's closed-loop error at each --lr-list rate")
+    p.add_argument('--lr-list', type=float, nargs='+', default=list(DEFAULT_LR_SWEEP),
+                   metavar='LR', help='learning rates of the sweep')
     p.add_argument('--solver-samples', type=int, default=500, metavar='N',
                    help='validation targets for the solver studies (default 500)')
     p.add_argument('--seed', type=int, default=0, help='seed of the random baseline')
+    p.add_argument('--calibration', choices=CALIBRATIONS, default=BUTTON,
+                   help="a human take's neutral: 'button' (its first second, the paper) or "
+                        "'auto' (tracked on the fly by NeutralTracker, no neutral given)")
+    p.add_argument('--block-seconds', type=float, default=DEFAULT_BLOCK_SECONDS, metavar='S',
+                   help='block length of the bootstrap interval over a take\'s frames (default '
+                        f'{DEFAULT_BLOCK_SECONDS:g} s, at least {MIN_BLOCK_SECONDS:g})')
 
 
 def check_evaluation_arguments(args: argparse.Namespace) -> None:
     """CliError for evaluation options out of range, before any work is done."""
     if args.human_samples < 1 or args.solver_samples < 1:
         raise CliError('--human-samples and --solver-samples must be at least 1')
+    if args.block_seconds < MIN_BLOCK_SECONDS:
+        raise CliError(f'--block-seconds must be at least {MIN_BLOCK_SECONDS:g} (a second of '
+                       'video is one moment, not independent frames)')
+    if any(lr <= 0 for lr in args.lr_list):
+        raise CliError('--lr-list values must be > 0')
     if any(k < 0 for k in args.steps_list):
         raise CliError('--steps-list values must be >= 0')
     unknown = [m for m in args.methods or () if m not in METHODS]

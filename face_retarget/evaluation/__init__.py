@@ -4,6 +4,7 @@
 - `methods`: the registry of evaluation methods (the paper's baselines, ours, amortized);
 - `closed_loop`: robot test splits and human takes as targets, every method in closed loop;
 - `studies`: start x projection x skin phase, and error against optimisation steps (Fig. 4);
+- `motion`: a face that moves in time as a person sees it: motion to mimic, tracking, jitter;
 - `report`: Markdown tables and PNG plots; `machine`: what machine produced a report.
 
 No ROS.
@@ -39,6 +40,7 @@ from face_retarget.evaluation.metrics import (
     wbd_weights,
     weighted_blendshape_distance,
 )
+from face_retarget.evaluation.motion import Tracking, jitter, motion_to_mimic, tracking
 from face_retarget.evaluation.studies import (
     DEFAULT_STEP_SWEEP,
     best_solver,
@@ -49,8 +51,9 @@ from face_retarget.evaluation.studies import (
 __all__ = [
     'BASELINES', 'DEFAULT_HUMAN_SAMPLES', 'DEFAULT_METHODS', 'DEFAULT_STEP_SWEEP', 'METHODS',
     'EvaluationContext', 'EvaluationResult', 'MeanCI', 'Method', 'MethodResult', 'RobotSplit',
-    'best_solver', 'blendshape_distance', 'build_methods', 'closed_loop', 'compare_solvers',
-    'default_methods', 'evaluate_methods', 'human_targets', 'machine_info', 'machine_markdown',
-    'mean_ci', 'measure', 'model_split', 'register_method', 'steps_sweep', 'targets_split', 'wbd_weights',
+    'Tracking', 'best_solver', 'blendshape_distance', 'build_methods', 'closed_loop',
+    'compare_solvers', 'default_methods', 'evaluate_methods', 'human_targets', 'jitter',
+    'machine_info', 'machine_markdown', 'mean_ci', 'measure', 'model_split', 'motion_to_mimic',
+    'register_method', 'steps_sweep', 'targets_split', 'tracking', 'wbd_weights',
     'weighted_blendshape_distance',
 ]

@@ -18,9 +18,10 @@ from face_retarget.data.dataset import CollectionData, split_indices
 from face_retarget.data.livelink import Recording
 from face_retarget.evaluation.methods import EvaluationContext, Method
 from face_retarget.evaluation.metrics import (
+    DEFAULT_BLOCK_SECONDS,
+    IntervalRule,
     MeanCI,
     blendshape_distance,
-    mean_ci,
     wbd_weights,
     weighted_blendshape_distance,
 )
@@ -101,6 +102,24 @@ def human_targets(
     Calibration as in the paper's app: 10 frames at 0.1 s intervals from `calibration_start`,
     refused if they vary too much (CalibrationError); targets = frames - neutral, clipped.
     """
+    return human_take(recording, samples, calibration_start)[0]
+
+
+def human_take(
+    recording: Recording, samples: int = DEFAULT_HUMAN_SAMPLES, calibration_start: float = 0.0
+) -> tuple[np.ndarray, np.ndarray]:
+    """(targets (N, 52), their times (N,) in seconds): `human_targets` with the frame times,
+    which the take's block-bootstrap interval needs."""
+    neutral, pick = button_calibration(recording, samples, calibration_start)
+    return calibrate(recording.blendshapes[pick], neutral), recording.times[pick]
+
+
+def button_calibration(
+    recording: Recording, samples: int = DEFAULT_HUMAN_SAMPLES, calibration_start: float = 0.0
+) -> tuple[np.ndarray, np.ndarray]:
+    """(the neutral of the take's calibration second, indices of the evaluated frames): the
+    paper's button (10 frames at 0.1 s, CalibrationError if they moved), then `samples` frames
+    evenly spread over the rest of the take."""
     if samples < 1:
         raise ValueError(f'samples must be at least 1, got {samples}')
     idx = calibration_frame_indices(recording.times, start=calibration_start)
@@ -110,7 +129,13 @@ def human_targets(
         raise ValueError(f'{recording.source}: no frames after the calibration second')
     pick = after[np.unique(np.linspace(0, after.size - 1, min(samples, after.size)).round()
                            .astype(np.int64))]
-    return calibrate(recording.blendshapes[pick], neutral)
+    return neutral, pick
+
+
+def take_interval(times: np.ndarray, block_seconds: float = DEFAULT_BLOCK_SECONDS,
+                  source: str = 'the take') -> IntervalRule:
+    """The block-bootstrap rule for a take's evaluated frames (IntervalError if too short)."""
+    return IntervalRule.recording(times, block_seconds, what=source)
 
 
 # ---- closed-loop measurement ---------------------------------------------------------------
@@ -122,11 +147,15 @@ class MethodResult:
     wbd: MeanCI
     ms_per_target: float
     per_blendshape: np.ndarray      # (52,) mean absolute error (0 outside the robot's shapes)
+    bd_per_target: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    wbd_per_target: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
-    def to_json(self) -> dict[str, float]:
-        """The figures as plain floats for the results JSON."""
+    def to_json(self) -> dict[str, Any]:
+        """The figures for the results JSON, with the per-target values behind the intervals."""
         return {'bd': self.bd.mean, 'bd_ci': self.bd.ci, 'wbd': self.wbd.mean,
-                'wbd_ci': self.wbd.ci, 'ms_per_target': self.ms_per_target}
+                'wbd_ci': self.wbd.ci, 'ms_per_target': self.ms_per_target,
+                'bd_per_target': [round(float(v), 6) for v in self.bd_per_target],
+                'wbd_per_target': [round(float(v), 6) for v in self.wbd_per_target]}
 
 
 @dataclass
@@ -136,11 +165,28 @@ class EvaluationResult:
     label: str
     n_targets: int
     methods: dict[str, MethodResult] = field(default_factory=dict)
+    interval: IntervalRule = field(default_factory=IntervalRule)
+    notes: dict[str, str] = field(default_factory=dict)   # a method's own `description`
+
+    @property
+    def ci_method(self) -> str:
+        """'normal' (independent targets) or 'block_bootstrap' (frames of a recording)."""
+        return self.interval.method
+
+    def interval_note(self) -> str:
+        """The interval method and the sample count, as reports state them."""
+        return self.interval.describe(self.n_targets)
 
     def to_json(self) -> dict[str, Any]:
         """The result as plain data for the results JSON."""
-        return {'label': self.label, 'targets': self.n_targets,
-                'methods': {name: r.to_json() for name, r in self.methods.items()}}
+        out: dict[str, Any] = {
+            'label': self.label, 'targets': self.n_targets, 'ci_method': self.ci_method,
+            'interval': self.interval_note(), 'notes': dict(self.notes),
+            'methods': {name: r.to_json() for name, r in self.methods.items()}}
+        if self.interval.times is not None:
+            out['block_seconds'] = self.interval.block_seconds
+            out['target_times'] = [round(t, 4) for t in self.interval.times]
+        return out
 
     def best(self, metric: str = 'bd', exclude: Sequence[str] = ('oracle',)) -> str:
         """Name of the method with the lowest mean `metric`, leaving out `exclude`."""
@@ -156,8 +202,11 @@ def closed_loop(backend: FaceBackend, commands: np.ndarray, robot_default: np.nd
 def measure(
     commands: np.ndarray, targets: np.ndarray, backend: FaceBackend, robot: RobotDescription,
     robot_default: np.ndarray, weights: np.ndarray, seconds: float = 0.0, name: str = 'method',
+    interval: IntervalRule | None = None,
 ) -> MethodResult:
-    """Closed-loop BD / wBD of given commands; refuses unsafe commands (range, skin)."""
+    """Closed-loop BD / wBD of given commands; refuses unsafe commands (range, skin).
+
+    `interval` says how the CIs are computed (default: independent targets)."""
     commands = np.asarray(commands, dtype=np.float64)
     if commands.shape != (targets.shape[0], robot.num_actuators):
         raise ValueError(f'{name}: returned shape {commands.shape}, expected '
@@ -169,11 +218,13 @@ def measure(
     idx = robot.blendshape_indices
     per = np.zeros(arkit.NUM_BLENDSHAPES)
     per[idx] = np.abs(observed[:, idx] - targets[:, idx]).mean(axis=0)
+    rule = interval or IntervalRule()
+    bd = blendshape_distance(observed, targets, idx)
+    wbd = weighted_blendshape_distance(observed, targets, weights, idx)
     return MethodResult(
-        bd=mean_ci(blendshape_distance(observed, targets, idx)),
-        wbd=mean_ci(weighted_blendshape_distance(observed, targets, weights, idx)),
+        bd=rule.interval(bd), wbd=rule.interval(wbd),
         ms_per_target=1000.0 * seconds / max(1, targets.shape[0]),
-        per_blendshape=per,
+        per_blendshape=per, bd_per_target=bd, wbd_per_target=wbd,
     )
 
 
@@ -188,20 +239,42 @@ def evaluate_methods(
     oracle_commands: np.ndarray | None = None,
     label: str = '',
     progress: Callable[[str], None] | None = None,
+    interval: IntervalRule | None = None,
+    solve_targets: np.ndarray | None = None,
+    retargeted: np.ndarray | None = None,
 ) -> EvaluationResult:
-    """Run every method on the targets (one batch each, timed) and measure it in closed loop."""
+    """Run every method on the targets (one batch each, timed) and measure it in closed loop.
+
+    `interval`: how the CIs are computed (default: independent targets; a take's frames get
+    `take_interval(times)`). `solve_targets` are what the methods are given when that differs
+    from what the face is scored against (a neutral tracked on the fly, `evaluation.autocal`);
+    rows where `retargeted` is False get the rest pose (no neutral known yet), scored alike.
+    """
     targets = np.atleast_2d(np.asarray(targets, dtype=np.float64))
-    result = EvaluationResult(label, targets.shape[0])
+    given = targets if solve_targets is None else np.atleast_2d(
+        np.asarray(solve_targets, dtype=np.float64))
+    if given.shape != targets.shape:
+        raise ValueError(f'solve_targets {given.shape} and targets {targets.shape} differ')
+    solved = (np.ones(targets.shape[0], dtype=bool) if retargeted is None
+              else np.asarray(retargeted, dtype=bool))
+    if solved.shape != (targets.shape[0],):
+        raise ValueError(f'retargeted mask of shape {solved.shape} for {targets.shape[0]} targets')
+    rule = interval or IntervalRule()
+    result = EvaluationResult(label, targets.shape[0], interval=rule)
     for name, method in methods.items():
         if progress:
             progress(name)
+        if isinstance(getattr(method, 'description', None), str):
+            result.notes[name] = method.description  # type: ignore[attr-defined]
+        commands = np.repeat(robot.rest[None, :], targets.shape[0], axis=0)
         start = time.perf_counter()
-        commands = method(targets)
+        if solved.any():
+            commands[solved] = method(given[solved])
         seconds = time.perf_counter() - start
         result.methods[name] = measure(commands, targets, backend, robot, robot_default, weights,
-                                       seconds, name)
+                                       seconds, name, rule)
     if oracle_commands is not None:
         result.methods['oracle'] = measure(oracle_commands, targets, backend, robot,
-                                           robot_default, weights, 0.0, 'oracle')
+                                           robot_default, weights, 0.0, 'oracle', rule)
     return result
 

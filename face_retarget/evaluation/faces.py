@@ -125,7 +125,9 @@ def human_take_faces(
         figures.append(take_faces(
             targets, result, methods, backend, context.retargeter.robot_default,
             robot.blendshape_indices, out_dir / f'faces_{Path(take).stem}.png', frames=frames,
-            title=f'{Path(take).name}: person, ours and the best baseline on the face'))
+            title=f'{Path(take).name}: person, ours and the best baseline on the face '
+                  f'({min(frames, len(targets))} most expressive of {len(targets)} evaluated '
+                  'frames; single frames, no interval)'))
     return figures
 
 

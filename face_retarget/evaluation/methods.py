@@ -25,6 +25,7 @@ from face_retarget.method.baselines import (
     inverse_network_from_state,
 )
 from face_retarget.method.model import ModelBundle
+from face_retarget.method.solver.paper import paper_retargeter
 from face_retarget.method.solver.retargeter import Retargeter
 
 Method = Callable[[np.ndarray], np.ndarray]
@@ -77,9 +78,24 @@ register_method('nearest_neighbour', lambda ctx: NearestNeighbourBaseline(
 register_method('linear_regression', lambda ctx: LinearRegressionBaseline(
     ctx.robot, ctx.train_commands, ctx.train_targets))
 register_method('inverse_nn', _inverse_nn)
+class PaperRecipe:
+    """surrogate_adam_paper: the paper's recipe (rest start, 200 steps, clip at the end, no skin
+    phase, lr chosen by the surrogate distance d); `description` says which lr and why."""
+
+    def __init__(self, ctx: EvaluationContext) -> None:
+        tuning = paper_retargeter(ctx.retargeter, ctx.train_targets)
+        self.retargeter = tuning.retargeter
+        self.description = tuning.describe()
+
+    def __call__(self, targets: np.ndarray) -> np.ndarray:
+        """Integer commands of the paper's recipe."""
+        return self.retargeter.solve(targets)
+
+
 register_method('surrogate_adam', lambda ctx: ctx.retargeter.solve)
+register_method('surrogate_adam_paper', PaperRecipe)
 DEFAULT_METHODS = ('random', 'nearest_neighbour', 'linear_regression', 'inverse_nn',
-                   'surrogate_adam')
+                   'surrogate_adam_paper', 'surrogate_adam')
 BASELINES = ('random', 'nearest_neighbour', 'linear_regression', 'inverse_nn')
 
 

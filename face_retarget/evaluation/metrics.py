@@ -1,5 +1,10 @@
 """Blendshape-level error metrics (paper, IV-B): BD, wBD and their 95% confidence intervals.
 
+Intervals: independent targets (a robot test split) get the plain 1.96 s / sqrt(n). The frames
+of a recorded take are not independent (60 Hz video: neighbours are nearly the same), so a
+take gets a circular block bootstrap over time: blocks of `block_seconds` (at least 1 s),
+resampled with a fixed seed; the half-width is 1.96 x the spread of the resampled means.
+
 BD (blendshape distance) of one sample is the sum over the robot's blendshapes of the absolute
 error between the face's calibrated reading and the target.
 
@@ -23,6 +28,12 @@ from numpy.typing import ArrayLike, NDArray
 
 SIGMA_FLOOR_FRACTION = 0.1
 CI_Z = 1.96
+NORMAL_CI = 'normal'                    # 1.96 s / sqrt(n): independent targets
+BLOCK_BOOTSTRAP_CI = 'block_bootstrap'  # blocks of frames over time: a recording
+DEFAULT_BLOCK_SECONDS = 5.0             # a few expressions' worth of a take
+MIN_BLOCK_SECONDS = 1.0                 # the issue's floor: a second of video is one moment
+BOOTSTRAP_RESAMPLES = 2000
+MIN_BLOCKS = 2                          # one block resamples to itself: no interval at all
 
 
 @dataclass(frozen=True)
@@ -30,20 +41,116 @@ class MeanCI:
     """A mean with the half-width of its 95% confidence interval, over n values."""
 
     mean: float
-    ci: float       # half-width of the 95% confidence interval: 1.96 s / sqrt(n)
+    ci: float       # half-width of the 95% confidence interval (see `method`)
     n: int
+    method: str = NORMAL_CI
 
     def __str__(self) -> str:
         return f'{self.mean:.3f} ± {self.ci:.3f}'
 
 
-def mean_ci(values: ArrayLike) -> MeanCI:
-    """Mean and 1.96 s / sqrt(n) with s the sample standard deviation (ddof=1)."""
+class IntervalError(ValueError):
+    """No honest interval can be given for these values (say, a take shorter than a block)."""
+
+
+@dataclass(frozen=True)
+class IntervalRule:
+    """How a set of targets gets its intervals: plain (independent) or a block bootstrap.
+
+    `times` (seconds, one per target, increasing) mark the targets as frames of a recording;
+    without them the targets are independent.
+    """
+
+    times: tuple[float, ...] | None = None
+    block_seconds: float = DEFAULT_BLOCK_SECONDS
+    resamples: int = BOOTSTRAP_RESAMPLES
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.block_seconds < MIN_BLOCK_SECONDS:
+            raise ValueError(f'bootstrap blocks must be at least {MIN_BLOCK_SECONDS:g} s, got '
+                             f'{self.block_seconds:g} s')
+        if self.resamples < 100:
+            raise ValueError(f'need at least 100 bootstrap resamples, got {self.resamples}')
+
+    @classmethod
+    def recording(cls, times: ArrayLike, block_seconds: float = DEFAULT_BLOCK_SECONDS,
+                  what: str = 'the take') -> IntervalRule:
+        """The rule for frames at `times`; IntervalError if they span fewer than two blocks."""
+        t = np.asarray(times, dtype=np.float64).ravel()
+        if t.size < 2 or np.any(np.diff(t) <= 0):
+            raise IntervalError(f'{what}: frame times must increase (got {t.size} frame(s))')
+        span = float(t[-1] - t[0])
+        if span < MIN_BLOCKS * block_seconds:
+            raise IntervalError(
+                f'{what} spans {span:.1f} s of evaluated frames, shorter than {MIN_BLOCKS} '
+                f'bootstrap blocks of {block_seconds:g} s: too short for an interval over time '
+                '(record a longer take or pass a shorter --block-seconds, at least '
+                f'{MIN_BLOCK_SECONDS:g})')
+        return cls(tuple(float(v) for v in t), block_seconds)
+
+    @property
+    def method(self) -> str:
+        """NORMAL_CI or BLOCK_BOOTSTRAP_CI."""
+        return NORMAL_CI if self.times is None else BLOCK_BOOTSTRAP_CI
+
+    def block_frames(self) -> int:
+        """Frames per block: block_seconds over the median frame spacing (1 if independent)."""
+        if self.times is None:
+            return 1
+        spacing = float(np.median(np.diff(np.asarray(self.times))))
+        return max(1, int(np.ceil(self.block_seconds / spacing - 1e-9)))
+
+    def describe(self, n: int) -> str:
+        """One phrase for reports: the method and the sample count."""
+        if self.times is None:
+            return f'{n} independent targets, 95% CI 1.96 s / sqrt(n)'
+        return (f'{n} frames over {self.times[-1] - self.times[0]:.0f} s, 95% CI by circular '
+                f'block bootstrap ({self.block_seconds:g} s blocks = {self.block_frames()} '
+                f'frames, {self.resamples} resamples)')
+
+    def interval(self, values: ArrayLike) -> MeanCI:
+        """Mean and 95% half-width of per-target values under this rule."""
+        if self.times is None:
+            return mean_ci(values)
+        flat = _finite(values)
+        if flat.size != len(self.times):
+            raise ValueError(f'{flat.size} values for {len(self.times)} frame times')
+        return block_bootstrap_ci(flat, self.block_frames(), self.resamples, self.seed)
+
+
+def _finite(values: ArrayLike) -> NDArray[np.float64]:
     flat = np.asarray(values, dtype=np.float64).ravel()
     if flat.size == 0:
         raise ValueError('no values to average')
     if not np.isfinite(flat).all():
         raise ValueError('values contain NaN or inf')
+    return flat
+
+
+def block_bootstrap_ci(values: ArrayLike, block: int, resamples: int = BOOTSTRAP_RESAMPLES,
+                       seed: int = 0) -> MeanCI:
+    """Mean and 1.96 x the standard deviation of circular-block-bootstrap means.
+
+    Each resample strings together ceil(n / block) blocks of `block` consecutive values (start
+    drawn uniformly, wrapping round the end) and cuts it to n; neighbours stay neighbours, so
+    a correlated series is not counted as n independent values.
+    """
+    flat = _finite(values)
+    n = flat.size
+    if block < 1 or MIN_BLOCKS * block > n:
+        raise IntervalError(f'{n} values hold fewer than {MIN_BLOCKS} blocks of {block}')
+    rng = np.random.default_rng(seed)
+    count = -(-n // block)
+    starts = rng.integers(0, n, size=(resamples, count))
+    index = (starts[:, :, None] + np.arange(block)).reshape(resamples, -1)[:, :n] % n
+    means = flat[index].mean(axis=1)
+    return MeanCI(float(flat.mean()), float(CI_Z * means.std(ddof=1)), n, BLOCK_BOOTSTRAP_CI)
+
+
+def mean_ci(values: ArrayLike) -> MeanCI:
+    """Mean and 1.96 s / sqrt(n) with s the sample standard deviation (ddof=1)."""
+    flat = _finite(values)
     n = flat.size
     s = float(flat.std(ddof=1)) if n > 1 else 0.0
     return MeanCI(float(flat.mean()), float(CI_Z * s / np.sqrt(n)), n)

@@ -17,6 +17,7 @@ from face_retarget.method.solver.retargeter import Retargeter
 from face_retarget.method.solver.settings import DEFAULT_SKIN_REFINE, INIT_STRATEGIES, PROJECTIONS
 
 DEFAULT_STEP_SWEEP = (0, 10, 25, 50, 100, 200, 400)
+DEFAULT_LR_SWEEP = (0.01, 0.02, 0.05, 0.1, 0.2)
 
 
 def compare_solvers(
@@ -83,6 +84,35 @@ def steps_sweep(
                     f'{n} steps')
         rows.append({'steps': int(n), 'bd': m.bd.mean, 'bd_ci': m.bd.ci, 'wbd': m.wbd.mean,
                      'wbd_ci': m.wbd.ci, 'ms_per_target': m.ms_per_target})
+    return rows
+
+
+def lr_sweep(
+    retargeter: Retargeter,
+    targets: np.ndarray,
+    backend: FaceBackend,
+    weights: np.ndarray,
+    lrs: Sequence[float] = DEFAULT_LR_SWEEP,
+    progress: Callable[[str], None] | None = None,
+) -> list[dict[str, Any]]:
+    """The solver's learning rate (the paper picked it by trial): closed-loop BD / wBD, the
+    surrogate distance of the sent commands and the time, at each rate."""
+    rows = []
+    robot = retargeter.robot
+    for lr in lrs:
+        if progress:
+            progress(f'lr {lr:g}')
+        r = dataclasses.replace(retargeter, lr=float(lr))
+        start = time.perf_counter()
+        commands = r.solve(targets)
+        seconds = time.perf_counter() - start
+        m = measure(commands, targets, backend, robot, r.robot_default, weights, seconds,
+                    f'lr {lr:g}')
+        rows.append({'lr': float(lr), 'bd': m.bd.mean, 'bd_ci': m.bd.ci, 'wbd': m.wbd.mean,
+                     'wbd_ci': m.wbd.ci, 'ms_per_target': m.ms_per_target,
+                     'surrogate_distance': float(surrogate_distance(
+                         r.surrogate, robot.normalise(commands), targets,
+                         robot.blendshape_mask).mean())})
     return rows
 
 

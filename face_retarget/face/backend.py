@@ -105,7 +105,14 @@ def _virtual_face(robot: RobotDescription, seed: int = 0) -> FaceBackend:
     return make_virtual_face(robot, seed=seed)
 
 
+def _hard_virtual_face(robot: RobotDescription, seed: int = 0) -> FaceBackend:
+    from face_retarget.face.hard import make_hard_face
+
+    return make_hard_face(robot, seed=seed)
+
+
 register_face('sim', _virtual_face)
+register_face('sim-hard', _hard_virtual_face)   # face.hard: weak, redundant, saturating
 
 
 def registered_faces() -> dict[str, FaceFactory | None]:

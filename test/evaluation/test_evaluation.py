@@ -1,6 +1,7 @@
 """Closed-loop evaluation: method registry, measurement, human targets, the CLI end to end."""
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -14,6 +15,7 @@ from face_retarget.evaluation.methods import DEFAULT_METHODS, METHODS, build_met
 from face_retarget.face.robot import load_robot
 from face_retarget.face.sim import make_virtual_face
 from face_retarget.live.calibration import CalibrationError
+from face_retarget.method.model import load_model
 from face_retarget.method.solver.retargeter import load_retargeter
 
 REPO = Path(__file__).resolve().parents[2]
@@ -65,8 +67,17 @@ def test_closed_loop_metrics_rank_oracle_far_below_random(split):
     assert oracle.bd.mean + oracle.bd.ci < rand.bd.mean - rand.bd.ci
     assert result.best('bd') != 'oracle'          # the oracle is a reference, not a contender
     assert oracle.per_blendshape.shape == (52,)
-    json_row = result.to_json()['methods']['random']
-    assert set(json_row) == {'bd', 'bd_ci', 'wbd', 'wbd_ci', 'ms_per_target'}
+    data = result.to_json()
+    assert data['ci_method'] == 'normal' and 'independent targets' in data['interval']
+    json_row = data['methods']['random']
+    assert set(json_row) == {'bd', 'bd_ci', 'wbd', 'wbd_ci', 'ms_per_target', 'bd_per_target',
+                             'wbd_per_target'}
+    # anyone can recompute the interval from the per-target values
+    assert len(json_row['bd_per_target']) == s.test_targets.shape[0]
+    values = np.array(json_row['bd_per_target'])
+    assert values.mean() == pytest.approx(json_row['bd'], abs=1e-5)
+    assert 1.96 * values.std(ddof=1) / np.sqrt(values.size) == pytest.approx(json_row['bd_ci'],
+                                                                              abs=1e-5)
 
 
 def test_unsafe_commands_are_refused(split):
@@ -120,8 +131,81 @@ def test_evaluate_cli_writes_the_json_the_issue_specifies(model, tmp_path, share
                '--methods', 'linear_regression', 'surrogate_adam', '--json', str(out), '--quiet',
                '--threads', '1'])
     assert rc == 0
-    methods = json.loads(out.read_text())['methods']
+    data = json.loads(out.read_text())
+    methods = data['methods']
     assert set(methods) == {'linear_regression', 'surrogate_adam'}   # no oracle for humans
+    # a take's frames are correlated: block bootstrap over time, its times in the JSON
+    (take,) = data['evaluations']
+    assert take['ci_method'] == 'block_bootstrap' and take['block_seconds'] == 5.0
+    assert len(take['target_times']) == 20 == len(take['methods']['surrogate_adam']['wbd_per_target'])
+    assert 'block bootstrap (5 s blocks' in take['interval']
+
+
+@pytest.mark.data
+def test_evaluate_calibration_auto_tracks_the_neutral_and_refuses_a_take_without_one(
+        model, tmp_path, shared, capsys):
+    out = tmp_path / 'auto.json'
+    assert main(['evaluate', '--model', str(model), '--human', str(shared / HUMAN),
+                 '--human-samples', '20', '--methods', 'surrogate_adam', '--calibration', 'auto',
+                 '--json', str(out), '--quiet']) == 0
+    (take,) = json.loads(out.read_text())['evaluations']
+    assert take['label'].endswith('calibration auto')
+    assert 'neutral tracked on the fly' in take['notes']['calibration']
+    # every frame shuffled: no still moment anywhere, so no neutral and no numbers
+    header, *rows = (shared / HUMAN).read_text().splitlines()
+    cells = np.array([r.split(',') for r in rows[:900]], dtype=object)
+    rng = np.random.default_rng(0)
+    cells[:, 2:] = cells[rng.permutation(len(cells)), 2:]
+    for k in range(2, cells.shape[1]):
+        cells[:, k] = cells[rng.permutation(len(cells)), k]
+    moving = tmp_path / 'moving.csv'
+    moving.write_text('\n'.join([header, *(','.join(r) for r in cells)]) + '\n')
+    capsys.readouterr()
+    assert main(['evaluate', '--model', str(model), '--human', str(moving), '--methods',
+                 'surrogate_adam', '--calibration', 'auto', '--json', str(tmp_path / 'x.json'),
+                 '--quiet']) == 2
+    captured = capsys.readouterr()
+    assert 'moving.csv: no neutral found by automatic calibration' in captured.err
+    assert captured.err.strip().count('\n') == 0 and '|' not in captured.out
+    assert not (tmp_path / 'x.json').exists()
+
+
+def test_frames_not_retargeted_hold_the_rest_pose(split):
+    r, s = split
+    face = make_virtual_face(load_robot(), seed=4)
+    methods = build_methods(s.context, ['nearest_neighbour'])
+    targets = s.test_targets[:6]
+    mask = np.array([True, False, True, False, False, True])
+    partly = evaluate_methods(methods, targets, face, r.robot, r.robot_default, s.weights,
+                              retargeted=mask, solve_targets=targets)
+    rest = measure(np.repeat(r.robot.rest[None], 6, 0), targets, face, r.robot, r.robot_default,
+                   s.weights)
+    solved = evaluate_methods(methods, targets, face, r.robot, r.robot_default, s.weights)
+    bd = partly.methods['nearest_neighbour'].bd_per_target
+    np.testing.assert_allclose(bd[~mask], rest.bd_per_target[~mask], rtol=0.02)
+    np.testing.assert_allclose(bd[mask], solved.methods["nearest_neighbour"].bd_per_target[mask],
+                               rtol=0.02)
+    with pytest.raises(ValueError, match='retargeted mask'):
+        evaluate_methods(methods, targets, face, r.robot, r.robot_default, s.weights,
+                         retargeted=mask[:3])
+
+
+@pytest.mark.data
+def test_a_take_shorter_than_two_blocks_is_refused_in_one_line(model, tmp_path, shared, capsys):
+    lines = (shared / HUMAN).read_text().splitlines()
+    short = tmp_path / 'short.csv'
+    short.write_text('\n'.join(lines[:30 * 8]) + '\n')     # 8 s at 30 fps: 7 s after calibration
+    assert main(['evaluate', '--model', str(model), '--human', str(short), '--human-samples', '20',
+                 '--methods', 'linear_regression', '--quiet']) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count('\n') == 0
+    assert 'short.csv spans' in err and 'shorter than 2 bootstrap blocks of 5 s' in err
+    assert main(['evaluate', '--model', str(model), '--human', str(short), '--human-samples', '20',
+                 '--methods', 'linear_regression', '--quiet', '--block-seconds', '0.5']) == 2
+    assert '--block-seconds must be at least 1' in capsys.readouterr().err
+    # with 2 s blocks the same take has an interval
+    assert main(['evaluate', '--model', str(model), '--human', str(short), '--human-samples', '20',
+                 '--methods', 'linear_regression', '--quiet', '--block-seconds', '2']) == 0
 
 
 def test_evaluate_cli_user_errors_are_one_line(model, tmp_path, capsys):
@@ -141,14 +225,29 @@ def test_demo_writes_a_generated_report_with_plots(tmp_path, shared):
                '--inverse-grid', 'tiny', '--max-epochs', '3', '--human-samples', '8',
                '--solver-samples', '8', '--steps-list', '0', '5', '--report', str(report),
                '--plots', str(tmp_path / 'plots'), '--quiet', '--threads', '1',
-               '--amortized-steps', '20'])
+               '--amortized-steps', '20', '--split-seed', '3', '--hard-face-samples', '200',
+               '--curve-sizes', '0'])
     assert rc == 0
+    # the amortized network trains on the surrogate's own split (seed 3), not on its test targets
+    bundle = load_model(tmp_path / 'run' / 'model.pt')
+    assert bundle.metadata['amortized']['split_seed'] == bundle.metadata['training']['split_seed'] == 3
     text = report.read_text()
     assert 'Amortized (one network pass)' in text and 'Amortized + 10 Adam steps' in text
+    # the paper's own recipe beside the default in every table, its learning rate stated
+    assert text.count("| The paper's recipe (rest, 200 steps, clip at end) |") == 4   # + hard face
+    assert 'lowest mean surrogate distance d on' in text and "the paper's recipe BD" in text
     assert 'do not edit by hand' in text and '**cpu**' in text and '**command**' in text
     for heading in ('held-out test split', 'alex_rom_3.csv', 'alex_rom_4.csv',
                     'Solver start and projection', 'Fig. 4', 'Acceptance checks', 'Faces (Fig. 5)',
-                    'largest sum of calibrated target'):
+                    'largest sum of calibrated target',
+                    'Automatic calibration against the button', '| alex_rom_4.csv | surrogate_adam |',
+                    '| dao.gesichter | | 180 | not measured: the button refuses',
+                    '| baseline BD / our BD | paper Table I (robot) | paper Table II (human) | '
+                    'default face, robot | alex_rom_3.csv | alex_rom_4.csv | hard face, robot |',
+                    '| inverse_nn | 2.11 | 1.42 |', '**The hard face**', 'redundant pairs',
+                    'Inverse network ', 'Solver learning rate', 'stopped by',
+                    'Learning curves: samples, robot hours, random and active collection\n\n'
+                    'Not run (--curve-sizes 0).'):
         assert heading in text
     for name in ('methods_bd_wbd', 'per_blendshape_robot', 'per_blendshape_alex_rom_4', 'steps_fig4',
                  'faces_alex_rom_3', 'faces_alex_rom_4'):
@@ -184,3 +283,35 @@ def test_targets_of_another_collection_score_every_model_on_the_same_targets(mod
     # the same targets every time: the oracle (BAG's own commands) scores alike on one face seed
     assert runs[0]['methods']['oracle'] == runs[1]['methods']['oracle']
     assert 'held-out test split of other' in runs[0]['evaluations'][0]['label']
+
+
+def test_lr_sweep_measures_each_rate_in_closed_loop_and_the_verdict_follows_the_intervals(split):
+    from face_retarget.evaluation.report import lr_table, lr_verdict
+    from face_retarget.evaluation.studies import lr_sweep
+
+    r, s = split
+    face = make_virtual_face(load_robot(), seed=4)
+    rows = lr_sweep(replace(r, init='rest', steps=30), s.val_targets[:12], face, s.weights,
+                    [1e-5, 0.05])
+    assert [row['lr'] for row in rows] == [1e-5, 0.05]
+    # a rate that barely moves from rest leaves the surrogate distance far higher
+    assert rows[0]['surrogate_distance'] > 1.1 * rows[1]['surrogate_distance']
+    assert '| 0.05 (default, lowest BD) |' in lr_table(rows, 0.05)
+    made = [{'lr': 0.01, 'bd': 1.0, 'bd_ci': 0.05}, {'lr': 0.05, 'bd': 1.03, 'bd_ci': 0.05},
+            {'lr': 0.2, 'bd': 1.2, 'bd_ci': 0.05}]
+    assert 'the default stands' in lr_verdict(made, 0.05)
+    assert 'the default should move' in lr_verdict(made, 0.2)
+
+
+def test_linked_reports_name_each_reports_robot_date_and_commit(tmp_path):
+    from face_retarget.evaluation.report import linked_reports
+
+    folder = tmp_path / 'evaluation' / 'unseen'
+    assert linked_reports(folder, tmp_path, 'make unseen') == ''
+    folder.mkdir(parents=True)
+    (folder / 'other20.md').write_text('# Evaluation\n\n- **date**: 2026-12-13 20:20 UTC\n'
+                                       '- **commit**: abc1234\n- **robot**: other20 (20 actuators)\n')
+    text = linked_reports(folder, tmp_path, 'make unseen')
+    assert '`make unseen`' in text
+    assert ('- [other20](evaluation/unseen/other20.md): other20 (20 actuators) (generated '
+            '2026-12-13 20:20 UTC, commit abc1234)') in text

@@ -4,8 +4,13 @@ import numpy as np
 import pytest
 
 from face_retarget.evaluation.metrics import (
+    BLOCK_BOOTSTRAP_CI,
+    NORMAL_CI,
     SIGMA_FLOOR_FRACTION,
+    IntervalError,
+    IntervalRule,
     blendshape_distance,
+    block_bootstrap_ci,
     mean_ci,
     wbd_weights,
     weighted_blendshape_distance,
@@ -60,6 +65,46 @@ def test_mean_ci_is_1_96_s_over_sqrt_n():
     assert result.n == 4
     assert str(result) == '2.500 ± 1.265'
     assert mean_ci(np.array([7.0])).ci == 0.0
+
+
+def _ar1(n: int, rho: float, seed: int) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    out = np.zeros(n)
+    for k in range(1, n):
+        out[k] = rho * out[k - 1] + rng.normal()
+    return out
+
+
+def test_block_bootstrap_matches_the_plain_interval_on_independent_values():
+    values = np.random.default_rng(1).normal(size=600)
+    plain, boot = mean_ci(values), block_bootstrap_ci(values, block=10, seed=0)
+    assert boot.mean == plain.mean and boot.n == 600 and boot.method == BLOCK_BOOTSTRAP_CI
+    assert boot.ci == pytest.approx(plain.ci, rel=0.25)
+    assert block_bootstrap_ci(values, block=10, seed=0) == boot        # seeded: reproducible
+
+
+def test_block_bootstrap_widens_the_interval_of_a_correlated_series():
+    # neighbouring frames nearly the same (rho 0.97): far fewer than n independent values
+    values = _ar1(600, 0.97, seed=2)
+    plain, boot = mean_ci(values), block_bootstrap_ci(values, block=60, seed=0)
+    assert boot.ci > 3 * plain.ci
+
+
+def test_interval_rule_of_a_recording_and_its_refusals():
+    times = np.arange(300) * 0.4                   # 120 s of frames every 0.4 s
+    rule = IntervalRule.recording(times, block_seconds=5.0)
+    assert rule.method == BLOCK_BOOTSTRAP_CI and rule.block_frames() == 13
+    assert '300 frames over 120 s' in rule.describe(300) and '5 s blocks = 13 frames' in rule.describe(300)
+    assert rule.interval(np.ones(300)).ci == 0.0
+    with pytest.raises(ValueError, match='200 values for 300 frame times'):
+        rule.interval(np.ones(200))
+    assert IntervalRule().method == NORMAL_CI and 'independent' in IntervalRule().describe(5)
+    with pytest.raises(IntervalError, match=r'spans 9\.0 s .* shorter than 2 bootstrap blocks of 5 s'):
+        IntervalRule.recording(np.arange(10.0), what='take')
+    with pytest.raises(ValueError, match='at least 1 s'):
+        IntervalRule.recording(times, block_seconds=0.5)
+    with pytest.raises(IntervalError, match='must increase'):
+        IntervalRule.recording(np.zeros(5))
 
 
 def test_bad_inputs_are_refused():

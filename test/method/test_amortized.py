@@ -177,6 +177,18 @@ def test_train_amortized_command_adds_the_network_to_the_model(small, tmp_path, 
     assert 'no such model file' in capsys.readouterr().err
 
 
+def test_train_amortized_uses_the_surrogates_recorded_split_seed(small, tmp_path):
+    # A surrogate split with seed 3: the network must train on that split's training targets,
+    # never on its test targets (split seed 0 would hold some of them).
+    bundle = load_model(small['model'])
+    bundle.metadata['training']['split_seed'] = 3
+    seeded = tmp_path / 'seed3.pt'
+    save_model(seeded, bundle)
+    assert main(['train-amortized', '--model', str(seeded), '--bags', str(small['bag']),
+                 '--steps', '5', '--batch', '16', '--hidden', '8', '--depth', '1', '--quiet']) == 0
+    assert load_model(seeded).metadata['amortized']['split_seed'] == 3
+
+
 def test_differentiable_skin_constraint_matches_the_robots():
     from face_retarget.face.robot import load_robot
     from face_retarget.method.amortized import skin_constraint_normalised

@@ -154,3 +154,33 @@ def test_fast_kernel_gives_the_reference_loops_result(setup, init, skin_refine):
     np.testing.assert_allclose(x_fast, x_plain, atol=2e-3)
     with pytest.raises(ValueError, match='kernel must be one of'):
         Retargeter(bundle, kernel='jax')
+
+
+def test_the_paper_recipe_solves_from_rest_clips_at_the_end_and_picks_its_lr_by_d(setup):
+    from face_retarget.method.solver.paper import paper_retargeter
+
+    r, split = setup
+    r = replace(r, init='multi', projection='step', skin_refine=0.5)   # the shipped default
+    train = split.y[split.train]
+    tuning = paper_retargeter(r, train, candidates=(0.003, 0.05, 0.3), limit=24)
+    paper = tuning.retargeter
+    assert (paper.init, paper.steps, paper.projection, paper.skin_refine) == ('rest', 200, 'final', 0.0)
+    assert [lr for lr, _ in tuning.rows] == [0.003, 0.05, 0.3]
+    assert tuning.lr == min(tuning.rows, key=lambda row: row[1])[0]
+    assert f'lr {tuning.lr:g}, the lowest mean surrogate distance' in tuning.describe()
+    # each candidate's d is the plain torch.optim.Adam loop's from the rest pose, clipped once
+    pick = np.unique(np.linspace(0, train.shape[0] - 1, 24).round().astype(np.int64))
+    targets = torch.as_tensor(train[pick], dtype=torch.float32)
+    rest = torch.as_tensor(np.repeat(r.robot.normalise(r.robot.rest)[None], len(pick), 0),
+                           dtype=torch.float32)
+    mask = torch.as_tensor(r.robot.blendshape_mask)
+    for lr, d in tuning.rows:
+        with torch.enable_grad():
+            x = adam_solve(r.surrogate, targets, rest, steps=200, lr=lr, projection='final',
+                           blendshape_mask=mask).numpy()
+        expected = surrogate_distance(r.surrogate, np.clip(x, -1, 1), train[pick],
+                                      r.robot.blendshape_mask).mean()
+        assert d == pytest.approx(float(expected), rel=1e-3, abs=1e-4)
+    assert r.init == 'multi'                      # the model's own settings are left alone
+    with pytest.raises(ValueError, match='positive'):
+        paper_retargeter(r, train, candidates=(0.0,))

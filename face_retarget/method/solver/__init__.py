@@ -5,7 +5,9 @@
 - `reference`: the plain `torch.optim.Adam` loop, the yardstick;
 - `fast`, `torch_kernel`, `numba_kernel`: the same Adam without per-step framework overhead,
   on the surrogate's parameters as numpy arrays (`weights`);
-- `retargeter`: the Retargeter, target blendshapes -> safe integer commands.
+- `retargeter`: the Retargeter, target blendshapes -> safe integer commands;
+- `paper`: the paper's recipe as written (rest start, 200 steps, clip at the end, no skin
+  phase, lr chosen by the surrogate distance), scored beside the default.
 
 Dependencies point one way: retargeter -> reference and fast; fast -> torch_kernel and
 numba_kernel -> weights; settings and objective are leaves any of them may use. No cycles:
@@ -25,6 +27,7 @@ from face_retarget.method.solver.objective import (
     nearest_neighbour_index,
     surrogate_distance,
 )
+from face_retarget.method.solver.paper import PaperTuning, paper_retargeter
 from face_retarget.method.solver.reference import adam_solve
 from face_retarget.method.solver.retargeter import Retargeter, load_retargeter
 from face_retarget.method.solver.settings import (
@@ -38,8 +41,10 @@ from face_retarget.method.solver.settings import (
 )
 
 __all__ = [
-    'DEFAULT_LR', 'DEFAULT_STEPS', 'INIT_STRATEGIES', 'KERNELS', 'PROJECTIONS', 'Retargeter',
+    'DEFAULT_LR', 'DEFAULT_STEPS', 'INIT_STRATEGIES', 'KERNELS', 'PROJECTIONS', 'PaperTuning',
+    'Retargeter',
     'SolverSettings', 'SurrogateWeights', 'adam_solve', 'default_solver_settings', 'fast_adam_solve',
     'load_retargeter', 'loss_weights', 'nearest_neighbour_index', 'numba_available',
+    'paper_retargeter',
     'solve_normalised_np', 'surrogate_distance', 'surrogate_weights', 'warm_up',
 ]
