@@ -12,8 +12,12 @@
     allowed_clients: ['']       # IPs or CIDR networks; [''] allows everyone
     max_frame_bytes: 16384
     answer_wait: 0.05           # tcp_json: wait this long for the commands of a frame
-    max_clients: 8
+    max_clients: 8              # when full, a new client evicts the quietest non-streaming one
     client_timeout: 5.0         # tcp_json: drop a client that completes no line for this long
+    first_frame_timeout: 3.0    # tcp_json: drop a connection without a valid frame by then
+    partial_line_timeout: 2.0   # tcp_json: drop a client that leaves a line unfinished this long
+    token_file: ''              # tcp_json: a file with the shared token (or FACE_RETARGET_TOKEN)
+    robot: ''                   # '' = the package's config/nikola.yaml (checks answered commands)
 
 /**/calibration:
   ros__parameters:
@@ -27,9 +31,11 @@
   ros__parameters:
     model: ''                   # required: a model file from `face-retarget train`
     robot: ''                   # '' = the package's config/nikola.yaml
+    method: auto                # amortized_refine when the model has the network, else adam
     steps: 200
     warm_steps: 50
     warm_threshold: 0.05
+    warm_start: best            # warm and default start, the better kept (paper: warm alone)
 
 /**/safety_filter:
   ros__parameters:
@@ -43,9 +49,13 @@
     host: 127.0.0.1
     port: 7000
     reconnect_max: 5.0
-    control_rate: 20.0          # the paper: 4 interpolation steps at 20 Hz
-    ema_alpha: 0.5
-    interpolation_steps: 4
+    control_rate: 60.0          # setpoints per second (the paper: 20)
+    smoothing: first_order      # in time: first_order, critically_damped, one_euro; or paper
+    time_constant: 0.015        # s (first_order: 90% of a step in 35 ms)
+    lead: 0.030                 # s, prediction: y + lead y' (2 time constants: the lag undone, one predicted)
+    one_euro_beta: 2.0
+    ema_alpha: 0.5              # smoothing paper only: EMA weight, then
+    interpolation_steps: 4      # 4 interpolation steps per message
     watchdog_timeout: 1.0
     rest_speed: 200.0
 

@@ -22,7 +22,7 @@ import sys
 import tempfile
 import threading
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -51,7 +51,7 @@ def _stats_ms(seconds: list[float]) -> dict[str, float]:
     return timing_stats(seconds) | {'max_ms': 1000.0 * max(seconds)}
 
 
-class _Connection:
+class PhoneConnection:
     """One tcp_json client connection with line-buffered reads."""
 
     def __init__(self, port: int) -> None:
@@ -60,9 +60,11 @@ class _Connection:
         self.answers: collections.deque[dict[str, Any]] = collections.deque()
 
     def send(self, t: float, frame: np.ndarray) -> None:
+        """One frame stamped `t`."""
         self.sock.sendall(encode_json_frame(t, frame))
 
     def read_answer(self) -> dict[str, Any]:
+        """The next answer (blocking)."""
         while not self.answers:
             chunk = self.sock.recv(65536)
             if not chunk:
@@ -72,6 +74,7 @@ class _Connection:
         return self.answers.popleft()
 
     def close(self) -> None:
+        """Close the connection."""
         self.sock.close()
 
 
@@ -84,7 +87,7 @@ def _calibrate(port: int, neutral: np.ndarray, node: Node, executor: Executor) -
     def hold() -> None:
         # Answers are drained without waiting for them: before calibration there are no
         # commands, and ingest would hold each answer for its whole `answer_wait`.
-        conn = _Connection(port)
+        conn = PhoneConnection(port)
         conn.sock.settimeout(0.0)
         t = 0.0
         while not stop.is_set():
@@ -133,7 +136,7 @@ def _warm_up(port: int, frames: np.ndarray, timeout: float = 60.0) -> None:
     the model and compiles the kernel), then run varied frames through once, so that every
     code path (cold and warm starts, the skin-aware phase) has been compiled, and let the
     graph settle."""
-    conn = _Connection(port)
+    conn = PhoneConnection(port)
     deadline = time.monotonic() + timeout
     try:
         while True:
@@ -150,7 +153,7 @@ def _warm_up(port: int, frames: np.ndarray, timeout: float = 60.0) -> None:
 
 
 def _paced(port: int, frames: np.ndarray) -> tuple[list[float], int]:
-    conn = _Connection(port)
+    conn = PhoneConnection(port)
     latencies, without = [], 0
     try:
         for k, frame in enumerate(frames):
@@ -166,7 +169,7 @@ def _paced(port: int, frames: np.ndarray) -> tuple[list[float], int]:
 
 
 def _stream(port: int, frames: np.ndarray, rate: float = 60.0) -> tuple[list[float], int, int]:
-    conn = _Connection(port)
+    conn = PhoneConnection(port)
     sent: dict[float, float] = {}
     latencies: list[float] = []
     without = [0]
@@ -207,11 +210,16 @@ def measure_end_to_end(
     *,
     optimiser_params: dict[str, Any] | None = None,
     log_dir: str | Path | None = None,
+    then: Callable[[int, Callable[[], PhoneConnection]], Any] | None = None,
+    face_params: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Start the graph on a private domain, calibrate, then time paced and 60 Hz frames.
 
     `neutral` is a raw neutral face (52,), `frames` raw frames (N, 52) sent in order: the
     first WARM_UP_FRAMES warm the graph up, the rest are measured (half paced, half streamed).
+    `then(domain_id, connect)` measures more on the same graph afterwards (the live face);
+    its result is the result's 'then'. `face_params` are the virtual_face node's parameters
+    (e.g. another `sim_parameters` file: a face with other dynamics).
     """
     if len(frames) < WARM_UP_FRAMES + 4:
         raise ValueError(f'need at least {WARM_UP_FRAMES + 4} frames, got {len(frames)}')
@@ -224,7 +232,7 @@ def measure_end_to_end(
         ('optimiser', params),
         ('safety_filter', {}),
         ('nikola_driver', {'backend': 'sim'}),
-        ('virtual_face', {}),
+        ('virtual_face', dict(face_params or {})),
     ]
     try:
         with node_processes(lock.domain_id, specs, log_dir) as procs, \
@@ -240,6 +248,7 @@ def measure_end_to_end(
             _warm_up(port, frames)
             paced, paced_none = _paced(port, frames[:half])
             stream, stream_none, stream_sent = _stream(port, frames[half:])
+            more = None if then is None else then(lock.domain_id, lambda: PhoneConnection(port))
     finally:
         lock.release()
     third = max(1, len(stream) // 3)
@@ -251,6 +260,7 @@ def measure_end_to_end(
                                        'rate_hz': 60.0},
         'stream_first_third': _stats_ms(stream[:third]),
         'stream_last_third': _stats_ms(stream[-third:]),
+        'then': more,
     }
 
 
@@ -280,12 +290,16 @@ def busy_processes(n: int) -> Iterator[None]:
 
 def bench_end_to_end(model: str | Path, human_csv: str | Path, methods: list[str],
                      quick: bool = False, loaded_methods: Sequence[str] = (),
-                     busy: int = 0) -> dict[str, Any]:
+                     busy: int = 0,
+                     live_face: Callable[[str, int, Callable[[], PhoneConnection]], Any] | None = None,
+                     face_params: dict[str, Any] | None = None) -> dict[str, Any]:
     """measure_end_to_end once per optimiser method, driven by a Live Link Face take: its
     calibration frames give the neutral, then its frames from 2 s on are sent in order.
 
     `loaded_methods` are measured once more while `busy` processes spin on the CPU, to show
-    how the response holds up when the machine is not quiet (reported, not a goal)."""
+    how the response holds up when the machine is not quiet (reported, not a goal).
+    `live_face(method, domain_id, connect)` measures the face on each method's graph;
+    `face_params` go to its virtual_face node."""
     from face_retarget.data.livelink import read_livelink_csv
     from face_retarget.live.calibration import take_neutral
 
@@ -295,14 +309,19 @@ def bench_end_to_end(model: str | Path, human_csv: str | Path, methods: list[str
     count = WARM_UP_FRAMES + (120 if quick else 1200)
     frames = rec.blendshapes[first:first + count]
 
-    def measure_each(names: Sequence[str]) -> dict[str, dict[str, Any]]:
-        return {m: measure_end_to_end(model, neutral, frames, optimiser_params={'method': m})
+    def measure_each(names: Sequence[str], with_face: bool) -> dict[str, dict[str, Any]]:
+        def then(m: str) -> Callable[[int, Callable[[], PhoneConnection]], Any] | None:
+            if live_face is None or not with_face:
+                return None
+            return lambda domain, connect: live_face(m, domain, connect)
+        return {m: measure_end_to_end(model, neutral, frames, optimiser_params={'method': m},
+                                      then=then(m), face_params=face_params)
                 for m in names}
 
-    runs = measure_each(methods)
+    runs = measure_each(methods, with_face=True)
     loaded = {}
     if loaded_methods and busy > 0:
         with busy_processes(busy):
-            loaded = measure_each(loaded_methods)
+            loaded = measure_each(loaded_methods, with_face=False)
     return {'status': ' | '.join(f'optimiser method {m}: {describe(r)}' for m, r in runs.items()),
             'runs': runs, 'loaded': {'busy_processes': busy, 'runs': loaded}}

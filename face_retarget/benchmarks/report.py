@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 
 from face_retarget.benchmarks.end_to_end import describe
+from face_retarget.benchmarks.live_report import live_goals, render_live
 from face_retarget.evaluation.machine import machine_markdown
 from face_retarget.method.solver.settings import DEFAULT_LR
 
@@ -135,8 +136,11 @@ def render(results: dict[str, Any]) -> str:
                   '(one per core: a machine that is not quiet; reported, not a goal):', '']
         lines += [f'- optimiser method `{method}`, under load: {describe(run)}'
                   for method, run in loaded['runs'].items()]
+    lines += render_live(results)
     lines.append('')
     lines += ['## Goals of issue 5, checked on the numbers above', ''] + [f'- {g}' for g in goals(results)]
+    lines += ['', '## Goals of issue 11 (the live face), checked on the numbers above', '']
+    lines += [f'- {g}' for g in live_goals(results)]
     lines.append('')
     return '\n'.join(lines)
 

@@ -11,6 +11,7 @@ blendshapes, the paper's BD).
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -31,6 +32,7 @@ from face_retarget.method import amortized as amz
 from face_retarget.method.model import ModelBundle
 from face_retarget.method.solver.fast import numba_available, solve_normalised_np
 from face_retarget.method.solver.objective import surrogate_distance
+from face_retarget.method.solver.paper import paper_retargeter
 from face_retarget.method.solver.reference import adam_solve
 from face_retarget.method.solver.retargeter import Retargeter
 from face_retarget.method.solver.settings import DEFAULT_LR, DEFAULT_STEPS
@@ -198,7 +200,8 @@ def bench_throughput(bundle: ModelBundle, targets: np.ndarray, steps: int, devic
 
 def bench_amortized(bundle: ModelBundle, face_robot: RobotDescription, sets: dict[str, np.ndarray],
                     sizes: BenchSizes, face_seed: int) -> dict[str, Any]:
-    """Latency at batch 1 and closed-loop BD of surrogate_adam, amortized, amortized_refine."""
+    """Latency at batch 1 and closed-loop BD of surrogate_adam, the paper's recipe,
+    amortized and amortized_refine."""
     rows: dict[str, dict[str, Any]] = {}
     # surrogate_adam is the method as shipped: the Retargeter's defaults from the model file
     # (start strategy, projection, skin-aware phase) on the fast kernel, not a bare loop.
@@ -206,6 +209,13 @@ def bench_amortized(bundle: ModelBundle, face_robot: RobotDescription, sets: dic
     methods: dict[str, Callable[[np.ndarray], np.ndarray]] = {
         'surrogate_adam': retargeter.solve_normalised,
     }
+    train = bundle.extra_state.get('train_set')
+    if train:
+        # the paper's recipe beside the default (evaluation's surrogate_adam_paper), its
+        # learning rate chosen by the surrogate distance on the model's training targets
+        paper = dataclasses.replace(paper_retargeter(retargeter, train['y'].numpy()).retargeter,
+                                    steps=sizes.steps)
+        methods['surrogate_adam_paper'] = lambda t: np.clip(paper.solve_normalised(t), -1.0, 1.0)
     if amz.has_amortized(bundle):
         methods['amortized'] = lambda t: amz.amortized_solve(bundle, t)
         methods['amortized_refine'] = lambda t: amz.amortized_refine_solve(

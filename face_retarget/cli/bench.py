@@ -1,7 +1,7 @@
 """`bench`: how fast retargeting is; writes BENCHMARKS.md.
 
 The measurements live in `face_retarget.benchmarks` (solver, amortized, warm starts, the
-end-to-end run through the ROS graph); this module only parses arguments and writes the report.
+end-to-end run through the ROS graph, the live face); this module only parses arguments and writes the report.
 """
 
 from __future__ import annotations
@@ -21,10 +21,16 @@ def _argv(args: argparse.Namespace) -> list[str]:
             '--threads', str(args.threads), '--seed', str(args.seed), '--face-seed', str(args.face_seed)]
     if args.robot:
         argv += ['--robot', args.robot]
+    if args.sim_parameters:
+        argv += ['--sim-parameters', args.sim_parameters]
     if args.human:
         argv += ['--human', *args.human]
     if args.quick:
         argv.append('--quick')
+    if args.no_end_to_end:
+        argv.append('--no-end-to-end')
+    if args.no_live_face:
+        argv.append('--no-live-face')
     return argv
 
 
@@ -35,7 +41,9 @@ def cmd_bench(args: argparse.Namespace) -> int:
         results = run_bench(args.model, _argv(args), robot=args.robot, human=args.human,
                             device=args.device, threads=args.threads, seed=args.seed,
                             face_seed=args.face_seed, quick=args.quick,
-                            end_to_end=not args.no_end_to_end, say=say)
+                            end_to_end=not args.no_end_to_end,
+                            live_face=not args.no_live_face,
+                            sim_parameters=args.sim_parameters, say=say)
     except ValueError as exc:
         raise CliError(str(exc)) from exc
     text = render(results)
@@ -55,6 +63,9 @@ def register(subparsers: Subparsers) -> None:
     p.add_argument('--out', default='BENCHMARKS.md', metavar='PATH', help='report (default BENCHMARKS.md)')
     p.add_argument('--robot', metavar='PATH', default=None,
                    help="robot description of the virtual face (default: the package's nikola)")
+    p.add_argument('--sim-parameters', metavar='PATH', default=None,
+                   help="the moving face's sim parameters YAML (default: the robot's own); "
+                        'e.g. other dynamics for the live face')
     p.add_argument('--human', nargs='*', default=[], metavar='CSV',
                    help='Live Link Face CSV takes for human BD rows')
     p.add_argument('--threads', type=int, default=1, help='torch threads (default 1)')
@@ -63,5 +74,7 @@ def register(subparsers: Subparsers) -> None:
     p.add_argument('--quick', action='store_true', help='tiny sizes (a smoke run, not a benchmark)')
     p.add_argument('--quiet', action='store_true')
     p.add_argument('--no-end-to-end', action='store_true',
-                   help='skip the end-to-end measurement through the ROS graph')
+                   help='skip the end-to-end measurement through the ROS graph (and the live face)')
+    p.add_argument('--no-live-face', action='store_true',
+                   help='skip the live face (motion to mimic, tracking, jitter per driver setting)')
     p.set_defaults(func=cmd_bench)

@@ -1,8 +1,10 @@
 """The live path without ROS: what the nodes run between a phone and the robot.
 
 - `ingest`: phone frames (tcp_json, Live Link UDP) decoded and validated, with reasons;
-- `phone_servers`: the sockets phones send to: the tcp_json server (connection slots, answers
-  in order, limits against hostile clients) and the Live Link UDP receiver;
+- `phone_servers`: the tcp_json server phones send to (answers in order, deadlines and limits
+  against hostile clients), with `connection_slots` (who holds the `max_clients` slots, whom
+  a new client evicts), `tokens` (the optional shared token), `listening` (what the sockets
+  share) and `livelink_udp` (the Live Link UDP receiver);
 - `calibration`: a user's neutral from 10 frames (paper, III-D) and automatic tracking;
 - `solving`: the optimiser's loop: the newest target only, warm starts, surviving a failing solve;
 - `smoothing`: the driver's settings, EMA, interpolation to the control rate, rate limits,
@@ -33,9 +35,9 @@ from face_retarget.live.ingest import (
     encode_answer,
     encode_json_frame,
 )
+from face_retarget.live.listening import ListenError
+from face_retarget.live.livelink_udp import LiveLinkUdpReceiver
 from face_retarget.live.phone_servers import (
-    ListenError,
-    LiveLinkUdpReceiver,
     PendingAnswer,
     ServerLimits,
     TcpJsonServer,
@@ -49,21 +51,25 @@ from face_retarget.live.safety import (
     integer_ranges,
 )
 from face_retarget.live.smoothing import (
+    SMOOTHING_MODES,
     CommandSmoother,
     DriverSettings,
     ExponentialMovingAverage,
+    Smoother,
+    TimeSmoother,
     interpolate,
+    make_smoother,
     rate_limit,
 )
-from face_retarget.live.solving import NewestWorker, WarmStart
+from face_retarget.live.solving import NewestWorker
 
 __all__ = [
-    'CalibrationError', 'ClientFilter', 'CommandSmoother', 'DriverSettings',
+    'SMOOTHING_MODES', 'CalibrationError', 'ClientFilter', 'CommandSmoother', 'DriverSettings',
     'ExponentialMovingAverage', 'Frame', 'IngestError', 'LineSplitter', 'ListenError',
     'LiveLinkUdpReceiver', 'NeutralTracker', 'NewestWorker', 'PendingAnswer', 'SafeSetpoints',
-    'ServerLimits', 'SkinSafetyFilter', 'TcpJsonServer', 'TcpRobotLink', 'UnsafeCommandError',
-    'UnsafeInputError', 'WarmStart', 'WarningThrottle', 'calibration_frame_indices',
-    'decode_answers', 'decode_json_frame', 'decode_livelink_datagram', 'encode_answer',
-    'encode_json_frame', 'integer_ranges', 'interpolate', 'neutral_from_frames', 'rate_limit',
-    'take_neutral',
+    'ServerLimits', 'SkinSafetyFilter', 'Smoother', 'TcpJsonServer', 'TcpRobotLink',
+    'TimeSmoother', 'UnsafeCommandError', 'UnsafeInputError', 'WarningThrottle',
+    'calibration_frame_indices', 'decode_answers', 'decode_json_frame',
+    'decode_livelink_datagram', 'encode_answer', 'encode_json_frame', 'integer_ranges',
+    'interpolate', 'make_smoother', 'neutral_from_frames', 'rate_limit', 'take_neutral',
 ]

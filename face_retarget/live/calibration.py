@@ -6,11 +6,23 @@ the frames moved: their per-blendshape variance must stay under a threshold.
 
 from __future__ import annotations
 
+from collections import deque
+
 import numpy as np
 
 CALIBRATION_FRAMES = 10
 CALIBRATION_INTERVAL = 0.1       # seconds between calibration frames
 MAX_NEUTRAL_VARIANCE = 2e-3      # per blendshape; a still face varies far less
+# How long a relaxed still pose keeps the neutral down (s), and how far the neutral moves per
+# still moment toward a higher lowest pose once no lower one is that recent (a new user's
+# higher resting face). Chosen on alex_rom_3 (the training take; alex_rom_4 and the Live Link
+# packets are held out), a 134 s range-of-motion take with only 10 still seconds: the mean
+# |target error| against its button neutral, summed over the judged shapes, was 0.258 with no
+# memory (every higher still pose pulled at up_rate 0.02, as before), 0.070 at 30 s, 0.032 at
+# 60 s, 0.020 at 120 s; 60 s keeps a new user waiting at most a minute before the neutral
+# starts to rise.
+NEUTRAL_MEMORY = 60.0
+UP_RATE = 0.02
 
 
 class CalibrationError(ValueError):
@@ -68,13 +80,17 @@ def calibration_frame_indices(
 class NeutralTracker:
     """Automatic neutral tracking, for when nobody can press a calibration button.
 
-    The paper leaves this open (section VI). This tracker uses what a conversation gives:
-    people return to a resting face between expressions, and expressions are excursions *up*
-    from it. Frames are grouped into windows of `window` frames at least `interval` apart; a
-    window whose variance passes the calibration threshold is a *still* pose. The neutral moves
-    toward a still pose quickly when the pose is lower (less expressive) than the current
-    neutral and slowly when it is higher, so a held smile only creeps in while every relaxed
-    moment pulls the neutral back down. A change of user is followed within a few still moments.
+    The paper leaves this open (V-B: "it is not possible to ask the user to calibrate"). This
+    tracker uses what a conversation gives: people return to a resting face between
+    expressions, and expressions are excursions *up* from it. Frames are grouped into windows
+    of `window` frames at least `interval` apart; a window whose variance passes the
+    calibration threshold is a *still* pose. A still pose lower (less expressive, summed over
+    the shapes) than the neutral pulls it down at once (`down_rate`). A higher one, such as a
+    held smile, moves it only when no still pose of the last `memory` seconds is as low as the
+    neutral, and then slowly (`up_rate`) toward the lowest of them, never past it: so a held
+    expression does not creep in while the person has relaxed within that time. A new user
+    with a lower resting face is followed within a few still moments; one with a higher
+    resting face once every lower pose is older than `memory`.
     """
 
     def __init__(
@@ -83,16 +99,20 @@ class NeutralTracker:
         interval: float = CALIBRATION_INTERVAL,
         max_variance: float = MAX_NEUTRAL_VARIANCE,
         down_rate: float = 0.5,
-        up_rate: float = 0.05,
+        up_rate: float = UP_RATE,
+        memory: float = NEUTRAL_MEMORY,
     ) -> None:
         if window < 2:
             raise ValueError(f'window must be at least 2 frames, got {window}')
         for name, rate in (('down_rate', down_rate), ('up_rate', up_rate)):
             if not 0.0 < rate <= 1.0:
                 raise ValueError(f'{name} must lie in (0, 1], got {rate}')
+        if not memory >= 0.0:
+            raise ValueError(f'memory must be at least 0 s, got {memory}')
         self.window, self.interval, self.max_variance = window, interval, max_variance
-        self.down_rate, self.up_rate = down_rate, up_rate
+        self.down_rate, self.up_rate, self.memory = down_rate, up_rate, memory
         self.neutral: np.ndarray | None = None
+        self._still: deque[tuple[float, float, np.ndarray]] = deque()  # (t, pose sum, pose)
         self._frames: list[np.ndarray] = []
         self._last_time: float | None = None
 
@@ -111,9 +131,21 @@ class NeutralTracker:
             pose = neutral_from_frames(frames, self.max_variance)
         except CalibrationError:
             return False  # moving: not a neutral candidate
+        # "Lower" is judged on the whole pose, not shape by shape: an expression lowers some
+        # shapes (a smile lowers mouthFrown, looking up lowers eyeLookDown), and a per-shape
+        # rule pulled the neutral fast toward those, wrong, values.
+        level = float(pose.sum())
+        self._still.append((t, level, pose))
+        while self._still[0][0] < t - self.memory:
+            self._still.popleft()
         if self.neutral is None:
             self.neutral = pose
-        else:
-            rate = np.where(pose < self.neutral, self.down_rate, self.up_rate)
-            self.neutral = self.neutral + rate * (pose - self.neutral)
+            return True
+        neutral_level = float(self.neutral.sum())
+        if level < neutral_level:   # a more relaxed face: once, quickly
+            self.neutral = self.neutral + self.down_rate * (pose - self.neutral)
+        else:   # slowly up, toward the most relaxed recent face, never past it
+            _, lowest_level, lowest = min(self._still, key=lambda still: still[1])
+            if lowest_level > neutral_level:
+                self.neutral = self.neutral + self.up_rate * (lowest - self.neutral)
         return True

@@ -1,11 +1,10 @@
-"""The optimiser's loop without ROS: solve only the newest target, warm-start when it is close.
+"""The optimiser's loop without ROS: solve only the newest target, never a backlog.
 
 Targets arrive at up to 60 Hz and a solve takes longer than a frame, so `NewestWorker` keeps
 only the newest item and a thread handles whatever is newest when it is free: no backlog ever
 builds up. A handler that raises is reported (`on_error`) and the worker goes on with the next
-item: one failing solve must not silence the node. `WarmStart` is the paper's warm start: when
-the target moved less than `threshold` (mean absolute change) from the last solved one, start
-from that solution with `warm_steps`; otherwise from the default start with `steps`.
+item: one failing solve must not silence the node. Where each solve starts (the warm start) is
+the method's business: `method.streaming`.
 """
 
 from __future__ import annotations
@@ -13,8 +12,6 @@ from __future__ import annotations
 import threading
 from collections.abc import Callable
 from typing import Generic, TypeVar, cast
-
-import numpy as np
 
 T = TypeVar('T')
 
@@ -86,23 +83,3 @@ class NewestWorker(Generic[T]):
             self._stop = True
             self._cond.notify_all()
         self._thread.join(timeout=timeout)
-
-
-class WarmStart:
-    """Where the next solve starts and how many steps it takes (the settings may change live)."""
-
-    def __init__(self, steps: int, warm_steps: int, threshold: float) -> None:
-        self.steps, self.warm_steps, self.threshold = steps, warm_steps, threshold
-        self._previous: tuple[np.ndarray, np.ndarray] | None = None  # (target, solution)
-
-    def plan(self, target: np.ndarray) -> tuple[np.ndarray | None, int]:
-        """(start or None for the default start, steps) for solving `target`."""
-        if self._previous is not None:
-            last_target, last_x = self._previous
-            if np.abs(np.asarray(target) - last_target).mean() < self.threshold:
-                return last_x, self.warm_steps
-        return None, self.steps
-
-    def remember(self, target: np.ndarray, solution: np.ndarray) -> None:
-        """The last solved target and its (normalised) solution, for the next warm start."""
-        self._previous = (np.asarray(target).copy(), np.asarray(solution).copy())

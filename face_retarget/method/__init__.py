@@ -4,7 +4,8 @@
 - `training`: Smooth L1 training, grid search, early stopping (surrogate and inverse baseline);
 - `solver`: gradient descent on the commands through the surrogate, and the Retargeter;
 - `amortized`, `amortized_training`: one network pass trained through the frozen surrogate;
-- `baselines`: random, nearest neighbour, linear regression, the inverse network.
+- `baselines`: random, nearest neighbour, linear regression, the inverse network;
+- `streaming`: a stream of targets solved frame by frame (warm starts), as the optimiser does.
 
 torch and numpy; no ROS.
 """
@@ -26,11 +27,19 @@ from face_retarget.method.model import (
     save_model,
 )
 from face_retarget.method.solver import Retargeter, load_retargeter
+from face_retarget.method.streaming import (
+    LIVE_METHODS,
+    WARM_START_MODES,
+    StreamSolver,
+    WarmStart,
+    live_method,
+)
 from face_retarget.method.training import TrainConfig, fit_model, grid_configs
 
 __all__ = [
-    'AMORTIZED_METHODS', 'MODEL_FORMAT', 'ModelBundle', 'ModelFileError', 'Retargeter',
-    'SurrogateMLP', 'TrainConfig', 'amortize_collection', 'amortized_methods',
-    'amortized_refine_solve', 'amortized_solve', 'fit_model', 'grid_configs', 'has_amortized',
-    'load_model', 'load_retargeter', 'save_model', 'train_amortized',
+    'AMORTIZED_METHODS', 'LIVE_METHODS', 'MODEL_FORMAT', 'WARM_START_MODES', 'ModelBundle',
+    'ModelFileError', 'Retargeter', 'StreamSolver', 'SurrogateMLP', 'TrainConfig', 'WarmStart',
+    'amortize_collection', 'amortized_methods', 'amortized_refine_solve', 'amortized_solve',
+    'fit_model', 'grid_configs', 'has_amortized', 'live_method', 'load_model',
+    'load_retargeter', 'save_model', 'train_amortized',
 ]

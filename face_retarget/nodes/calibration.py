@@ -23,7 +23,6 @@ from rclpy.task import Future
 from std_msgs.msg import Float32MultiArray
 from std_srvs.srv import Trigger
 
-from face_retarget.face import arkit
 from face_retarget.face.arkit import calibrate
 from face_retarget.live.calibration import (
     CALIBRATION_FRAMES,
@@ -38,8 +37,8 @@ from face_retarget.nodes.common import (
     LATCHED_QOS,
     SENSOR_QOS,
     ThrottledWarnings,
+    blendshapes_from_msg,
     declare,
-    from_msg,
     run_node,
     setter,
     to_msg,
@@ -97,7 +96,7 @@ class CalibrationNode(Node):
     # ---- frames and the service ---------------------------------------------------------
     def _on_raw(self, msg: Float32MultiArray) -> None:
         try:
-            raw = from_msg(msg, arkit.NUM_BLENDSHAPES, 'blendshapes/raw')
+            raw = blendshapes_from_msg(msg, 'blendshapes/raw')
         except ValueError as exc:
             self.warnings.warn('bad_raw', f'dropped frame: {exc}')
             return

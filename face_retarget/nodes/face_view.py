@@ -25,13 +25,13 @@ import numpy as np
 from rclpy.node import Node
 from std_msgs.msg import Float32MultiArray
 
-from face_retarget.face.arkit import NUM_BLENDSHAPES
 from face_retarget.face.robot import RobotDescription, RobotDescriptionError, load_robot
 from face_retarget.nodes.common import (
     COMMAND_QOS,
     SENSOR_QOS,
     StartupError,
     ThrottledWarnings,
+    blendshapes_from_msg,
     declare,
     from_msg,
     run_node,
@@ -99,7 +99,7 @@ class FaceViewNode(Node):
 
     def _on_target(self, msg: Float32MultiArray) -> None:
         try:
-            values = from_msg(msg, NUM_BLENDSHAPES, 'blendshapes/target')
+            values = blendshapes_from_msg(msg, 'blendshapes/target')
         except ValueError as exc:
             self.live.refuse('target')
             self.warnings.warn('bad_target', f'dropped a frame, keeping the last good face: {exc}')
@@ -108,7 +108,7 @@ class FaceViewNode(Node):
 
     def _on_observed(self, msg: Float32MultiArray) -> None:
         try:
-            values = from_msg(msg, NUM_BLENDSHAPES, 'blendshapes/observed')
+            values = blendshapes_from_msg(msg, 'blendshapes/observed')
         except ValueError as exc:
             self.live.refuse('observed')
             self.warnings.warn('bad_observed', f'dropped a frame, keeping the last good face: {exc}')

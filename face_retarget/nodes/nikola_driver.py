@@ -1,9 +1,11 @@
 """`nikola_driver`: commands/safe -> the face, at the control rate; publishes commands/applied.
 
 Each new command is validated and made safe by `live.safety` on its own (defence in depth:
-the driver trusts no upstream filter), smoothed (`live.safety.SafeSetpoints`: EMA, then linear
-steps, the paper's 4 steps at 20 Hz) and every tick's setpoint is made safe and checked again
-(an average of two safe commands can have both sides of a pair active); the integers sent to
+the driver trusts no upstream filter), smoothed in time (`live.smoothing`: the newest command
+held and filtered with time constants in seconds, so 5, 20 or 60 Hz input is followed alike;
+mode `paper` is the paper's per-message EMA and 4 steps at 20 Hz), and every tick's setpoint is
+made safe and checked again (an average of two safe commands can have both sides of a pair
+active, a lead overshoots); the integers sent to
 the controller are checked once more after rounding. commands/direct sets a setpoint exactly, with
 no smoothing: data collection must apply the sampled command itself. Watchdog: with no command
 for `watchdog_timeout` seconds, the face eases to rest at `rest_speed` units per second.
@@ -35,7 +37,7 @@ from face_retarget.live.safety import (
     UnsafeInputError,
     integer_ranges,
 )
-from face_retarget.live.smoothing import DriverSettings
+from face_retarget.live.smoothing import SMOOTHING_MODES, DriverSettings
 from face_retarget.nodes.common import (
     ACTUATORS,
     COMMAND_QOS,
@@ -47,6 +49,12 @@ from face_retarget.nodes.common import (
 )
 
 BACKENDS = ('sim', 'tcp')
+
+
+def _check_mode(value: Any) -> None:
+    """Refuse a smoothing mode the driver does not know."""
+    if value not in SMOOTHING_MODES:
+        raise ValueError(f'{value!r} is not one of {SMOOTHING_MODES}')
 
 
 class NikolaDriverNode(Node):
@@ -65,13 +73,25 @@ class NikolaDriverNode(Node):
         defaults = DriverSettings()
         self.settings = DriverSettings(
             control_rate=declare(self, 'control_rate', defaults.control_rate,
-                                 'setpoints per second (paper: 20)', lo=1.0, hi=1000.0,
+                                 'setpoints per second (the paper: 20)', lo=1.0, hi=1000.0,
                                  on_set=self._setting('control_rate')),
+            smoothing=declare(self, 'smoothing', defaults.smoothing,
+                              f'one of {SMOOTHING_MODES} (docs/NODES.md)',
+                              on_set=self._setting('smoothing'), check=_check_mode),
+            time_constant=declare(self, 'time_constant', defaults.time_constant,
+                                  'smoothing time constant per stage, s (not paper)',
+                                  lo=0.001, hi=10.0, on_set=self._setting('time_constant')),
+            lead=declare(self, 'lead', defaults.lead,
+                         'feed-forward of the actuators\' time constant, s (0: none)',
+                         lo=0.0, hi=1.0, on_set=self._setting('lead')),
+            one_euro_beta=declare(self, 'one_euro_beta', defaults.one_euro_beta,
+                                  'one_euro: cut-off rise per range/s of command speed',
+                                  lo=0.0, hi=1000.0, on_set=self._setting('one_euro_beta')),
             ema_alpha=declare(self, 'ema_alpha', defaults.ema_alpha,
-                              'EMA weight of a new command (1: no smoothing)', lo=0.01, hi=1.0,
-                              on_set=self._setting('ema_alpha')),
+                              'paper: EMA weight of a new command (1: no smoothing)',
+                              lo=0.01, hi=1.0, on_set=self._setting('ema_alpha')),
             interpolation_steps=declare(self, 'interpolation_steps', defaults.interpolation_steps,
-                                        'ticks from one command to the next (paper: 4)',
+                                        'paper: ticks from one command to the next',
                                         lo=1, hi=100, integer=True,
                                         on_set=self._setting('interpolation_steps')),
             watchdog_timeout=declare(self, 'watchdog_timeout', defaults.watchdog_timeout,
@@ -90,8 +110,7 @@ class NikolaDriverNode(Node):
         if backend == 'tcp' and not integer_ranges(self.robot):
             raise StartupError('backend tcp sends integer commands: every actuator min and max '
                                f'in {self.robot.source} must be an integer')
-        self.setpoints = SafeSetpoints(self.robot, alpha=self.settings.ema_alpha,
-                                       steps=self.settings.interpolation_steps)
+        self.setpoints = SafeSetpoints(self.robot, self.settings)
         self.warnings = ThrottledWarnings(self)
         self._last_command: float | None = None  # monotonic time of the last accepted command
         self._resting_logged = True
@@ -102,14 +121,14 @@ class NikolaDriverNode(Node):
         self.publisher = self.create_publisher(Float32MultiArray, 'commands/applied', COMMAND_QOS)
         self.create_subscription(Float32MultiArray, 'commands/safe', self._on_safe, COMMAND_QOS)
         self.create_subscription(Float32MultiArray, 'commands/direct', self._on_direct, COMMAND_QOS)
+        self._last_tick = time.monotonic()
         self._timer = self.create_timer(1.0 / self.settings.control_rate, self._tick)
 
     # ---- parameters set at run time -----------------------------------------------------
     def _setting(self, name: str) -> Callable[[Any], None]:
         def apply(value: Any) -> None:
             self.settings = replace(self.settings, **{name: value})
-            self.setpoints.alpha = self.settings.ema_alpha
-            self.setpoints.steps = self.settings.interpolation_steps
+            self.setpoints.configure(self.settings)   # appliers run only after __init__
             if name == 'control_rate':
                 self._timer.timer_period_ns = round(1e9 / self.settings.control_rate)
                 self._timer.reset()
@@ -137,23 +156,31 @@ class NikolaDriverNode(Node):
         self._resting_logged = False
 
     def _on_safe(self, msg: Float32MultiArray) -> None:
-        self._accept(msg, 'commands/safe', self.setpoints.push)
+        now = time.monotonic()
+        self._accept(msg, 'commands/safe',
+                     lambda data, what: self.setpoints.push(data, now, what))
 
     def _on_direct(self, msg: Float32MultiArray) -> None:
         self._accept(msg, 'commands/direct', self.setpoints.hold)
 
     def _tick(self) -> None:
         settings = self.settings
+        now = time.monotonic()
+        # Easing moves rest_speed units per second of real time, so a late tick (a loaded
+        # machine) moves further instead of stretching the time to rest.
+        elapsed = min(now - self._last_tick, settings.watchdog_timeout)
+        self._last_tick = now
         idle = (self._last_command is None
-                or time.monotonic() - self._last_command > settings.watchdog_timeout)
+                or now - self._last_command > settings.watchdog_timeout)
         try:
             if idle and self._last_command is not None:
-                applied = self.setpoints.ease_to_rest(settings.rest_step)
+                applied = self.setpoints.ease_to_rest(
+                    max(settings.rest_step, settings.rest_speed * elapsed))
                 if self.setpoints.at_rest and not self._resting_logged:
                     self.get_logger().info('watchdog: no commands, face at rest')
                     self._resting_logged = True
             else:
-                applied = self.setpoints.tick()
+                applied = self.setpoints.tick(now)
             if self.link is not None:
                 self.link.send(applied)
         except UnsafeCommandError as exc:  # a bug upstream of the wire: send nothing this tick

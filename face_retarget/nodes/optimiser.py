@@ -3,13 +3,16 @@
 Targets arrive at up to 60 Hz and a solve takes longer than a frame, so a worker thread
 (`live.solving.NewestWorker`) solves whatever target is newest when it is free: no backlog ever
 builds up. A solve that raises is logged (rate-limited, with the reason) and the worker serves
-the next target. Warm start (`live.solving.WarmStart`): when the new target is close to the
-last solved one (mean absolute difference under `warm_threshold`), the solve starts from the
-previous solution with `warm_steps` steps; otherwise from the model's default start with
-`steps` (a distant start would only slow it down). `steps`, `warm_steps` and `warm_threshold`
-take effect when set at run time; `model`, `robot`, `method` and `torch_threads` are read-only.
-`method` amortized / amortized_refine replaces the optimisation by one pass of the network
-trained through the surrogate (plus a few steps), for frame rate on a plain CPU.
+the next target. Warm start (`method.streaming.StreamSolver`): when the new target is close to
+the last solved one (mean absolute difference under `warm_threshold`), a solve starts from the
+previous solution with `warm_steps` steps; `warm_start` `best` (the default) also solves from the
+model's default start with `steps` and keeps the better (so the live face scores as the offline
+method does), `paper` uses the warm start alone, `off` never. `steps`, `warm_steps`,
+`warm_threshold` and `warm_start` take effect when set at run time; `model`, `robot`, `method`
+and `torch_threads` are read-only.
+`method` `auto` (the default) runs amortized_refine when the model has the network and adam
+otherwise (`method.streaming.live_method`); amortized / amortized_refine replace the
+optimisation by one pass of the network trained through the surrogate (plus a few steps).
 """
 
 from __future__ import annotations
@@ -22,24 +25,36 @@ from rclpy.node import Node
 from std_msgs.msg import Float32MultiArray
 
 from face_retarget import load_retargeter
-from face_retarget.face import arkit
 from face_retarget.face.robot import RobotDescriptionError, load_robot
-from face_retarget.live.solving import NewestWorker, WarmStart
-from face_retarget.method.amortized import AMORTIZED_METHODS, amortized_methods, has_amortized
+from face_retarget.live.solving import NewestWorker
+from face_retarget.method.amortized import amortized_methods
 from face_retarget.method.model import ModelFileError
 from face_retarget.method.solver import fast
+from face_retarget.method.streaming import (
+    LIVE_METHODS,
+    WARM_START_MODES,
+    StreamSolver,
+    WarmStart,
+    live_method,
+)
 from face_retarget.nodes.common import (
     ACTUATORS,
     COMMAND_QOS,
     SENSOR_QOS,
     StartupError,
     ThrottledWarnings,
+    blendshapes_from_msg,
     declare,
-    from_msg,
     run_node,
     setter,
     to_msg,
 )
+
+
+def _check_warm_mode(value: object) -> None:
+    """Refuse a warm start mode the solver does not know."""
+    if value not in WARM_START_MODES:
+        raise ValueError(f'{value!r} is not one of {WARM_START_MODES}')
 
 
 class OptimiserNode(Node):
@@ -50,10 +65,15 @@ class OptimiserNode(Node):
         model = declare(self, 'model', '', 'model file (face-retarget train)')
         robot_path = declare(self, 'robot', '',
                              "robot description YAML the model must fit (default: package's nikola)")
-        self.method = declare(self, 'method', 'adam',
-                              f'adam (optimise through the surrogate) or one of {AMORTIZED_METHODS} '
-                              '(one network pass, needs face-retarget train-amortized)')
+        requested = declare(self, 'method', 'auto',
+                            f'one of {LIVE_METHODS}: auto = amortized_refine when the model has '
+                            'the network (face-retarget train-amortized), else adam')
+        self.stream: StreamSolver | None = None
         warm = self.warm_start = WarmStart(200, 50, 0.05)
+        self.warm_mode = declare(self, 'warm_start', 'best',
+                                 f'one of {WARM_START_MODES}: warm and default start, the '
+                                 'better kept (best), warm alone (paper), never (off)',
+                                 on_set=self._set_warm_mode, check=_check_warm_mode)
         warm.steps = declare(self, 'steps', warm.steps, "Adam steps from the model's default start",
                              lo=1, hi=10000, integer=True, on_set=setter(warm, 'steps'))
         warm.warm_steps = declare(self, 'warm_steps', warm.warm_steps,
@@ -75,14 +95,15 @@ class OptimiserNode(Node):
             self.retargeter = load_retargeter(model, robot=robot)
         except (ModelFileError, RobotDescriptionError) as exc:
             raise StartupError(str(exc)) from None
-        if self.method not in ('adam', *AMORTIZED_METHODS):
-            raise StartupError(f"method {self.method!r} is not 'adam' or one of {AMORTIZED_METHODS}")
+        try:
+            self.method = live_method(requested, self.retargeter.bundle)
+        except ValueError as exc:
+            raise StartupError(f'{exc} ({model})') from None
         self._one_pass: Callable[[np.ndarray], np.ndarray] | None = None
         if self.method != 'adam':
-            if not has_amortized(self.retargeter.bundle):
-                raise StartupError(f'method {self.method}: {model} has no amortized network '
-                                   '(add one with face-retarget train-amortized)')
             self._one_pass = amortized_methods(self.retargeter.bundle)[self.method]
+        self.stream = StreamSolver(self.retargeter, mode=self.warm_mode)
+        self.stream.warm = warm   # the one the parameters set
         self.robot = robot
         self.warnings = ThrottledWarnings(self)
         self.publisher = self.create_publisher(Float32MultiArray, 'commands/solved', COMMAND_QOS)
@@ -91,11 +112,11 @@ class OptimiserNode(Node):
         # compile takes seconds and the node must stay responsive to SIGINT.
         self.worker = NewestWorker(self._solve, self._solve_failed, prepare=fast.warm_up)
         self.get_logger().info(f'model {model} for robot {robot.name!r} ({robot.num_actuators} '
-                               'actuators)')
+                               f'actuators), method {self.method}')
 
     def _on_target(self, msg: Float32MultiArray) -> None:
         try:
-            target = from_msg(msg, arkit.NUM_BLENDSHAPES, 'blendshapes/target')
+            target = blendshapes_from_msg(msg, 'blendshapes/target')
         except ValueError as exc:
             self.warnings.warn('bad_target', f'dropped target: {exc}')
             return
@@ -106,12 +127,14 @@ class OptimiserNode(Node):
         if self._one_pass is not None:
             commands = self._one_pass(target[None, :])[0]
         else:
-            x0, steps = self.warm_start.plan(target)
-            x = self.retargeter.solve_normalised(target[None, :], x0, steps=steps)
-            self.warm_start.remember(target, x)
-            commands = self.retargeter.to_commands(x)[0]
+            assert self.stream is not None  # built with the node
+            commands = self.stream.solve(target)
         if not self.worker.stopping:
             self.publisher.publish(to_msg(commands, ACTUATORS))
+
+    def _set_warm_mode(self, mode: str) -> None:
+        if self.stream is not None:
+            self.stream.mode = mode
 
     def _solve_failed(self, exc: Exception) -> None:
         # Rate-limited per kind of failure; the worker goes on with the next target.

@@ -5,9 +5,11 @@ The core `VirtualFace` read by a simulated ARKit camera at `camera_rate` frames 
 `dynamics` (the default) the face moves in real time: each applied command starts the
 actuators moving (transport delay, lag, rate limits, skin play: `face.dynamics`), and each
 frame shows the face as it was `camera_delay_frames` earlier, as a real camera would. Without,
-every frame shows the settled reading of the newest command. Rows that would tear the skin are
-counted and warned about. `camera_rate` takes effect when set at run time; the face (`robot`,
-`sim_parameters`, `seed`, `dynamics`) is read-only.
+every frame shows the settled reading of the newest command. Commands that would tear the
+skin (or leave a range) are refused with a warning, the last safe ones kept: anyone on the
+domain can publish commands/applied, and a face must not take them. `camera_rate` takes
+effect when set at run time; the face (`robot`, `sim_parameters`, `seed`, `dynamics`) is
+read-only.
 """
 
 from __future__ import annotations
@@ -28,8 +30,8 @@ from face_retarget.nodes.common import (
     StartupError,
     ThrottledWarnings,
     declare,
-    from_msg,
     run_node,
+    safe_commands,
     to_msg,
 )
 
@@ -67,14 +69,10 @@ class VirtualFaceNode(Node):
         self._camera.reset()
 
     def _on_applied(self, msg: Float32MultiArray) -> None:
-        try:
-            commands = from_msg(msg, self.robot.num_actuators, 'commands/applied')
-        except ValueError as exc:
-            self.warnings.warn('bad_commands', f'dropped commands: {exc}')
+        commands = safe_commands(msg, self.robot, 'commands/applied', self.warnings,
+                                 'refused, keeping the last safe commands')
+        if commands is None:
             return
-        if self.robot.violations(commands).any():
-            self.warnings.warn('tear', 'applied commands break a range or the skin rule: '
-                               'a real face would tear')
         self.commands = commands
         if self.moving:
             self.face.apply_at(time.monotonic(), commands)

@@ -85,17 +85,36 @@ def test_bench_writes_a_complete_consistent_report(models, tmp_path, capsys, sha
                    'end-to-end median < 10 ms, p99 < 25 ms (optimiser method adam):',
                    'end-to-end median < 10 ms, p99 < 25 ms (optimiser method amortized_refine):',
                    # and once more with every core busy (reported, not held to the goal)
-                   'optimiser method `adam`, under load: paced'):
+                   'optimiser method `adam`, under load: paced',
+                   # the live face: both driver settings measured at the face, and its goals
+                   '## The live face: what a person sees', 'alex_rom_3.csv: 4 poses',
+                   '## Goals of issue 11', 'motion to mimic median <= 150 ms',
+                   'tracking BD <= 1.25x static', 'the live default (amortized_refine) within 5%'):
         assert needle in text, needle
+    live = re.findall(r'^\| (adam|amortized_refine)[^|]* \| ([^|]+) \| (\d+) / (\d+) \((\d+)',
+                      text, flags=re.M)
+    # quick, with the network in the model file: adam with the default driver, then its paper
+    # warm start; two driver settings with amortized_refine, the optimiser's default here: the
+    # default and the same without its lead
+    assert [(m, d) for m, d, *_ in live] == [
+        ('adam', 'first_order tau 15 ms, lead 30 ms at 60 Hz'),
+        ('adam', 'first_order tau 15 ms, lead 30 ms at 60 Hz'),
+        ('amortized_refine', 'first_order tau 15 ms, lead 30 ms at 60 Hz'),
+        ('amortized_refine', 'first_order tau 15 ms at 60 Hz')]
+    assert '| adam (warm_start paper) |' in text and '| amortized_refine (default) |' in text
+    for _, _, p50, p90, n in live:
+        assert 0 < int(p50) <= int(p90) < 2000 and int(n) >= 1   # the face did follow
     plain_med, _, fast_med, _, ratio = _number(
         r'latency, batch 1, 1 thread: median / p99 ms \| ([\d.e+-]+) / ([\d.e+-]+) \| '
         r'([\d.e+-]+) / ([\d.e+-]+) \(\w+ kernel\) \| \*\*([\d.]+)x', text)
     assert ratio == pytest.approx(plain_med / fast_med, rel=0.1)     # 3 significant digits shown
     d_plain, d_fast = _number(r'final surrogate distance .*? \| ([\d.]+) \| ([\d.]+)', text)
     assert d_fast == pytest.approx(d_plain, abs=2e-4)
-    rows = re.findall(r'^\| (surrogate_adam|amortized|amortized_refine[^|]*) \| ([\d.e+-]+) / ([\d.e+-]+)'
-                      r' \| ([\d.]+) \| ([\d.]+) \| ([\d.]+) \| ([\d.]+) \|$', text, flags=re.M)
-    assert [r[0].split()[0] for r in rows] == ['surrogate_adam', 'amortized', 'amortized_refine']
+    rows = re.findall(r'^\| (surrogate_adam(?:_paper)?|amortized|amortized_refine[^|]*) \| '
+                      r'([\d.e+-]+) / ([\d.e+-]+) \| ([\d.]+) \| ([\d.]+) \| ([\d.]+) \| ([\d.]+) \|$',
+                      text, flags=re.M)
+    assert [r[0].split()[0] for r in rows] == ['surrogate_adam', 'surrogate_adam_paper', 'amortized',
+                                               'amortized_refine']
     for row in rows:
         median, p99 = float(row[1]), float(row[2])
         assert 0 < median <= p99
@@ -108,6 +127,27 @@ def test_bench_without_amortized_network_says_how_to_add_it(models, tmp_path):
     text = out.read_text()
     assert '| surrogate_adam |' in text and '| amortized |' not in text
     assert 'face-retarget train-amortized' in text
+    # the trainer the model file records under 'training', not 'an unrecorded trainer'
+    assert 'surrogate trained by face_retarget.method.training.fit_model (torch ' in text
+    assert 'chosen from 1 config(s)' in text and 'unrecorded' not in text
+
+
+@pytest.mark.data
+def test_the_live_face_runs_on_another_sim_file(models, tmp_path, shared):
+    import yaml
+
+    from face_retarget.benchmarks.run import LiveFaceRunner
+    from face_retarget.face.sim import sim_parameters_path
+
+    robot = load_robot()
+    params = yaml.safe_load(Path(sim_parameters_path(robot)).read_text())
+    params['dynamics']['default']['time_constant'] = 0.05
+    slow = tmp_path / 'slow_sim.yaml'
+    slow.write_text(yaml.safe_dump(params))
+    default = LiveFaceRunner(models['amortized'], robot, shared / HUMAN, True, print)
+    runner = LiveFaceRunner(models['amortized'], robot, shared / HUMAN, True, print, str(slow))
+    tau = runner.face.dynamics.time_constant
+    assert 0.05 in tau and not np.array_equal(tau, default.face.dynamics.time_constant)
 
 
 def test_bench_input_errors_are_one_line(models, tmp_path, capsys):
@@ -115,6 +155,9 @@ def test_bench_input_errors_are_one_line(models, tmp_path, capsys):
     assert 'no such model file' in capsys.readouterr().err
     assert main(['bench', '--model', str(models['plain']), '--quick', '--threads', '0']) == 2
     assert '--threads must be at least 1' in capsys.readouterr().err
+    assert main(['bench', '--model', str(models['plain']), '--quick',
+                 '--sim-parameters', str(tmp_path / 'none.yaml')]) == 2
+    assert 'none.yaml: no such file' in capsys.readouterr().err
     if not torch.cuda.is_available():
         assert main(['bench', '--model', str(models['plain']), '--quick', '--device', 'cuda',
                      '--out', str(tmp_path / 'c.md')]) == 2

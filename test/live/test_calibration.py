@@ -71,3 +71,70 @@ def test_neutral_tracker_ignores_frames_too_close_or_after_gaps():
     assert not tracker.update(5.1, np.zeros(52))
     assert tracker.update(5.2, np.zeros(52))
     np.testing.assert_allclose(tracker.neutral, 0.0)
+
+
+@pytest.mark.data
+def test_the_tracker_cites_the_papers_section_that_asks_for_automatic_calibration(shared):
+    import re
+
+    text = (shared / 'paper' / 'retargeting-paper.txt').read_text()
+    section, subsection, where = None, None, None
+    for line in text.splitlines():
+        if m := re.match(r'^([IVX]+)\. [A-Z]', line):
+            section, subsection = m.group(1), None
+        elif m := re.match(r'^([A-H])\. [A-Z]', line):
+            subsection = m.group(1)
+        if 'automatically calibrate' in line:
+            where = f'{section}-{subsection}' if subsection else section
+    assert where == 'V-B'
+    doc = NeutralTracker.__doc__ or ''
+    assert f'({where}:' in doc and 'section VI' not in doc
+
+
+def test_a_held_smile_that_lowers_some_shapes_does_not_pull_the_neutral_down():
+    # ARKit's mouthFrown reads 0.2 at this person's rest and drops to 0.05 in a smile: the
+    # smile is a more expressive pose as a whole, so the neutral creeps, never jumps, toward it
+    rng = np.random.default_rng(1)
+    frown, smile_shape = arkit.blendshape_index('mouthFrownLeft'), arkit.blendshape_index('mouthSmileLeft')
+    neutral = np.full(52, 0.05)
+    neutral[frown] = 0.2
+    smile = neutral.copy()
+    smile[frown], smile[smile_shape] = 0.05, 0.8
+    tracker = NeutralTracker()
+    t = 0.0
+    for pose in (neutral, smile):
+        for frame in _still(pose, rng):
+            tracker.update(t, frame)
+            t += 0.1
+    assert tracker.neutral[frown] > 0.19 and tracker.neutral[smile_shape] < 0.07
+
+
+def test_neutral_tracker_holds_the_lowest_recent_still_pose_then_follows_a_higher_rest():
+    rng = np.random.default_rng(1)
+    relaxed, higher = np.full(52, 0.1), np.full(52, 0.3)
+    smile = relaxed.copy()
+    i = arkit.blendshape_index('mouthSmileLeft')
+    smile[i] = 0.8
+    tracker = NeutralTracker(memory=5.0, up_rate=0.5)
+    t = 0.0
+
+    def hold(pose: np.ndarray, seconds: int) -> None:
+        nonlocal t
+        for _ in range(seconds):
+            for frame in _still(pose, rng):
+                tracker.update(t, frame)
+                t += 0.1
+
+    hold(relaxed, 1)
+    # A held smile is still, but not the lowest pose of the last 5 s: nothing creeps in, even at
+    # an up_rate of 0.5 per still moment.
+    hold(smile, 3)
+    assert tracker.neutral[i] < 0.12
+    # A new user with a higher resting face: held down while the relaxed pose is recent ...
+    hold(higher, 1)
+    np.testing.assert_allclose(tracker.neutral, relaxed, atol=0.02)
+    # ... then followed once every lower pose is older than the memory.
+    hold(higher, 10)
+    np.testing.assert_allclose(tracker.neutral, higher, atol=0.02)
+    with pytest.raises(ValueError, match='memory'):
+        NeutralTracker(memory=-1.0)

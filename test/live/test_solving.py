@@ -10,7 +10,7 @@ import numpy as np
 from support.models import intact_target, orphan_target, truncated_train_set_model
 
 from face_retarget import load_retargeter
-from face_retarget.live.solving import NewestWorker, WarmStart
+from face_retarget.live.solving import NewestWorker
 from face_retarget.testing.observer import wait_until
 
 
@@ -82,18 +82,3 @@ def test_close_while_idle_ends_the_thread_at_once():
     worker.close(timeout=30.0)
     assert time.monotonic() - started < 5.0
     assert worker.stopping and set(threading.enumerate()) <= before
-
-
-def test_warm_start_from_the_last_solution_only_when_the_target_is_close():
-    warm = WarmStart(steps=200, warm_steps=50, threshold=0.05)
-    a = np.full(52, 0.2)
-    assert warm.plan(a) == (None, 200)  # nothing solved yet
-    solution = np.linspace(-1, 1, 32)
-    warm.remember(a, solution)
-    start, steps = warm.plan(a + 0.01)
-    np.testing.assert_array_equal(start, solution)
-    assert steps == 50
-    assert warm.plan(a + 0.2) == (None, 200)  # moved too far: a distant start only slows it
-    warm.threshold = 0.0  # settings change at run time: never warm now
-    warm.steps = 20
-    assert warm.plan(a) == (None, 20)

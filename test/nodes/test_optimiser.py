@@ -27,7 +27,7 @@ def test_optimiser_refuses_a_model_for_another_robot(ros_domain, trained_model, 
 
 @pytest.mark.parametrize('params, message', [
     ({'method': 'amortized'}, 'has no amortized network'),
-    ({'method': 'guess'}, "method 'guess' is not 'adam' or one of"),
+    ({'method': 'guess'}, "method 'guess' is not one of ('auto', 'adam'"),
 ])
 def test_optimiser_refuses_a_method_the_model_cannot_do(ros_domain, trained_model, tmp_path,
                                                         params, message):

@@ -1,0 +1,317 @@
+"""What a person sees: the moving virtual face followed through the real graph, measured at the
+face (issue 11, part 4).
+
+A phone (this process, tcp_json) -> ingest -> calibration -> optimiser -> safety_filter ->
+nikola_driver -> virtual_face (moving in real time: delays, lags, rate limits, skin play, a
+60 Hz camera delivering each frame one frame late). The camera's frames are recorded here as
+they arrive, on the clock that stamps the phone's sends, so every figure includes the camera's
+own delivery delay, as it would at a real face filmed by its own ARKit camera:
+
+* motion to mimic: the phone holds one expression, then steps to another; the time from the
+  first frame of the new one until the face's reading has covered 90% of its way
+  (`evaluation.motion.motion_to_mimic`);
+* tracking: a human take streamed at 60 Hz; at every camera frame the BD between the phone's
+  frame now (calibrated with the user's neutral) and the face now (calibrated with the robot
+  default), beside the static closed-loop BD of the same frames (each solved offline and read
+  settled), the lag that minimises the BD, and the jitter of the applied commands.
+
+Each driver setting is set on the running driver through its parameters (they are honoured at
+run time), so every setting meets the same graph, model and face.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+
+from face_retarget.evaluation.metrics import blendshape_distance
+from face_retarget.evaluation.motion import (
+    DEFAULT_LAGS,
+    held_values,
+    jitter,
+    motion_to_mimic,
+    percentiles,
+    tracking,
+)
+from face_retarget.face.arkit import calibrate
+from face_retarget.face.robot import RobotDescription
+from face_retarget.face.sim import VirtualFace
+from face_retarget.live.smoothing import DriverSettings
+from face_retarget.method.amortized import amortized_methods, has_amortized
+from face_retarget.method.solver import Retargeter
+from face_retarget.method.streaming import StreamSolver
+from face_retarget.testing.observer import GraphObserver, TopicRecorder
+from face_retarget.testing.parameters import ParameterClient
+
+RATE = 60.0            # the phone's frame rate
+HOLD = 1.0             # s, each expression of the step test
+REST_WINDOW = 0.25     # s, the end of a hold whose mean reading is the face "at rest" there
+MIN_WAY = 0.15         # the face's way must be at least this long (L2 over the robot's shapes)
+
+# The driver settings compared (the first one is the shipped default): the same filter without
+# the lead (the previous default), the paper's, the paper's at a higher control rate, filters in
+# time with less lag for the jitter and no lead, a smoother filter with a longer lead, and the
+# default at a higher control rate. Every lead is stated: a row without one has lead 0.
+DRIVER_SETTINGS = (
+    DriverSettings(),
+    DriverSettings(lead=0.0),
+    DriverSettings(smoothing='paper', control_rate=20.0),
+    DriverSettings(smoothing='paper', control_rate=60.0),
+    DriverSettings(smoothing='first_order', time_constant=0.04, lead=0.0),
+    DriverSettings(smoothing='critically_damped', time_constant=0.01, lead=0.0),
+    DriverSettings(smoothing='one_euro', time_constant=0.05, one_euro_beta=5.0, lead=0.0),
+    DriverSettings(smoothing='critically_damped', time_constant=0.015, lead=0.045),
+    DriverSettings(control_rate=100.0),
+)
+
+
+@dataclass(frozen=True)
+class LiveTest:
+    """What is sent: poses for the step test, and a stretch of a take to track."""
+
+    poses: np.ndarray          # (K, 52) raw phone frames, held HOLD s each in turn
+    take: np.ndarray           # (M, 52) raw phone frames streamed at RATE
+    neutral: np.ndarray        # (52,) the user's raw neutral (calibration)
+
+
+def live_test(times: np.ndarray, frames: np.ndarray, neutral: np.ndarray, robot: RobotDescription,
+              *, poses: int = 10, track_seconds: float = 12.0, seed: int = 5) -> LiveTest:
+    """Poses: frames of the take at least 0.5 s apart, chained so that each differs clearly
+    from the one before (over the robot's shapes); the take from 2 s on for tracking."""
+    idx = robot.blendshape_indices
+    start = int(np.searchsorted(times, 2.0))
+    candidates = frames[start::max(1, int(0.5 * RATE))]
+    order = np.random.default_rng(seed).permutation(len(candidates))
+    chain = [candidates[order[0]]]
+    for k in order[1:]:
+        if len(chain) == poses:
+            break
+        if np.abs(calibrate(candidates[k], neutral) - calibrate(chain[-1], neutral))[idx].sum() > 1.0:
+            chain.append(candidates[k])
+    take = frames[start:start + int(track_seconds * RATE)]
+    return LiveTest(np.array(chain), take, np.asarray(neutral, dtype=np.float64))
+
+
+class Phone:
+    """A phone on one tcp_json connection: it streams at RATE all the time, as a real one does
+    (an idle connection would be closed by ingest's deadlines). Between plays it repeats its
+    last frame; `play` sends frames in order and remembers when each of those left."""
+
+    def __init__(self, connection: Any, first: np.ndarray) -> None:
+        self.connection = connection
+        self.sent_at: list[float] = []
+        self.sent: list[np.ndarray] = []
+        self._t = 0.0
+        self._lock = threading.Lock()
+        self._script: list[np.ndarray] = []     # frames still to play, in order
+        self._played: list[float] = []          # send times of the frames played so far
+        self._last = np.asarray(first, dtype=np.float64)
+        self._done = threading.Event()
+        self._stop = threading.Event()
+        self.failure: BaseException | None = None
+        self._threads = [threading.Thread(target=self._drain_answers, daemon=True),
+                         threading.Thread(target=self._stream, daemon=True)]
+        for thread in self._threads:
+            thread.start()
+
+    def _drain_answers(self) -> None:
+        # Answers come back for every frame; they are not what is measured here, but an
+        # unread socket would fill and hold up the ingest.
+        try:
+            while not self._stop.is_set():
+                self.connection.read_answer()
+        except (OSError, ConnectionError):
+            pass
+
+    def _stream(self) -> None:
+        begin, k = time.monotonic(), 0
+        try:
+            while not self._stop.is_set():
+                time.sleep(max(0.0, begin + k / RATE - time.monotonic()))
+                k += 1
+                with self._lock:
+                    scripted = bool(self._script)
+                    if scripted:
+                        self._last = self._script.pop(0)
+                    frame = self._last
+                now = time.monotonic()
+                self._t += 1 / RATE
+                self.connection.send(self._t, frame)
+                if scripted:
+                    with self._lock:
+                        self._played.append(now)
+                        self.sent_at.append(now)
+                        self.sent.append(frame)
+                        if not self._script:
+                            self._done.set()
+        except (OSError, ConnectionError) as exc:
+            self.failure = exc
+            self._done.set()
+
+    def play(self, frames: np.ndarray, repeat: int = 1) -> list[float]:
+        """Each frame `repeat` times at RATE; the send time of each frame's first copy."""
+        script = [np.asarray(f, dtype=np.float64) for f in frames for _ in range(repeat)]
+        with self._lock:
+            self._played = []
+            self._script = script
+            self._done.clear()
+        if not self._done.wait(len(script) / RATE + 30.0) or self.failure is not None:
+            raise RuntimeError(f'the phone could not send its frames: {self.failure!r}')
+        with self._lock:
+            return self._played[::repeat]
+
+    def close(self) -> None:
+        """Stop streaming and close the connection."""
+        self._stop.set()
+        for thread in self._threads[1:]:
+            thread.join(5)
+        self.connection.close()
+
+
+def _mean_between(recorder: TopicRecorder, topic: str, start: float, end: float) -> np.ndarray:
+    _, rows = _frames(recorder, topic, start, end)
+    if not len(rows):
+        raise RuntimeError(f'no {topic} frame between {start:.3f} and {end:.3f}')
+    mean: np.ndarray = rows.mean(axis=0)
+    return mean
+
+
+def _frames(recorder: TopicRecorder, topic: str, start: float,
+            end: float) -> tuple[np.ndarray, np.ndarray]:
+    got = [m for m in recorder.messages(topic) if start <= m.at < end]
+    return (np.array([m.at for m in got]),
+            np.stack([m.values for m in got]) if got else np.zeros((0, 0)))
+
+
+def static_bd(retargeter: Retargeter, frames: np.ndarray, neutral: np.ndarray,
+              face: VirtualFace) -> np.ndarray:
+    """Per-frame closed-loop BD of the frames solved offline, each read settled on `face`
+    (the graph's virtual face): what it would score if it did not move in time."""
+    robot = retargeter.robot
+    targets = calibrate(frames, neutral)
+    unique, inverse = np.unique(targets, axis=0, return_inverse=True)
+    observed = calibrate(face.observe(retargeter.solve(unique)), retargeter.robot_default)
+    per_unique = blendshape_distance(observed, unique, robot.blendshape_indices)
+    bd: np.ndarray = per_unique[np.asarray(inverse).reshape(-1)]
+    return bd
+
+
+def measure_setting(phone: Phone, recorder: TopicRecorder, test: LiveTest,
+                    retargeter: Retargeter, static: np.ndarray) -> dict[str, Any]:
+    """Steps, then the take, with whatever driver setting is running; the figures."""
+    robot = retargeter.robot
+    idx = robot.blendshape_indices
+    steps = phone.play(test.poses, repeat=int(HOLD * RATE))
+    ends = [*steps[1:], steps[-1] + HOLD]
+    motion: list[float | None] = []
+    skipped = 0
+    for k in range(1, len(steps)):
+        before = _mean_between(recorder, 'blendshapes/observed', steps[k] - REST_WINDOW, steps[k])
+        after = _mean_between(recorder, 'blendshapes/observed', ends[k] - REST_WINDOW, ends[k])
+        if np.linalg.norm((after - before)[idx]) < MIN_WAY:
+            skipped += 1   # the face barely moved between these two: nothing to time
+            continue
+        times, readings = _frames(recorder, 'blendshapes/observed', steps[k], ends[k])
+        motion.append(motion_to_mimic(times, readings, steps[k], before, after, indices=idx))
+    first = len(phone.sent_at)
+    phone.play(test.take)
+    sent_at = np.array(phone.sent_at[first:])
+    begin, end = sent_at[0], sent_at[-1]
+    frame_at, frames = _frames(recorder, 'blendshapes/observed', begin, end + 0.05)
+    face = calibrate(frames, retargeter.robot_default)
+    sent = calibrate(np.stack(phone.sent[first:]), test.neutral)
+    track = tracking(sent_at, sent, frame_at, face, indices=idx)
+    scored = (frame_at >= begin + max(DEFAULT_LAGS)) & (frame_at <= end)   # as tracking scores
+    static_now = float(held_values(sent_at, static[:, None], frame_at[scored])[:, 0].mean())
+    _, applied = _frames(recorder, 'commands/applied', begin, end)
+    return {
+        'motion_to_mimic': percentiles(motion) | {'skipped': float(skipped)},
+        'tracking': track.to_json() | {'static_bd': static_now,
+                                       'ratio_now': track.bd_now / static_now,
+                                       'ratio_best_lag': track.bd_best_lag / static_now},
+        'jitter_per_tick': jitter(applied),
+        'ticks': int(applied.shape[0]),
+    }
+
+
+def measure_live_face(
+    domain_id: int, connect: Callable[[], Any], retargeter: Retargeter, test: LiveTest,
+    face: VirtualFace, drivers: Sequence[DriverSettings] = DRIVER_SETTINGS,
+    optimiser: Sequence[dict[str, Any]] = (),
+) -> list[dict[str, Any]]:
+    """Every driver setting with the optimiser as started, then each optimiser variant
+    (parameters set at run time, e.g. {'warm_start': 'paper'}) with the default driver.
+
+    `connect()` opens a tcp_json connection to the graph's ingest (calibrated already);
+    `face` is a copy of the graph's virtual face, for the static BD.
+    """
+    observer = GraphObserver(domain_id, name='live_face_observer', background=True)
+    params = ParameterClient(observer.node, None)
+    recorder = observer.recorder(sensor=['blendshapes/observed'], command=['commands/applied'])
+    static = static_bd(retargeter, test.take, test.neutral, face)
+    runs = []
+    phone = Phone(connect(), test.poses[0])
+    try:
+        if not recorder.wait_for_publishers(30):
+            raise RuntimeError('the live face observer matched no publisher of its topics')
+        plan: list[tuple[DriverSettings, dict[str, Any]]] = [(d, {}) for d in drivers]
+        plan += [(drivers[0], o) for o in optimiser]
+        for driver, variant in plan:
+            params.set_all('nikola_driver', **_driver_params(driver))
+            params.set_all('optimiser', **(_DEFAULT_OPTIMISER | variant))
+            phone.play(test.poses[:1], repeat=int(RATE))   # settle on the first pose
+            result = measure_setting(phone, recorder, test, retargeter, static)
+            runs.append({'driver': asdict(driver), 'driver_text': driver.describe(),
+                         'optimiser': variant} | result)
+    finally:
+        phone.close()
+        observer.close()
+    return runs
+
+
+# The optimiser node's defaults for what the variants change (set back after each).
+_DEFAULT_OPTIMISER: dict[str, Any] = {'warm_start': 'best'}
+
+
+def _driver_params(driver: DriverSettings) -> dict[str, Any]:
+    values = asdict(driver)
+    return {k: values[k] for k in ('control_rate', 'smoothing', 'time_constant', 'lead',
+                                   'one_euro_beta', 'ema_alpha', 'interpolation_steps')}
+
+
+def stream_accuracy(retargeter: Retargeter, frames: np.ndarray, neutral: np.ndarray,
+                    face: VirtualFace, modes: Sequence[str] = ('best', 'paper')) -> dict[str, Any]:
+    """The optimiser node's solvers fed the take's frames in order (every frame, ROS-free):
+    amortized_refine (when the model has the network) and each warm start mode of adam, their
+    closed-loop BD on `face` beside the offline method's on the same frames."""
+    robot = retargeter.robot
+    targets = calibrate(frames, neutral)
+
+    def bd(commands: np.ndarray) -> float:
+        observed = calibrate(face.observe(commands), retargeter.robot_default)
+        return float(blendshape_distance(observed, targets, robot.blendshape_indices).mean())
+
+    offline = bd(retargeter.solve(targets))
+    out: dict[str, Any] = {'frames': len(frames), 'offline_bd': offline, 'modes': {}}
+    if has_amortized(retargeter.bundle):   # no state from frame to frame, one at a time
+        one_pass = amortized_methods(retargeter.bundle)['amortized_refine']
+        start = time.perf_counter()
+        commands = np.stack([one_pass(t[None, :])[0] for t in targets])
+        ms = 1000 * (time.perf_counter() - start) / len(targets)
+        score = bd(commands)
+        out['modes']['amortized_refine'] = {'bd': score, 'ratio': score / offline,
+                                            'ms_per_frame': ms, 'warm_kept': 0}
+    for mode in modes:
+        solver = StreamSolver(retargeter, mode=mode)
+        start = time.perf_counter()
+        commands = np.stack([solver.solve(t) for t in targets])
+        ms = 1000 * (time.perf_counter() - start) / len(targets)
+        score = bd(commands)
+        out['modes'][mode] = {'bd': score, 'ratio': score / offline,
+                              'ms_per_frame': ms, 'warm_kept': solver.warm_kept}
+    return out

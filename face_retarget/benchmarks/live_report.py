@@ -1,0 +1,103 @@
+"""BENCHMARKS.md's section on the live face, and its goals (issue 11, part 4)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+MOTION_GOAL_MS = 150.0     # median motion to mimic, default driver and method
+TRACKING_GOAL = 1.25       # tracking BD at most this times the static BD of the same frames
+STREAM_GOAL = 1.05         # the live default's BD at most this times the offline method's
+
+
+def live_runs(results: dict[str, Any]) -> list[tuple[str, dict[str, Any]]]:
+    """(optimiser method, run) for every live-face run, in the order measured."""
+    out = []
+    for method, run in (results['end_to_end'].get('runs') or {}).items():
+        for live in ((run.get('then') or {}).get('runs') or []):
+            out.append((method, live))
+    return out
+
+
+def _optimiser(method: str, run: dict[str, Any], default: str | None) -> str:
+    variant = ', '.join(f'{k} {v}' for k, v in run['optimiser'].items())
+    mark = ' (default)' if method == default and not variant else ''
+    return method + (f' ({variant})' if variant else '') + mark
+
+
+def render_live(results: dict[str, Any]) -> list[str]:
+    """The section's lines."""
+    live = results.get('live_face') or {}
+    lines = ['', '## The live face: what a person sees', '']
+    if live.get('status') != 'measured':
+        return [*lines, f'- {live.get("status", "not measured")}']
+    lines += [
+        f'The whole graph of the end-to-end run, with the virtual face moving in real time '
+        f'(docs/NODES.md, `virtual_face`), driven from {live["source"]}. The phone is this '
+        'process; the face is seen through its camera (60 Hz, each frame delivered one frame '
+        'late), so every time below includes that camera\'s delay. Each driver setting is set '
+        'on the running driver through its parameters.',
+        '',
+        '- **motion to mimic**: from the first frame of a new expression until the face\'s '
+        'reading has covered 90% of its way from the old expression\'s reading to the new '
+        'one\'s (pairs where the face barely moved are skipped, counted);',
+        '- **tracking**: at every camera frame, BD between the phone\'s frame now (calibrated) and '
+        'the face now, over the static closed-loop BD of the same frames (each solved offline, '
+        'read settled); also at the lag that minimises it;',
+        '- **jitter**: mean |change| of the applied commands per control tick (actuator units; '
+        'per second = per tick x rate).',
+        '',
+        '| optimiser | driver | motion to mimic p50 / p90 ms (n) | tracking BD / static | '
+        'ratio now | best lag ms (ratio there) | jitter per tick (per s) |',
+        '| --- | --- | --- | --- | --- | --- | --- |',
+    ]
+    for method, run in live_runs(results):
+        m, t = run['motion_to_mimic'], run['tracking']
+        default = live.get('default_method')
+        rate = run['driver']['control_rate']
+        never = f', {m["missed"]:.0f} never' if m['missed'] else ''
+        lines.append(
+            f'| {_optimiser(method, run, default)} | {run["driver_text"]} | {m["p50_ms"]:.0f} / '
+            f'{m["p90_ms"]:.0f} ({m["n"]:.0f}{never}) | '
+            f'{t["bd_now"]:.3f} / {t["static_bd"]:.3f} | {t["ratio_now"]:.2f} | '
+            f'{t["best_lag_ms"]:.0f} ({t["ratio_best_lag"]:.2f}) | '
+            f'{run["jitter_per_tick"]:.2f} ({run["jitter_per_tick"] * rate:.0f}) |')
+    acc = live.get('stream_accuracy')
+    if acc:
+        lines += ['', f'The optimiser node\'s solver fed every one of {acc["frames"]} frames of '
+                  'the take in order (ROS-free, so no frame is skipped), closed-loop BD against '
+                  f'the offline method on the same frames (offline BD {acc["offline_bd"]:.4f}):', '',
+                  '| solver | BD | / offline | ms per frame | warm start kept |',
+                  '| --- | --- | --- | --- | --- |']
+        for mode, row in acc['modes'].items():
+            lines.append(f'| {mode} | {row["bd"]:.4f} | {row["ratio"]:.3f} | '
+                         f'{row["ms_per_frame"]:.1f} | {row["warm_kept"]} |')
+    return lines
+
+
+def live_goals(results: dict[str, Any]) -> list[str]:
+    """Issue 11's live goals on the shipped defaults: the optimiser's default method for this
+    model with the default driver (the first run of that method)."""
+    def verdict(ok: bool) -> str:
+        return 'met' if ok else '**not met**'
+
+    live = results.get('live_face') or {}
+    runs = live_runs(results)
+    if live.get('status') != 'measured' or not runs:
+        return [f'live face goals: {live.get("status", "not measured")}']
+    default = live.get('default_method')
+    method, first = next(((m, r) for m, r in runs if m == default and not r['optimiser']), runs[0])
+    m, t = first['motion_to_mimic'], first['tracking']
+    out = [
+        f'motion to mimic median <= {MOTION_GOAL_MS:g} ms ({first["driver_text"]}, {method}): '
+        f'{m["p50_ms"]:.0f} ms, {verdict(m["p50_ms"] <= MOTION_GOAL_MS)}',
+        f'tracking BD <= {TRACKING_GOAL:g}x static: {t["ratio_now"]:.2f}x, '
+        f'{verdict(t["ratio_now"] <= TRACKING_GOAL)}',
+    ]
+    acc = live.get('stream_accuracy')
+    row = 'amortized_refine' if default == 'amortized_refine' else 'best'
+    if acc and row in acc['modes']:
+        ratio = acc['modes'][row]['ratio']
+        out.append(f'the live default ({default}{", warm start best" if row == "best" else ""}) '
+                   f'within {100 * (STREAM_GOAL - 1):.0f}% of the offline BD (or below): '
+                   f'{ratio:.3f}x, {verdict(ratio <= STREAM_GOAL)}')
+    return out
