@@ -29,7 +29,9 @@ from rclpy.qos import (
 )
 from std_msgs.msg import Float32MultiArray, MultiArrayDimension
 
-from face_retarget.live.ingest import WarningThrottle
+from face_retarget.face.arkit import ARKIT_NAMES, NUM_BLENDSHAPES
+from face_retarget.face.robot import RobotDescription
+from face_retarget.live.ingest import RANGE_TOLERANCE, WarningThrottle
 
 # The 60 Hz blendshape streams: best effort, shallow. A late frame is worth nothing, a newer
 # one is coming; a reliable stream would queue stale frames behind a slow link.
@@ -70,6 +72,19 @@ def from_msg(msg: Float32MultiArray, size: int, what: str) -> np.ndarray:
         raise ValueError(f'{what}: expected {size} values, got {data.size}')
     if not np.isfinite(data).all():
         raise ValueError(f'{what}: contains NaN or inf')
+    return data
+
+
+def blendshapes_from_msg(msg: Float32MultiArray, what: str) -> np.ndarray:
+    """Message -> the 52 blendshapes; ValueError also for values far outside [0, 1] (beyond
+    ingest's RANGE_TOLERANCE): anyone on the domain can publish, and such values are garbage,
+    not a face (clipping them would make a full expression of them)."""
+    data = from_msg(msg, NUM_BLENDSHAPES, what)
+    outside = (data < -RANGE_TOLERANCE) | (data > 1.0 + RANGE_TOLERANCE)
+    if outside.any():
+        i = int(np.flatnonzero(outside)[0])
+        raise ValueError(f'{what}: {ARKIT_NAMES[i]} is {data[i]:g}, outside [0, 1] '
+                         f'(tolerance {RANGE_TOLERANCE})')
     return data
 
 
@@ -225,3 +240,24 @@ def run_node(factory: Callable[[], NodeT], name: str, args: list[str] | None = N
         node.destroy_node()
         rclpy.try_shutdown()
     return 0 if exit_status is None else exit_status(node)
+
+
+def safe_commands(msg: Float32MultiArray, robot: RobotDescription, topic: str,
+                  warnings: ThrottledWarnings, refusal: str) -> np.ndarray | None:
+    """The commands in `msg` if they are the robot's size, finite and safe (every range kept,
+    no antagonistic pair with both sides active); else None and a throttled warning that
+    starts with `refusal` (what the node does instead) and says why.
+
+    For nodes that act on a command topic anyone on the domain can publish: a face takes, and a
+    phone is answered with, only safe commands, never a repaired copy of unsafe ones.
+    """
+    try:
+        commands = from_msg(msg, robot.num_actuators, topic)
+    except ValueError as exc:
+        warnings.warn('bad_commands', f'{refusal}: {exc}')
+        return None
+    if robot.violations(commands).any():
+        warnings.warn('unsafe_commands', f'{refusal}: {topic} breaks a range or has both sides '
+                                         'of an antagonistic pair active (a real face would tear)')
+        return None
+    return commands

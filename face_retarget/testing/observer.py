@@ -122,11 +122,14 @@ def wait_for_subscribers(publisher: Publisher, timeout: float, executor: Executo
 
 
 class Message(NamedTuple):
-    """One recorded message: arrival (monotonic s), values, layout label."""
+    """One recorded message: arrival (monotonic s), values, layout label, publication time."""
 
     at: float            # time.monotonic() when it arrived in this process
     values: np.ndarray   # float64 copy of msg.data
     label: str           # the layout's first dimension label ('blendshapes', 'actuators')
+    # The publisher's DDS source timestamp (wall clock, s): when it was sent, which a loaded
+    # observer that takes it late cannot shift.
+    sent: float = float('nan')
 
 
 class TopicRecorder:
@@ -159,12 +162,13 @@ class TopicRecorder:
             for topic, profile in qos.items()
         }
 
-    def _keeper(self, topic: str) -> Callable[[Any], None]:
+    def _keeper(self, topic: str) -> Callable[..., None]:
         """The subscription callback that keeps `topic`'s messages."""
-        def keep(msg: Any) -> None:  # a Float32MultiArray (std_msgs has no type hints)
+        def keep(msg: Any, info: dict[str, int]) -> None:  # msg: a Float32MultiArray
             dims = msg.layout.dim
             message = Message(time.monotonic(), np.asarray(msg.data, dtype=np.float64),
-                              dims[0].label if dims else '')
+                              dims[0].label if dims else '',
+                              info.get('source_timestamp', 0) * 1e-9 or float('nan'))
             with self._lock:
                 self._messages[topic].append(message)
         return keep
@@ -174,6 +178,10 @@ class TopicRecorder:
         """The messages on `topic` from index `start` on, in arrival order."""
         with self._lock:
             return self._messages[topic][start:]
+
+    def sent_between(self, topic: str, start: float, end: float) -> list[Message]:
+        """The messages on `topic` published between wall-clock times `start` and `end`."""
+        return [m for m in self.messages(topic) if start <= m.sent <= end]
 
     def since(self, topic: str, at: float) -> list[Message]:
         """The messages on `topic` that arrived at or after time.monotonic() `at`."""

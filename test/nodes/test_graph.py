@@ -67,6 +67,7 @@ def _call_calibrate(node, executor):
 
 
 def test_graph_replays_human_take(ros_domain, trained_model, robot, tmp_path):
+    started_wall = time.time()
     good = arkit.to_mapping(np.full(52, 0.2))
     with node_processes(ros_domain, [
         ('blendshape_ingest', {'protocol': 'tcp_json', 'port': 0}),
@@ -159,6 +160,12 @@ def test_graph_replays_human_take(ros_domain, trained_model, robot, tmp_path):
         assert rec.count(topic) > 0, topic
         assert {m.values.size for m in rec.messages(topic)} == {size}, topic
         assert {m.label for m in rec.messages(topic)} == {label}, topic
+    # Each message keeps when its publisher sent it (the DDS source timestamp, wall clock).
+    for topic in ('commands/applied', 'blendshapes/target'):
+        sent = np.array([m.sent for m in rec.messages(topic)])
+        assert np.isfinite(sent).all() and started_wall <= sent.min() <= sent.max() <= time.time()
+        assert len(rec.sent_between(topic, sent.min(), sent.max())) == sent.size
+        assert len(rec.sent_between(topic, started_wall - 60, started_wall)) == 0
     for topic in ('blendshapes/raw', 'blendshapes/target', 'blendshapes/observed'):
         values = rec.values(topic)
         assert values.min() >= 0 and values.max() <= 1, topic
@@ -180,7 +187,7 @@ def test_graph_replays_human_take(ros_domain, trained_model, robot, tmp_path):
     default = load_model(trained_model).robot_default
     t_times = np.array([m.at for m in rec.messages('blendshapes/target')])
     errors, rest_errors, active_errors, active_rest = [], [], [], []
-    for t_obs, obs, _ in rec.messages('blendshapes/observed'):
+    for t_obs, obs, *_ in rec.messages('blendshapes/observed'):
         if t_obs < calibrated_at + 1.0:
             continue
         k = np.searchsorted(t_times, t_obs - 0.3) - 1  # the target ~0.3 s earlier (graph lag)

@@ -13,33 +13,9 @@ from support import node_processes, ros_context, spin_until
 from support.sockets import LineClient
 
 from face_retarget.live.ingest import encode_json_frame
+from face_retarget.testing.parameters import ParameterClient
 
 pytestmark = [pytest.mark.process, pytest.mark.graph]
-
-
-class ParameterClient:
-    """SetParameters calls from the test's observer node to the nodes under /face."""
-
-    def __init__(self, node, executor) -> None:
-        self.node, self.executor = node, executor
-        self._clients: dict = {}
-
-    def set(self, target: str, **values):
-        """The SetParametersResult of each value (one call, in keyword order)."""
-        from rcl_interfaces.srv import SetParameters
-        from rclpy.parameter import Parameter
-
-        if target not in self._clients:
-            self._clients[target] = self.node.create_client(
-                SetParameters, f'/face/{target}/set_parameters')
-        client = self._clients[target]
-        assert spin_until(self.executor, client.service_is_ready, 30), f'{target}: no service'
-        request = SetParameters.Request(
-            parameters=[Parameter(name, value=value).to_parameter_msg()
-                        for name, value in values.items()])
-        future = client.call_async(request)
-        assert spin_until(self.executor, future.done, 30), f'{target}: no answer'
-        return future.result().results
 
 
 def _rate(executor, arrivals: list[float], count: int = 20) -> float:
@@ -58,7 +34,7 @@ def test_parameters_are_refused_with_a_reason_or_take_effect_at_run_time(
 
     with node_processes(ros_domain, [
         ('safety_filter', {}),
-        ('nikola_driver', {'watchdog_timeout': 600.0}),
+        ('nikola_driver', {'watchdog_timeout': 600.0, 'control_rate': 20.0}),
         ('blendshape_ingest', {'port': 0, 'answer_wait': 0.0}),
     ], tmp_path) as procs, ros_context(ros_domain) as (node, executor):
         params = ParameterClient(node, executor)
@@ -85,6 +61,10 @@ def test_parameters_are_refused_with_a_reason_or_take_effect_at_run_time(
         assert not results[0].successful
         assert "'the phone' is not an IP address or network" in results[0].reason
         assert not params.set('safety_filter', max_step=-1.0)[0].successful
+        results = params.set('nikola_driver', smoothing='kalman')
+        assert not results[0].successful and "'kalman' is not one of" in results[0].reason
+        assert all(r.successful for r in params.set('nikola_driver', smoothing='critically_damped',
+                                                    lead=0.015))
 
         # ---- safety_filter max_step: off at start, then the next step is limited by it
         far = robot.make_safe(robot.upper)
@@ -120,3 +100,5 @@ def test_parameters_are_refused_with_a_reason_or_take_effect_at_run_time(
         log = ingest.output()
     assert 'max_clients (1) connections open' in log
     assert 'parameter max_clients set to 1' in log
+    driver_log = procs['nikola_driver'].output()
+    assert "parameter smoothing set to 'critically_damped'" in driver_log
