@@ -3,7 +3,9 @@ read-only or honoured when set, and the one `main()` (`run_node`)."""
 
 from __future__ import annotations
 
+import signal
 import sys
+import threading
 import weakref
 from collections.abc import Callable
 from typing import Any, TypeVar
@@ -27,6 +29,7 @@ from rclpy.qos import (
     ReliabilityPolicy,
     qos_profile_sensor_data,
 )
+from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import Float32MultiArray, MultiArrayDimension
 
 from face_retarget.face.arkit import ARKIT_NAMES, NUM_BLENDSHAPES
@@ -226,17 +229,51 @@ def create_or_exit(factory: Callable[[], NodeT], name: str) -> NodeT:
         raise SystemExit(0) from None
 
 
+# How long a spinning node may take to notice a stop signal (spin_once's wait).
+STOP_POLL = 0.1
+
+
+class _StopSignals:
+    """SIGINT and SIGTERM for a node's main(). Before spinning (a model still loading) they
+    interrupt as usual; while spinning they only ask the spin loop to end. rclpy's own
+    handlers are not installed: they shut the context down from another thread, which races
+    the executor (an RCLError building its wait set), and the KeyboardInterrupt they chain to
+    can land between two bytecodes of the executor, leaving a half-built Task whose `__del__`
+    prints a traceback at exit. Both were seen in CI."""
+
+    def __init__(self) -> None:
+        self.spinning = False
+        self.requested = threading.Event()
+
+    def install(self) -> None:
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(signum, self._on_signal)
+
+    def _on_signal(self, signum: int, frame: object) -> None:
+        if not self.spinning:
+            raise KeyboardInterrupt
+        self.requested.set()
+
+
 def run_node(factory: Callable[[], NodeT], name: str, args: list[str] | None = None,
              exit_status: Callable[[NodeT], int] | None = None) -> int:
-    """Every node's main(): init, build (or exit 1 saying why), spin until SIGINT or an
-    external shutdown (exit 0, no traceback), destroy; `exit_status(node)` overrides the 0."""
-    rclpy.init(args=args)
+    """Every node's main(): init, build (or exit 1 saying why), spin until SIGINT, SIGTERM or
+    a shutdown of the context (exit 0, no traceback), destroy; `exit_status(node)` overrides
+    the 0."""
+    stop = _StopSignals()
+    stop.install()
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = create_or_exit(factory, name)
+    executor = rclpy.get_global_executor()
     try:
-        rclpy.spin(node)
+        executor.add_node(node)
+        stop.spinning = True
+        while not stop.requested.is_set() and executor.context.ok():
+            executor.spin_once(timeout_sec=STOP_POLL)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        executor.remove_node(node)
         node.destroy_node()
         rclpy.try_shutdown()
     return 0 if exit_status is None else exit_status(node)

@@ -142,10 +142,11 @@ class NodeProcess:
             pass
         return 0
 
-    def stop(self, timeout: float = 15.0) -> tuple[int, str]:
-        """SIGINT, wait; returns (exit status, output). Killed (-9) if it does not stop."""
+    def stop(self, timeout: float = 15.0, signum: int = signal.SIGINT) -> tuple[int, str]:
+        """SIGINT (or `signum`), wait; returns (exit status, output). Killed (-9) if it does
+        not stop."""
         if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
+            self.proc.send_signal(signum)
             try:
                 self.proc.wait(timeout)
             except subprocess.TimeoutExpired:
