@@ -37,6 +37,8 @@ def test_a_spinning_node_stops_cleanly_on_a_signal(ros_domain, tmp_path, signum)
                 assert rec.wait_for('/face/blendshapes/observed', 20, timeout=30)
                 assert rec.wait_for('/face/commands/applied', 2, timeout=30)
             finally:
-                for proc in procs:
-                    code, out = proc.stop(signum=signum)
-                    assert_clean_exit(proc.name, code, out)
+                # Every process is stopped before any exit is judged: one left running would
+                # stay on this domain and disturb later tests.
+                stopped = [(proc.name, *proc.stop(signum=signum)) for proc in procs]
+            for name, code, out in stopped:
+                assert_clean_exit(name, code, out)
