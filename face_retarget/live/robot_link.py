@@ -9,7 +9,9 @@ Commands are integers in the robot description's ranges, in its actuator order, 
 more after rounding (`SkinSafetyFilter.to_wire`): nothing unsafe is ever queued. The link runs
 in its own thread: connecting, backing off (`reconnect_min` doubling to `reconnect_max`) and
 writing never block the caller; a frame queued while the link is busy or down replaces the
-unsent one (only the newest setpoint matters) and is counted as dropped.
+unsent one (only the newest setpoint matters) and is counted as dropped; `dropped_connected`
+counts those replaced while connected (the writer fell behind, e.g. on a starved CPU), and
+`close` logs both, so that a gap in the controller's seq can be told from a loss.
 """
 
 from __future__ import annotations
@@ -52,6 +54,7 @@ class TcpRobotLink:
         self.connected = False
         self.sent = 0       # frames written to a controller
         self.dropped = 0    # frames replaced by a newer one before they could be written
+        self.dropped_connected = 0   # of those, replaced while a controller was connected
         self.connects = 0   # successful connections (each sends the hello)
         self._seq = 0
         self._pending: bytes | None = None
@@ -71,6 +74,7 @@ class TcpRobotLink:
             line = json.dumps({'seq': self._seq, 't': time.time(), 'commands': wire}) + '\n'
             if self._pending is not None:
                 self.dropped += 1
+                self.dropped_connected += self.connected
             self._pending = line.encode()
             self._cond.notify()
 
@@ -132,6 +136,11 @@ class TcpRobotLink:
     def close(self) -> None:
         """Stop the thread and close the connection (a queued frame is not sent)."""
         with self._cond:
+            if self._stop:
+                return
             self._stop = True
             self._cond.notify_all()
         self._thread.join(timeout=self.timeout + 1.0)
+        self.log('info', f'robot link closed: {self.sent} frames sent, {self.dropped} replaced by '
+                 f'a newer one before they could be written ({self.dropped_connected} of them '
+                 f'while connected), {self.connects} connections')

@@ -11,6 +11,7 @@ from __future__ import annotations
 import contextlib
 import itertools
 import json
+import re
 import signal
 import socket
 import subprocess
@@ -159,20 +160,30 @@ def check_robot_link_restart(quick: bool, workdir: Path) -> CheckResult:
     if min(flowing_during_outage, default=1) == 0:
         notes.append('commands/applied stopped while the controller was down')
     gaps = int(sum(b - a - 1 for a, b in itertools.pairwise(seqs)))
-    # Every tick missing at the controller must fall in an outage (kill .. reconnected).
-    unexplained = sum(
+    # Every tick missing at the controller must fall in an outage (kill .. reconnected), or
+    # be one the link itself counted as replaced by a newer one while connected (its writer
+    # fell behind on a loaded machine: newest wins); any other gap is a loss.
+    outside = sum(
         b['seq'] - a['seq'] - 1 for a, b in itertools.pairwise(frames)
         if b['seq'] - a['seq'] > 1 and not any(a['t'] <= end and b['t'] >= start
                                                for start, end in outages))
+    closed = re.search(r'robot link closed: .*\((\d+) of them while connected\)', log)
+    replaced = int(closed.group(1)) if closed else 0
+    if closed is None:
+        notes.append("the driver's log has no robot link summary")
+    unexplained = max(0, outside - replaced)
     if unexplained:
-        notes.append(f'{unexplained} ticks missing outside any outage')
+        notes.append(f'{unexplained} ticks missing outside any outage, beyond the {replaced} the '
+                     'link replaced while connected')
     return CheckResult(
         name='robot_link_restart',
         what=f'robot controller (a TCP server process) SIGKILLed and restarted {restarts} times '
              'under a stream of commands',
         survived=len(reconnects) == restarts and not notes,
-        lost=f'{gaps} ticks not delivered, all while the controller was down or reconnecting '
-             f'(newest-wins by design); {unexplained} outside an outage',
+        lost=f'{gaps} ticks not delivered, while the controller was down or reconnecting or '
+             f'replaced by a newer tick before the link could write them (newest-wins by '
+             f'design: {outside} outside an outage, {replaced} counted as replaced while '
+             f'connected); {unexplained} unexplained',
         rerun='face-retarget reliability --only robot_link_restart',
         details=[
             'driver: backend tcp, control_rate 50, reconnect_max 0.5 s; the controller process '

@@ -58,6 +58,31 @@ def test_the_link_says_hello_then_sends_every_frame_in_order(links, robot):
             assert abs(frame['t'] - time.time()) < 60
         assert wait_until(lambda: link.sent == 5, 10)
         assert link.dropped == 0 and link.connects == 1 and link.connected
+        # Sent faster than a blocked writer can write: each queued frame replaces the unsent
+        # one, counted as dropped while connected (a seq gap the controller sees).
+        with link._cond:                       # the writer cannot take a frame meanwhile
+            for commands in sent[:3]:
+                link.send(commands)
+        assert link.dropped == link.dropped_connected == 2
+        assert server.line()['seq'] == 8      # 6 and 7 were replaced by 8
+    finally:
+        server.close()
+
+
+def test_close_logs_what_the_link_sent_and_replaced(links, robot):
+    server = LineServer()
+    log = LinkLog()
+    try:
+        link = links(server.port, robot, log=log)
+        server.accept()
+        server.line()
+        link.send(robot.rest)
+        server.line()
+        assert wait_until(lambda: link.sent == 1, 10)
+        link.close()
+        assert log.lines[-1][2] == ('robot link closed: 1 frames sent, 0 replaced by a newer one '
+                                    'before they could be written (0 of them while connected), '
+                                    '1 connections')
     finally:
         server.close()
 
@@ -71,7 +96,7 @@ def test_while_the_controller_is_down_the_link_backs_off_and_keeps_only_the_newe
     commands = [robot.make_safe(robot.rest + k) for k in range(30)]
     for c in commands:
         link.send(c)
-    assert link.dropped == 29 and link.sent == 0
+    assert link.dropped == 29 and link.sent == 0 and link.dropped_connected == 0
     tries = log.times('unreachable')
     gaps = np.diff(tries)
     # Waits of 0.05, 0.1, 0.2, then capped at reconnect_max = 0.2.

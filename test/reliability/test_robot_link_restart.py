@@ -18,4 +18,4 @@ def test_driver_reconnects_to_a_restarted_controller_and_sends_only_safe_frames(
     result = check_robot_link_restart(True, tmp_path)
     assert result.survived, _report(result)
     assert 'reconnected after every restart: 2/2' in _report(result)
-    assert ' 0 unsafe' in _report(result) and '0 outside an outage' in result.lost
+    assert ' 0 unsafe' in _report(result) and '; 0 unexplained' in result.lost
