@@ -5,7 +5,6 @@ honoured ones change what the node does."""
 from __future__ import annotations
 
 import re
-import time
 
 import numpy as np
 import pytest
@@ -18,11 +17,12 @@ from face_retarget.testing.parameters import ParameterClient
 pytestmark = [pytest.mark.process, pytest.mark.graph]
 
 
-def _rate(executor, arrivals: list[float], count: int = 20) -> float:
-    """Messages per second over the next `count` arrivals from now."""
-    start = len(arrivals)
-    assert spin_until(executor, lambda: len(arrivals) >= start + count + 1, 30)
-    window = arrivals[start + 1:start + count + 1]
+def _rate(executor, sent: list[float], count: int = 20) -> float:
+    """Messages per second over the next `count` messages from now, by when the publisher
+    sent them (DDS source timestamps): arrival times bunch up on a loaded machine."""
+    start = len(sent)
+    assert spin_until(executor, lambda: len(sent) >= start + count + 1, 30)
+    window = sent[start + 1:start + count + 1]
     return (len(window) - 1) / (window[-1] - window[0])
 
 
@@ -39,11 +39,12 @@ def test_parameters_are_refused_with_a_reason_or_take_effect_at_run_time(
     ], tmp_path) as procs, ros_context(ros_domain) as (node, executor):
         params = ParameterClient(node, executor)
         safe: list[np.ndarray] = []
-        applied: list[float] = []
+        applied: list[float] = []     # when the driver sent each commands/applied
         node.create_subscription(Float32MultiArray, 'commands/safe',
                                  lambda m: safe.append(np.asarray(m.data)), COMMAND_QOS)
         node.create_subscription(Float32MultiArray, 'commands/applied',
-                                 lambda m: applied.append(time.monotonic()), COMMAND_QOS)
+                                 lambda m, info: applied.append(info['source_timestamp'] * 1e-9),
+                                 COMMAND_QOS)
         solved = node.create_publisher(Float32MultiArray, 'commands/solved', COMMAND_QOS)
         assert spin_until(executor, lambda: solved.get_subscription_count() > 0
                           and len(applied) > 0, 30)
