@@ -78,6 +78,7 @@ class EvaluationRun:
     step_label: str = ''
     lr_rows: list[dict[str, Any]] = field(default_factory=list)
     lr_label: str = ''
+    lr_choice: dict[str, Any] | None = None     # how `train` chose the model's rate, if it did
     plots: list[Path] = field(default_factory=list)
 
     def to_json(self) -> dict[str, Any]:
@@ -91,7 +92,8 @@ class EvaluationRun:
         if self.step_rows:
             out['steps_sweep'] = {'targets': self.step_label, 'rows': self.step_rows}
         if self.lr_rows:
-            out['lr_sweep'] = {'targets': self.lr_label, 'rows': self.lr_rows}
+            out['lr_sweep'] = {'targets': self.lr_label, 'rows': self.lr_rows,
+                               'model_choice': self.lr_choice}
         return out
 
     def sections(self) -> list[tuple[str, str]]:
@@ -123,7 +125,8 @@ class EvaluationRun:
         if self.lr_rows:
             lr = (self.solver_default or {}).get('lr')
             out.append(('Solver learning rate', f'{self.lr_label}. '
-                        f'{lr_verdict(self.lr_rows, lr)}\n\n{lr_table(self.lr_rows, lr)}'))
+                        f'{lr_verdict(self.lr_rows, lr, self.lr_choice)}\n\n'
+                        f'{lr_table(self.lr_rows, lr)}'))
         return out
 
 
@@ -231,6 +234,7 @@ def run_evaluation(
                         f'{retargeter.steps} steps) at each learning rate')
         run.lr_rows = lr_sweep(retargeter, val, backend, split.weights, args.lr_list, progress=say)
         run.solver_default = run.solver_default or {'lr': retargeter.lr}
+        run.lr_choice = (retargeter.bundle.metadata.get('training') or {}).get('solver_lr_choice')
         print(f'\nLearning-rate sweep ({run.lr_label})')
         print(lr_table(run.lr_rows, retargeter.lr))
     if plots_dir is not None and run.results:

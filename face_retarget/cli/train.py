@@ -20,7 +20,15 @@ from face_retarget.method.solver.settings import (
     SolverSettings,
     default_solver_settings,
 )
-from face_retarget.method.training import GRIDS, TrainConfig, describe_grid, fit_model, grid_configs
+from face_retarget.method.solver.tuning import LR_CANDIDATES
+from face_retarget.method.training import (
+    GRIDS,
+    TrainConfig,
+    choose_solver_lr,
+    describe_grid,
+    fit_model,
+    grid_configs,
+)
 
 register_user_error(ModelFileError)
 
@@ -74,10 +82,23 @@ def add_training_arguments(p: argparse.ArgumentParser) -> None:
                    help='projection recorded in the model (default '
                         f"{default_solver_settings()['projection']})")
     p.add_argument('--solver-steps', type=int, default=None, help='Adam steps (default 200)')
-    p.add_argument('--solver-lr', type=float, default=None, help='Adam learning rate')
+    p.add_argument('--solver-lr', type=_lr_option, default='auto', metavar='LR|auto',
+                   help="Adam learning rate recorded in the model (default auto: of "
+                        f"{', '.join(f'{lr:g}' for lr in LR_CANDIDATES)}, the one whose "
+                        'commands come closest by the surrogate distance on the validation '
+                        'split)')
     p.add_argument('--solver-skin-refine', type=float, default=None, metavar='F',
                    help='fraction of the steps spent with each pair\'s smaller side held at min '
                         f"(default {default_solver_settings()['skin_refine']})")
+
+
+def _lr_option(text: str) -> float | str:
+    if text == 'auto':
+        return text
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number or 'auto', got {text!r}") from None
 
 
 def solver_from_args(args: argparse.Namespace) -> SolverSettings:
@@ -89,7 +110,7 @@ def solver_from_args(args: argparse.Namespace) -> SolverSettings:
         solver['projection'] = args.solver_projection
     if args.solver_steps is not None:
         solver['steps'] = args.solver_steps
-    if args.solver_lr is not None:
+    if isinstance(args.solver_lr, float):
         solver['lr'] = args.solver_lr
     if args.solver_skin_refine is not None:
         solver['skin_refine'] = args.solver_skin_refine
@@ -140,6 +161,10 @@ def train_from_args(args: argparse.Namespace, bags: list[str], quiet: bool = Fal
     bundle.metadata['training']['grid_searched'] = {
         'name': args.grid, 'axes': describe_grid(args.grid), 'configs': len(configs)}
     bundle.metadata['training']['device'] = device
+    if args.solver_lr == 'auto':
+        choice = choose_solver_lr(bundle, data, args.split_seed)
+        if not quiet:
+            print(f'solver learning rate: {choice.describe()}', file=sys.stderr)
     return bundle
 
 

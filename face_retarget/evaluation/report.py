@@ -117,20 +117,43 @@ def lr_table(rows: Sequence[Mapping[str, Any]], default: float | None = None) ->
     return '\n'.join(lines)
 
 
-def lr_verdict(rows: Sequence[Mapping[str, Any]], default: float | None) -> str:
-    """Whether the model's rate is as good as the sweep's best, within the best's 95% CI."""
+def lr_verdict(rows: Sequence[Mapping[str, Any]], default: float | None,
+               choice: Mapping[str, Any] | None = None) -> str:
+    """Whether the model's rate is as good as the sweep's best, within the best's 95% CI;
+    `choice` is the model's metadata['training']['solver_lr_choice'] when `train` chose it."""
     best = min(rows, key=lambda row: row['bd'])
     mine = next((row for row in rows if row['lr'] == default), None)
+    how = ''
+    if choice is not None:
+        tried = ', '.join(f"{row['lr']:g}: {row['surrogate_distance']:.4f}"
+                          for row in choice['rows'])
+        how = (f"The model's rate {default:g} was chosen by `train`: of the candidates, the "
+               f"lowest mean surrogate distance d of the commands it would send, on "
+               f"{choice['tuning_targets']} validation targets ({tried}). On the face: ")
     if mine is None:
-        return f'Lowest BD at lr {best["lr"]:g}; the model\'s rate {default} was not swept.'
+        return _joined(how, f"lowest BD at lr {best['lr']:g}; the model's rate {default} was "
+                            'not swept.')
     gap = mine['bd'] - best['bd']
+    text = (f"lowest BD at lr {best['lr']:g}; the model's rate {default:g} is {gap:.3f} above "
+            'it, ')
     if gap <= best['bd_ci']:
-        return (f'Lowest BD at lr {best["lr"]:g}; the default {default:g} is {gap:.3f} above it, '
-                f'within its 95% CI (± {best["bd_ci"]:.3f}): the sweep does not tell them apart, '
-                'so the default stands.')
-    return (f'Lowest BD at lr {best["lr"]:g}; the default {default:g} is {gap:.3f} above it, '
-            f'outside its 95% CI (± {best["bd_ci"]:.3f}): train with --solver-lr '
-            f'{best["lr"]:g} (the default should move).')
+        text += (f'within its 95% CI (± {best["bd_ci"]:.3f}): '
+                 + ('the face confirms the choice.' if choice is not None else
+                    'the sweep does not tell them apart, so the default stands.'))
+    elif choice is not None:
+        text += (f'outside its 95% CI (± {best["bd_ci"]:.3f}): on this face d chose a rate the '
+                 f'face does not bear out (`train --solver-lr {best["lr"]:g}` records the '
+                 "face's best).")
+    else:
+        text += (f'outside its 95% CI (± {best["bd_ci"]:.3f}): train with --solver-lr '
+                 f'{best["lr"]:g}, or with the default --solver-lr auto, which chooses on the '
+                 'validation split.')
+    return _joined(how, text)
+
+
+def _joined(lead: str, text: str) -> str:
+    """`text` after `lead`, or alone as a sentence."""
+    return lead + text if lead else text[0].upper() + text[1:]
 
 
 def _use_agg() -> None:

@@ -15,9 +15,10 @@ from face_retarget.face.backend import FaceBackend
 from face_retarget.method.solver.objective import surrogate_distance
 from face_retarget.method.solver.retargeter import Retargeter
 from face_retarget.method.solver.settings import DEFAULT_SKIN_REFINE, INIT_STRATEGIES, PROJECTIONS
+from face_retarget.method.solver.tuning import LR_CANDIDATES
 
 DEFAULT_STEP_SWEEP = (0, 10, 25, 50, 100, 200, 400)
-DEFAULT_LR_SWEEP = (0.01, 0.02, 0.05, 0.1, 0.2)
+DEFAULT_LR_SWEEP = LR_CANDIDATES   # the rates `train` chooses among, checked on the face
 
 
 def compare_solvers(

@@ -24,7 +24,9 @@ from torch import nn
 from face_retarget.data.dataset import CollectionData, split_indices
 from face_retarget.method.grids import GRIDS, INVERSE_GRIDS, TrainConfig, describe_grid, grid_configs
 from face_retarget.method.model import ModelBundle, SurrogateMLP
+from face_retarget.method.solver.retargeter import Retargeter
 from face_retarget.method.solver.settings import SolverSettings, default_solver_settings
+from face_retarget.method.solver.tuning import LrChoice, choose_lr
 
 TRAINER = 'face_retarget.method.training.fit_model'
 Progress = Callable[[str, int, int, float], None]   # (label, epoch, max_epochs, val_loss)
@@ -325,3 +327,15 @@ def fit_model(
         inverse, _ = train_inverse(split, inverse_configs, seed=seed, device=device,
                                    progress=tagged, workers=workers)
     return build_bundle(data, split, best, grid, inverse, solver or default_solver_settings())
+
+
+def choose_solver_lr(bundle: ModelBundle, data: CollectionData, split_seed: int) -> LrChoice:
+    """The learning rate the model's solver records, chosen on its validation split by the
+    surrogate distance of the commands it would send (solver.tuning); written into the
+    bundle's metadata['solver'] and, with every candidate's d, metadata['training']. The
+    validation targets only: the test split stays unseen, and no face is needed."""
+    _, val, _ = split_indices(len(data), split_seed)
+    choice = choose_lr(Retargeter(bundle), data.targets[val])
+    bundle.metadata['solver']['lr'] = choice.lr
+    bundle.metadata['training']['solver_lr_choice'] = choice.as_metadata()
+    return choice

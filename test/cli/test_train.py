@@ -40,3 +40,24 @@ def test_committed_collection_bag_trains_a_surrogate(robot, tmp_path):
         model_mae = float(np.abs(bundle.surrogate(x).numpy() - data.targets[val]).mean())
     mean_mae = float(np.abs(data.targets[train].mean(axis=0) - data.targets[val]).mean())
     assert model_mae < 0.6 * mean_mae, (model_mae, mean_mae)
+    # The solver's learning rate was chosen on the validation split (the default, auto).
+    choice = bundle.metadata['training']['solver_lr_choice']
+    rows = {row['lr']: row['surrogate_distance'] for row in choice['rows']}
+    assert bundle.metadata['solver']['lr'] == choice['lr'] == min(rows, key=rows.get)
+    assert len(rows) > 1 and choice['tuning_targets'] == min(256, val.size)
+
+
+def test_a_given_solver_lr_is_recorded_as_given_and_a_bad_one_refused(robot, tmp_path, capsys):
+    from face_retarget.cli import main
+
+    out = tmp_path / 'model.pt'
+    assert main(['train', str(COLLECTION_BAG), '--out', str(out), '--grid', 'tiny',
+                 '--inverse-grid', 'none', '--max-epochs', '5', '--solver-lr', '0.07',
+                 '--quiet']) == 0
+    bundle = load_model(out, robot=robot)
+    assert bundle.metadata['solver']['lr'] == 0.07
+    assert 'solver_lr_choice' not in bundle.metadata['training']
+    with pytest.raises(SystemExit) as exit_info:
+        main(['train', str(COLLECTION_BAG), '--out', str(tmp_path / 'b.pt'), '--solver-lr', 'fast'])
+    assert exit_info.value.code == 2
+    assert "--solver-lr: expected a number or 'auto', got 'fast'" in capsys.readouterr().err

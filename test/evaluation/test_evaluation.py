@@ -236,6 +236,10 @@ def test_demo_writes_a_generated_report_with_plots(tmp_path, shared):
     # the paper's own recipe beside the default in every table, its learning rate stated
     assert text.count("| The paper's recipe (rest, 200 steps, clip at end) |") == 4   # + hard face
     assert 'lowest mean surrogate distance d on' in text and "the paper's recipe BD" in text
+    # the model's own rate was chosen by train (auto) on validation targets, and says so
+    lr = bundle.metadata['training']['solver_lr_choice']['lr']
+    assert bundle.metadata['solver']['lr'] == lr
+    assert f"The model's rate {lr:g} was chosen by `train`" in text
     assert 'do not edit by hand' in text and '**cpu**' in text and '**command**' in text
     for heading in ('held-out test split', 'alex_rom_3.csv', 'alex_rom_4.csv',
                     'Solver start and projection', 'Fig. 4', 'Acceptance checks', 'Faces (Fig. 5)',
@@ -300,7 +304,17 @@ def test_lr_sweep_measures_each_rate_in_closed_loop_and_the_verdict_follows_the_
     made = [{'lr': 0.01, 'bd': 1.0, 'bd_ci': 0.05}, {'lr': 0.05, 'bd': 1.03, 'bd_ci': 0.05},
             {'lr': 0.2, 'bd': 1.2, 'bd_ci': 0.05}]
     assert 'the default stands' in lr_verdict(made, 0.05)
-    assert 'the default should move' in lr_verdict(made, 0.2)
+    assert 'train with --solver-lr 0.01, or with the default --solver-lr auto' in lr_verdict(made, 0.2)
+    # A rate `train` chose by d: the verdict says how, and whether the face bears it out.
+    choice = {'lr': 0.05, 'tuning_targets': 40,
+              'rows': [{'lr': 0.01, 'surrogate_distance': 0.004},
+                       {'lr': 0.05, 'surrogate_distance': 0.003}]}
+    held = lr_verdict(made, 0.05, choice)
+    assert held.startswith("The model's rate 0.05 was chosen by `train`")
+    assert '40 validation targets (0.01: 0.0040, 0.05: 0.0030)' in held
+    assert held.endswith('the face confirms the choice.')
+    missed = lr_verdict(made, 0.2, {**choice, 'lr': 0.2})
+    assert 'd chose a rate the face does not bear out (`train --solver-lr 0.01`' in missed
 
 
 def test_linked_reports_name_each_reports_robot_date_and_commit(tmp_path):

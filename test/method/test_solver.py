@@ -184,3 +184,28 @@ def test_the_paper_recipe_solves_from_rest_clips_at_the_end_and_picks_its_lr_by_
     assert r.init == 'multi'                      # the model's own settings are left alone
     with pytest.raises(ValueError, match='positive'):
         paper_retargeter(r, train, candidates=(0.0,))
+
+
+def test_choose_lr_keeps_the_rate_whose_sent_commands_are_closest_by_d(setup):
+    from face_retarget.method.solver.tuning import choose_lr
+
+    r, split = setup
+    r = replace(r, init='rest', projection='step', skin_refine=0.5, steps=60)
+    val = split.y[split.val]
+    choice = choose_lr(r, val, candidates=(0.001, 0.05, 0.5), limit=16)
+    assert [lr for lr, _ in choice.rows] == [0.001, 0.05, 0.5]
+    assert choice.lr == min(choice.rows, key=lambda row: row[1])[0]
+    assert choice.tuning_targets == 16
+    # d of what would be sent: rounded commands with the skin rule kept, not the raw solution
+    pick = np.unique(np.linspace(0, val.shape[0] - 1, 16).round().astype(np.int64))
+    for lr, d in choice.rows:
+        sent = replace(r, lr=lr).solve(val[pick])
+        assert not r.robot.violations(sent).any()
+        expected = surrogate_distance(r.surrogate, r.robot.normalise(sent), val[pick],
+                                      r.robot.blendshape_mask).mean()
+        assert d == pytest.approx(float(expected), rel=1e-5, abs=1e-6)
+    # a rate far too small for 60 steps barely leaves the start: it cannot be the choice
+    assert choice.lr != 0.001
+    assert choice.as_metadata()['lr'] == choice.lr
+    with pytest.raises(ValueError, match='need tuning targets'):
+        choose_lr(r, np.zeros((0, 52)))

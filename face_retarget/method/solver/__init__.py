@@ -6,10 +6,11 @@
 - `fast`, `torch_kernel`, `numba_kernel`: the same Adam without per-step framework overhead,
   on the surrogate's parameters as numpy arrays (`weights`);
 - `retargeter`: the Retargeter, target blendshapes -> safe integer commands;
+- `tuning`: a learning rate chosen by the surrogate distance, as the paper chose its own;
 - `paper`: the paper's recipe as written (rest start, 200 steps, clip at the end, no skin
-  phase, lr chosen by the surrogate distance), scored beside the default.
+  phase, lr chosen by `tuning`), scored beside the default.
 
-Dependencies point one way: retargeter -> reference and fast; fast -> torch_kernel and
+Dependencies point one way: paper -> tuning -> retargeter -> reference and fast; fast -> torch_kernel and
 numba_kernel -> weights; settings and objective are leaves any of them may use. No cycles:
 setup.cfg's import-linter contract checks it.
 """
@@ -39,12 +40,12 @@ from face_retarget.method.solver.settings import (
     SolverSettings,
     default_solver_settings,
 )
+from face_retarget.method.solver.tuning import LR_CANDIDATES, LrChoice, choose_lr
 
 __all__ = [
-    'DEFAULT_LR', 'DEFAULT_STEPS', 'INIT_STRATEGIES', 'KERNELS', 'PROJECTIONS', 'PaperTuning',
-    'Retargeter',
-    'SolverSettings', 'SurrogateWeights', 'adam_solve', 'default_solver_settings', 'fast_adam_solve',
-    'load_retargeter', 'loss_weights', 'nearest_neighbour_index', 'numba_available',
-    'paper_retargeter',
-    'solve_normalised_np', 'surrogate_distance', 'surrogate_weights', 'warm_up',
+    'DEFAULT_LR', 'DEFAULT_STEPS', 'INIT_STRATEGIES', 'KERNELS', 'LR_CANDIDATES', 'PROJECTIONS',
+    'LrChoice', 'PaperTuning', 'Retargeter', 'SolverSettings', 'SurrogateWeights', 'adam_solve',
+    'choose_lr', 'default_solver_settings', 'fast_adam_solve', 'load_retargeter', 'loss_weights',
+    'nearest_neighbour_index', 'numba_available', 'paper_retargeter', 'solve_normalised_np',
+    'surrogate_distance', 'surrogate_weights', 'warm_up',
 ]

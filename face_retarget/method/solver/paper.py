@@ -13,11 +13,11 @@ import dataclasses
 from typing import NamedTuple
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
-from face_retarget.method.solver.objective import surrogate_distance
 from face_retarget.method.solver.retargeter import Retargeter
 from face_retarget.method.solver.settings import DEFAULT_STEPS
+from face_retarget.method.solver.tuning import choose_lr
 
 PAPER_LR_CANDIDATES = (0.001, 0.003, 0.01, 0.03, 0.05, 0.1, 0.3)
 PAPER_TUNING_TARGETS = 256
@@ -43,27 +43,20 @@ class PaperTuning(NamedTuple):
                 f'{self.tuning_targets} training targets of the candidates ({tried})')
 
 
+def _clipped_at_the_end(retargeter: Retargeter,
+                        targets: NDArray[np.float64]) -> NDArray[np.float64]:
+    return np.clip(retargeter.solve_normalised(targets), -1.0, 1.0)   # the paper clips at the end
+
+
 def paper_retargeter(
     retargeter: Retargeter, tuning_targets: ArrayLike,
     candidates: tuple[float, ...] = PAPER_LR_CANDIDATES, limit: int = PAPER_TUNING_TARGETS,
 ) -> PaperTuning:
     """A copy of `retargeter` solving the paper's way, its learning rate chosen by d."""
-    targets = np.atleast_2d(np.asarray(tuning_targets, dtype=np.float64))
-    if targets.shape[0] == 0:
-        raise ValueError('need tuning targets to choose the paper recipe\'s learning rate')
-    if not candidates or min(candidates) <= 0:
-        raise ValueError(f'learning-rate candidates must be positive, got {candidates}')
-    pick = np.unique(np.linspace(0, targets.shape[0] - 1, min(limit, targets.shape[0]))
-                     .round().astype(np.int64))
-    targets = targets[pick]
     base = dataclasses.replace(retargeter, init='rest', steps=DEFAULT_STEPS, projection='final',
                                skin_refine=0.0)
-    mask = retargeter.robot.blendshape_mask
-    rows = []
-    for lr in candidates:
-        solver = dataclasses.replace(base, lr=float(lr))
-        x = np.clip(solver.solve_normalised(targets), -1.0, 1.0)   # the paper clips at the end
-        rows.append((float(lr), float(surrogate_distance(solver.surrogate, x, targets,
-                                                         mask).mean())))
-    best = min(rows, key=lambda row: row[1])[0]
-    return PaperTuning(dataclasses.replace(base, lr=best), rows, int(targets.shape[0]))
+    try:
+        choice = choose_lr(base, tuning_targets, candidates, limit, _clipped_at_the_end)
+    except ValueError as exc:
+        raise ValueError(f"the paper recipe's learning rate: {exc}") from None
+    return PaperTuning(dataclasses.replace(base, lr=choice.lr), choice.rows, choice.tuning_targets)
