@@ -63,6 +63,7 @@ class TopicFuzz:
     kinds: Counter[str] = field(default_factory=Counter)
     probes: int = 0
     probes_through: int = 0
+    fresh_probes: int = 0   # of those through, seen only by a fresh subscription (see _fresh_sees)
 
     @property
     def sent(self) -> int:
@@ -93,6 +94,36 @@ def _passed_on(graph: Graph, output: str, since: float) -> bool:
         return face_view_counts(graph, after=_seen_observed(graph)) is not None
     return graph.recorder.wait_until(
         lambda: any(m.label != FUZZ for m in graph.recorder.since(output, since)), 10)
+
+
+def _fresh_sees(graph: Graph, output: str, timeout: float = 10.0) -> bool:
+    """Whether a new subscription of the observer gets a node's own message on `output`.
+
+    The second opinion of a probe the recorder failed: now and then (a few full test runs in
+    ten) the observer's reliable commands/applied reader stopped taking messages for the rest
+    of a run while the driver kept publishing, and other topics kept flowing. That is the
+    observer, not the node under test; the probes that needed this are counted and reported.
+    """
+    import threading
+
+    from std_msgs.msg import Float32MultiArray
+
+    from face_retarget.nodes.common import COMMAND_QOS, SENSOR_QOS
+
+    seen = threading.Event()
+
+    def on_message(msg: Float32MultiArray) -> None:
+        dims = msg.layout.dim
+        if not dims or dims[0].label != FUZZ:
+            seen.set()
+
+    node = graph.observer.node
+    qos = COMMAND_QOS if output in COMMAND_TOPICS else SENSOR_QOS
+    subscription = node.create_subscription(Float32MultiArray, output, on_message, qos)
+    try:
+        return seen.wait(timeout)
+    finally:
+        node.destroy_subscription(subscription)
 
 
 def _seen_observed(graph: Graph) -> int:
@@ -153,7 +184,11 @@ def _fuzz_topic(graph: Graph, topic: str, n: int, rng: np.random.Generator) -> T
         pacer.wait()
         if output is not None and ((k + 1) % BATCH == 0 or k == n - 1):
             result.probes += 1
-            result.probes_through += _passed_on(graph, output, time.monotonic())
+            through = _passed_on(graph, output, time.monotonic())
+            if not through and output != FACE_VIEW:
+                through = _fresh_sees(graph, output)
+                result.fresh_probes += through
+            result.probes_through += through
     graph.observer.node.destroy_publisher(publisher)
     return result
 
@@ -206,6 +241,8 @@ def check_dds_fuzz(quick: bool, workdir: Path) -> CheckResult:
             *[f'{r.topic} (feeds {FUZZED[r.topic][0]}): {r.sent} hostile ('
               + ', '.join(f'{k} {v}' for k, v in sorted(r.kinds.items())) + ')'
               + f'; valid data through after {r.probes_through}/{r.probes} batches'
+              + (f' ({r.fresh_probes} seen only by a fresh subscription: the observer\'s '
+                 'recorder had stopped taking that topic)' if r.fresh_probes else '')
               for r in results],
             f'face_view refused {phone["face_view refused_observed"]} observed frames (read '
             'from its page); it keeps drawing the valid ones',
