@@ -150,23 +150,7 @@ def test_a_connection_without_a_valid_frame_is_dropped_at_first_frame_timeout(se
     phone, stranger = LineClient(server.port), LineClient(server.port)
     phone.send(_frame(1.0))
     assert phone.answer()['ack'] == 1.0
-    done = threading.Event()
-
-    def garbage() -> None:  # complete lines, never a valid frame
-        while not done.is_set():
-            try:
-                stranger.send(b'{"t": 1}\n')
-            except OSError:
-                return
-            done.wait(0.05)
-
-    feeder = threading.Thread(target=garbage, daemon=True)
-    feeder.start()
-    try:
-        stranger.closed_by_server(timeout=20.0)
-    finally:
-        done.set()
-        feeder.join()
+    stranger.closed_while_sending(b'{"t": 1}\n')   # complete lines, never a valid frame
     assert 'first_frame_timeout' in g.reasons()
     assert any('no valid frame in its first 0.5 s' in text for _, text in g.warnings)
     phone.send(_frame(2.0))  # the phone had its first frame in time: not dropped

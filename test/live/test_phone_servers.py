@@ -211,23 +211,7 @@ def test_client_timeout_drops_a_client_trickling_a_line_it_never_finishes(graph)
     honest = LineClient(server.port)
     slow = LineClient(server.port)
     connected = time.monotonic()
-    closed = threading.Event()
-
-    def trickle() -> None:  # one byte every 50 ms, never a newline
-        while not closed.is_set():
-            try:
-                slow.send(b'{')
-            except OSError:
-                return
-            closed.wait(0.05)
-
-    feeder = threading.Thread(target=trickle, daemon=True)
-    feeder.start()
-    try:
-        slow.closed_by_server(timeout=20.0)
-    finally:
-        closed.set()
-        feeder.join()
+    slow.closed_while_sending(b'{')   # one byte every 50 ms, never a newline
     assert time.monotonic() - connected >= 0.5
     assert g.reasons() == ['client_timeout'] and 'no complete line for 0.5 s' in g.warnings[0][1]
     honest.send(frame(1.0))  # not the honest client's problem: it is still served

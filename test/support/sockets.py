@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import socket
+import threading
 import time
 from typing import Any
 
@@ -76,6 +77,29 @@ class LineClient:
             if not data:
                 return received
             received += data
+
+    def closed_while_sending(self, chunk: bytes, period: float = 0.05,
+                             timeout: float = 20.0) -> bytes:
+        """Send `chunk` every `period` s from a thread until the server closes the
+        connection (a client that keeps talking, but never as it should); what the server
+        sent before closing. TimeoutError if it keeps the connection open."""
+        closed = threading.Event()
+
+        def keep_sending() -> None:
+            while not closed.is_set():
+                try:
+                    self.send(chunk)
+                except OSError:
+                    return
+                closed.wait(period)
+
+        sender = threading.Thread(target=keep_sending, daemon=True)
+        sender.start()
+        try:
+            return self.closed_by_server(timeout=timeout)
+        finally:
+            closed.set()
+            sender.join()
 
     def close(self) -> None:
         self.sock.close()
