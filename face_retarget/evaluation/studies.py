@@ -39,7 +39,6 @@ def compare_solvers(
     if skin_refines is None:
         skin_refines = sorted({0.0, retargeter.skin_refine or DEFAULT_SKIN_REFINE})
     rows = []
-    robot = retargeter.robot
     for init in inits:
         for projection in projections:
             for refine in skin_refines:
@@ -48,20 +47,26 @@ def compare_solvers(
                     progress(name)
                 r = dataclasses.replace(retargeter, init=init, projection=projection,
                                         skin_refine=float(refine))
-                start = time.perf_counter()
-                commands = r.to_commands(r.solve_normalised(targets))
-                seconds = time.perf_counter() - start
-                m = measure(commands, targets, backend, robot, r.robot_default, weights, seconds,
-                            name)
-                rows.append({
-                    'init': init, 'projection': projection, 'skin_refine': float(refine),
-                    'bd': m.bd.mean, 'bd_ci': m.bd.ci, 'wbd': m.wbd.mean, 'wbd_ci': m.wbd.ci,
-                    'surrogate_distance': float(surrogate_distance(
-                        r.surrogate, robot.normalise(commands), targets,
-                        robot.blendshape_mask).mean()),
-                    'ms_per_target': m.ms_per_target,
-                })
+                rows.append({'init': init, 'projection': projection, 'skin_refine': float(refine),
+                             **_closed_loop_row(r, targets, backend, weights, name)})
     return rows
+
+
+def _closed_loop_row(r: Retargeter, targets: np.ndarray, backend: FaceBackend,
+                     weights: np.ndarray, name: str, distance: bool = True) -> dict[str, float]:
+    """One study row: `r` solves `targets` (timed), the face reads its commands: closed-loop
+    BD / wBD with their CIs, ms per target and (with `distance`) the surrogate distance of
+    the sent commands."""
+    start = time.perf_counter()
+    commands = r.solve(targets)
+    seconds = time.perf_counter() - start
+    m = measure(commands, targets, backend, r.robot, r.robot_default, weights, seconds, name)
+    row = {'bd': m.bd.mean, 'bd_ci': m.bd.ci, 'wbd': m.wbd.mean, 'wbd_ci': m.wbd.ci,
+           'ms_per_target': m.ms_per_target}
+    if distance:
+        row['surrogate_distance'] = float(surrogate_distance(
+            r.surrogate, r.robot.normalise(commands), targets, r.robot.blendshape_mask).mean())
+    return row
 
 
 def steps_sweep(
@@ -77,14 +82,9 @@ def steps_sweep(
     for n in steps:
         if progress:
             progress(f'{n} steps')
-        r = dataclasses.replace(retargeter, steps=int(n))
-        start = time.perf_counter()
-        commands = r.solve(targets)
-        seconds = time.perf_counter() - start
-        m = measure(commands, targets, backend, r.robot, r.robot_default, weights, seconds,
-                    f'{n} steps')
-        rows.append({'steps': int(n), 'bd': m.bd.mean, 'bd_ci': m.bd.ci, 'wbd': m.wbd.mean,
-                     'wbd_ci': m.wbd.ci, 'ms_per_target': m.ms_per_target})
+        rows.append({'steps': int(n), **_closed_loop_row(
+            dataclasses.replace(retargeter, steps=int(n)), targets, backend, weights,
+            f'{n} steps', distance=False)})   # Fig. 4: error and time only
     return rows
 
 
@@ -99,21 +99,12 @@ def lr_sweep(
     """The solver's learning rate (the paper picked it by trial): closed-loop BD / wBD, the
     surrogate distance of the sent commands and the time, at each rate."""
     rows = []
-    robot = retargeter.robot
     for lr in lrs:
         if progress:
             progress(f'lr {lr:g}')
-        r = dataclasses.replace(retargeter, lr=float(lr))
-        start = time.perf_counter()
-        commands = r.solve(targets)
-        seconds = time.perf_counter() - start
-        m = measure(commands, targets, backend, robot, r.robot_default, weights, seconds,
-                    f'lr {lr:g}')
-        rows.append({'lr': float(lr), 'bd': m.bd.mean, 'bd_ci': m.bd.ci, 'wbd': m.wbd.mean,
-                     'wbd_ci': m.wbd.ci, 'ms_per_target': m.ms_per_target,
-                     'surrogate_distance': float(surrogate_distance(
-                         r.surrogate, robot.normalise(commands), targets,
-                         robot.blendshape_mask).mean())})
+        rows.append({'lr': float(lr), **_closed_loop_row(
+            dataclasses.replace(retargeter, lr=float(lr)), targets, backend, weights,
+            f'lr {lr:g}')})
     return rows
 
 
