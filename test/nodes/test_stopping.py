@@ -11,6 +11,7 @@ Each was rare, so each signal is tried on several runs of the busiest node (virt
 from __future__ import annotations
 
 import signal
+import time
 
 import pytest
 from support import NodeProcess, TopicRecorder, assert_clean_exit, ros_context
@@ -25,17 +26,21 @@ def test_a_spinning_node_stops_cleanly_on_a_signal(ros_domain, tmp_path, signum)
     with ros_context(ros_domain) as (node, executor):
         rec = TopicRecorder(node, executor, sensor=['/face/blendshapes/observed'],
                             command=['/face/commands/applied'])
+        def sent_since(topic: str, started: float, count: int) -> bool:
+            # By send time: the last round's messages still queued in the reader are not these.
+            return rec.wait_until(
+                lambda: len(rec.sent_between(topic, started, float('inf'))) >= count, 30)
+
         for _ in range(ROUNDS):
-            rec.clear('/face/blendshapes/observed')
-            rec.clear('/face/commands/applied')
+            started = time.time()
             procs = [NodeProcess('virtual_face', ros_domain, {'camera_rate': 1000.0},
                                  log_dir=tmp_path),
                      NodeProcess('nikola_driver', ros_domain, None,
                                  log_dir=tmp_path)]
             try:
                 # Stopped only once each is busy: frames out, commands out.
-                assert rec.wait_for('/face/blendshapes/observed', 20, timeout=30)
-                assert rec.wait_for('/face/commands/applied', 2, timeout=30)
+                assert sent_since('/face/blendshapes/observed', started, 20)
+                assert sent_since('/face/commands/applied', started, 2)
             finally:
                 # Every process is stopped before any exit is judged: one left running would
                 # stay on this domain and disturb later tests.
