@@ -103,24 +103,31 @@ def _report(meta: dict[str, str], robot: RobotDescription,
         "collection's held-out split and the human takes, readings calibrated with the settled "
         "collection's robot default:",
         '',
-        '| targets | BD, trained on settled readings | BD, trained on auto readings | ratio |',
+        '| targets | BD, trained on settled readings | BD, trained on auto readings | ratio '
+        '[paired 95% interval] |',
         '| --- | --- | --- | --- |',
     ]
     data: dict[str, Any] = {'robot_seconds': robot_seconds, 'fixed_seconds': fixed_seconds,
                             'time_fraction': fraction, 'rows': []}
-    worst = 0.0
+    ratios = []
     for settled, auto in zip(results['settled'], results['auto']):
-        s, a = settled.methods['surrogate_adam'].bd, auto.methods['surrogate_adam'].bd
-        ratio = a.mean / s.mean
-        worst = max(worst, ratio)
+        s, a = settled.methods['surrogate_adam'], auto.methods['surrogate_adam']
+        # the same targets for both models, so the ratio is judged paired (a hard stretch of a
+        # take is hard for both and cancels)
+        ratio = settled.interval.ratio_interval(a.bd_per_target, s.bd_per_target)
+        ratios.append(ratio)
         label = settled.label.split(': ', 1)[-1]
-        lines.append(f'| {label} | {s} | {a} | {ratio:.3f} |')
-        data['rows'].append({'targets': label, 'bd_settled': s.mean, 'bd_auto': a.mean,
-                             'ratio': ratio})
-    met = fraction <= GOAL_TIME_FRACTION and worst <= GOAL_BD_RATIO
-    lines += ['', f'Goal (robot time <= {GOAL_TIME_FRACTION:g} of the fixed wait, BD within '
+        lines.append(f'| {label} | {s.bd} | {a.bd} | {ratio} |')
+        data['rows'].append({'targets': label, 'bd_settled': s.bd.mean, 'bd_auto': a.bd.mean,
+                             'ratio': ratio.ratio, 'ratio_interval': ratio.to_json()})
+    worst = max(ratios, key=lambda r: r.ratio)
+    met = fraction <= GOAL_TIME_FRACTION and worst.ratio <= GOAL_BD_RATIO
+    lines += ['', 'Ratio intervals: paired percentile bootstrap of the ratio of mean BDs, the '
+                  'two models resampled on the same targets (independent robot targets one by '
+                  'one; a take\'s frames in blocks over time, as its own interval).',
+              '', f'Goal (robot time <= {GOAL_TIME_FRACTION:g} of the fixed wait, BD within '
                   f'{(GOAL_BD_RATIO - 1) * 100:.0f}%): **{"met" if met else "NOT met"}** '
-                  f'(time {fraction:.3f}, worst BD ratio {worst:.3f}). Study wall time '
-                  f'{seconds:.0f} s.']
+                  f'(time {fraction:.3f}, worst BD ratio {worst}: {worst.verdict(GOAL_BD_RATIO)}'
+                  f'). Study wall time {seconds:.0f} s.']
     data['met'] = met
     return '\n'.join(lines), data

@@ -35,6 +35,7 @@ from face_retarget.evaluation.methods import (
 )
 from face_retarget.evaluation.metrics import (
     MeanCI,
+    RatioCI,
     blendshape_distance,
     mean_ci,
     wbd_weights,
@@ -50,7 +51,8 @@ from face_retarget.evaluation.studies import (
 
 __all__ = [
     'BASELINES', 'DEFAULT_HUMAN_SAMPLES', 'DEFAULT_METHODS', 'DEFAULT_STEP_SWEEP', 'METHODS',
-    'EvaluationContext', 'EvaluationResult', 'MeanCI', 'Method', 'MethodResult', 'RobotSplit',
+    'EvaluationContext', 'EvaluationResult', 'MeanCI', 'Method', 'MethodResult', 'RatioCI',
+    'RobotSplit',
     'Tracking', 'best_solver', 'blendshape_distance', 'build_methods', 'closed_loop',
     'compare_solvers', 'default_methods', 'evaluate_methods', 'human_targets', 'jitter',
     'machine_info', 'machine_markdown', 'mean_ci', 'measure', 'model_split', 'motion_to_mimic',

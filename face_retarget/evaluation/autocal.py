@@ -24,7 +24,7 @@ from face_retarget.evaluation.closed_loop import (
     take_interval,
 )
 from face_retarget.evaluation.methods import Method
-from face_retarget.evaluation.metrics import DEFAULT_BLOCK_SECONDS, IntervalError
+from face_retarget.evaluation.metrics import DEFAULT_BLOCK_SECONDS, IntervalError, RatioCI
 from face_retarget.face.arkit import calibrate
 from face_retarget.face.backend import FaceBackend
 from face_retarget.face.robot import RobotDescription
@@ -119,10 +119,11 @@ def calibration_study(
     A take that cannot be scored (no still first second, no neutral found, too short for an
     interval) gets its reason in the table instead of numbers.
     """
-    lines = ['| take | method | frames | BD, button | BD, auto | auto / button | first neutral '
-             '(auto) | frames not retargeted |', '| --- | --- | --- | --- | --- | --- | --- | --- |']
+    lines = ['| take | method | frames | BD, button | BD, auto | auto / button [paired 95% '
+             'interval] | first neutral (auto) | frames not retargeted |',
+             '| --- | --- | --- | --- | --- | --- | --- | --- |']
     data: dict[str, Any] = {'goal_ratio': GOAL_RATIO, 'rows': []}
-    ratios: list[float] = []
+    ratios: list[RatioCI] = []
     unmeasured: list[str] = []
     for take in takes:
         name = take.source.rsplit('/', 1)[-1] or 'take'
@@ -144,18 +145,23 @@ def calibration_study(
                    for c, t in measured.items()}
         auto = measured[AUTO]
         for method in methods:
-            b, a = results[BUTTON].methods[method].bd, results[AUTO].methods[method].bd
-            ratio = a.mean / b.mean
+            button, automatic = results[BUTTON].methods[method], results[AUTO].methods[method]
+            b, a = button.bd, automatic.bd
+            # the same targets under both: a paired interval of the ratio
+            ratio = interval.ratio_interval(automatic.bd_per_target, button.bd_per_target)
             ratios.append(ratio)
-            lines.append(f'| {name} | {method} | {b.n} | {b} | {a} | {ratio:.3f} | '
+            lines.append(f'| {name} | {method} | {b.n} | {b} | {a} | {ratio} | '
                          f'{auto.first_neutral:.2f} s | {int((~auto.retargeted).sum())} |')
             data['rows'].append({
                 'take': name, 'method': method, 'measured': True, 'frames': b.n,
                 'bd_button': b.mean, 'bd_button_ci': b.ci, 'bd_auto': a.mean, 'bd_auto_ci': a.ci,
-                'ratio': ratio, 'first_neutral_s': auto.first_neutral, 'updates': auto.updates,
+                'ratio': ratio.ratio, 'ratio_interval': ratio.to_json(),
+                'first_neutral_s': auto.first_neutral, 'updates': auto.updates,
                 'not_retargeted': int((~auto.retargeted).sum()), 'ci_method': b.method})
-    met = bool(ratios) and max(ratios) <= GOAL_RATIO and not unmeasured
-    worst = f'worst ratio {max(ratios):.3f}' if ratios else 'nothing measured'
+    met = bool(ratios) and max(r.ratio for r in ratios) <= GOAL_RATIO and not unmeasured
+    worst_ratio = max(ratios, key=lambda r: r.ratio) if ratios else None
+    worst = (f'worst ratio {worst_ratio}: {worst_ratio.verdict(GOAL_RATIO)}' if worst_ratio
+             else 'nothing measured')
     missing = f'; not measurable: {", ".join(unmeasured)}' if unmeasured else ''
     data['met'] = met
     text = (
@@ -163,7 +169,9 @@ def calibration_study(
         '`auto_neutral`, no neutral given) against the paper\'s button (neutral of the first '
         'second). Both are scored on the same targets, the frames minus the button neutral; '
         'frames before the tracker\'s first neutral hold the rest pose. Intervals: block '
-        f'bootstrap over time ({block_seconds:g} s blocks).\n\n' + '\n'.join(lines)
+        f'bootstrap over time ({block_seconds:g} s blocks); the ratio\'s is paired (both '
+        'calibrations resampled on the same blocks of frames), its 2.5 and 97.5 percentiles.'
+        '\n\n' + '\n'.join(lines)
         + f'\n\nGoal (auto BD within {(GOAL_RATIO - 1) * 100:.0f}% of button on every take): '
         f'**{"met" if met else "NOT met"}** ({worst}{missing}).')
     return text, data

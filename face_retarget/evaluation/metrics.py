@@ -4,6 +4,9 @@ Intervals: independent targets (a robot test split) get the plain 1.96 s / sqrt(
 of a recorded take are not independent (60 Hz video: neighbours are nearly the same), so a
 take gets a circular block bootstrap over time: blocks of `block_seconds` (at least 1 s),
 resampled with a fixed seed; the half-width is 1.96 x the spread of the resampled means.
+Two methods scored on the same targets are compared by the ratio of their means, with a paired
+percentile bootstrap (`IntervalRule.ratio_interval`): both resampled with the same indices, so
+what the targets share (a hard stretch of a take) cancels and only the difference is judged.
 
 BD (blendshape distance) of one sample is the sum over the robot's blendshapes of the absolute
 error between the face's calibrated reading and the target.
@@ -33,6 +36,8 @@ BLOCK_BOOTSTRAP_CI = 'block_bootstrap'  # blocks of frames over time: a recordin
 DEFAULT_BLOCK_SECONDS = 5.0             # a few expressions' worth of a take
 MIN_BLOCK_SECONDS = 1.0                 # the issue's floor: a second of video is one moment
 BOOTSTRAP_RESAMPLES = 2000
+PAIRED_BOOTSTRAP_CI = 'paired_bootstrap'               # ratio of two methods, targets resampled
+PAIRED_BLOCK_BOOTSTRAP_CI = 'paired_block_bootstrap'   # ... in blocks over time: a recording
 MIN_BLOCKS = 2                          # one block resamples to itself: no interval at all
 
 
@@ -47,6 +52,33 @@ class MeanCI:
 
     def __str__(self) -> str:
         return f'{self.mean:.3f} ± {self.ci:.3f}'
+
+
+@dataclass(frozen=True)
+class RatioCI:
+    """mean(numerator) / mean(denominator) over the same targets, with its 95% interval."""
+
+    ratio: float
+    low: float
+    high: float
+    n: int
+    method: str = PAIRED_BOOTSTRAP_CI
+
+    def __str__(self) -> str:
+        return f'{self.ratio:.3f} [{self.low:.3f}, {self.high:.3f}]'
+
+    def to_json(self) -> dict[str, float | int | str]:
+        """The figures as a JSON object."""
+        return {'ratio': self.ratio, 'low': self.low, 'high': self.high, 'n': self.n,
+                'ci_method': self.method}
+
+    def verdict(self, bound: float) -> str:
+        """Where the interval lies against `bound` (a goal: ratio <= bound)."""
+        if self.high <= bound:
+            return f'the whole interval is at or below {bound:g}'
+        if self.low > bound:
+            return f'the whole interval is above {bound:g}'
+        return f'the interval holds {bound:g}: these targets cannot tell'
 
 
 class IntervalError(ValueError):
@@ -113,10 +145,24 @@ class IntervalRule:
         """Mean and 95% half-width of per-target values under this rule."""
         if self.times is None:
             return mean_ci(values)
+        return block_bootstrap_ci(self._checked(values), self.block_frames(), self.resamples,
+                                  self.seed)
+
+    def ratio_interval(self, numerator: ArrayLike, denominator: ArrayLike) -> RatioCI:
+        """Ratio of the means of two methods' per-target values on these targets, with a
+        paired percentile bootstrap (in blocks over time for a recording)."""
+        num, den = _finite(numerator), _finite(denominator)
+        if num.size != den.size:
+            raise ValueError(f'{num.size} values against {den.size}: not the same targets')
+        if self.times is not None:
+            num, den = self._checked(num), self._checked(den)
+        return paired_ratio_ci(num, den, self.block_frames(), self.resamples, self.seed)
+
+    def _checked(self, values: ArrayLike) -> NDArray[np.float64]:
         flat = _finite(values)
-        if flat.size != len(self.times):
+        if self.times is not None and flat.size != len(self.times):
             raise ValueError(f'{flat.size} values for {len(self.times)} frame times')
-        return block_bootstrap_ci(flat, self.block_frames(), self.resamples, self.seed)
+        return flat
 
 
 def _finite(values: ArrayLike) -> NDArray[np.float64]:
@@ -137,15 +183,36 @@ def block_bootstrap_ci(values: ArrayLike, block: int, resamples: int = BOOTSTRAP
     a correlated series is not counted as n independent values.
     """
     flat = _finite(values)
-    n = flat.size
+    means = flat[_circular_blocks(flat.size, block, resamples, seed)].mean(axis=1)
+    return MeanCI(float(flat.mean()), float(CI_Z * means.std(ddof=1)), flat.size,
+                  BLOCK_BOOTSTRAP_CI)
+
+
+def paired_ratio_ci(numerator: ArrayLike, denominator: ArrayLike, block: int = 1,
+                    resamples: int = BOOTSTRAP_RESAMPLES, seed: int = 0) -> RatioCI:
+    """mean(numerator) / mean(denominator) and the 2.5 and 97.5 percentiles of that ratio over
+    paired resamples: the same (circular, `block` long) stretches of targets for both."""
+    num, den = _finite(numerator), _finite(denominator)
+    if num.size != den.size:
+        raise ValueError(f'{num.size} values against {den.size}: not the same targets')
+    if den.mean() <= 0:
+        raise ValueError('the denominator averages to zero or less: no ratio')
+    index = _circular_blocks(num.size, block, resamples, seed)
+    ratios = num[index].mean(axis=1) / np.maximum(den[index].mean(axis=1), 1e-12)
+    low, high = np.percentile(ratios, [2.5, 97.5])
+    return RatioCI(float(num.mean() / den.mean()), float(low), float(high), num.size,
+                   PAIRED_BLOCK_BOOTSTRAP_CI if block > 1 else PAIRED_BOOTSTRAP_CI)
+
+
+def _circular_blocks(n: int, block: int, resamples: int, seed: int) -> NDArray[np.int64]:
+    """(resamples, n) indices: ceil(n / block) blocks of `block` consecutive indices each,
+    starts drawn uniformly, wrapping round the end, cut to n."""
     if block < 1 or MIN_BLOCKS * block > n:
         raise IntervalError(f'{n} values hold fewer than {MIN_BLOCKS} blocks of {block}')
     rng = np.random.default_rng(seed)
-    count = -(-n // block)
-    starts = rng.integers(0, n, size=(resamples, count))
-    index = (starts[:, :, None] + np.arange(block)).reshape(resamples, -1)[:, :n] % n
-    means = flat[index].mean(axis=1)
-    return MeanCI(float(flat.mean()), float(CI_Z * means.std(ddof=1)), n, BLOCK_BOOTSTRAP_CI)
+    starts = rng.integers(0, n, size=(resamples, -(-n // block)))
+    index: NDArray[np.int64] = (starts[:, :, None] + np.arange(block)).reshape(resamples, -1)[:, :n] % n
+    return index
 
 
 def mean_ci(values: ArrayLike) -> MeanCI:

@@ -250,6 +250,9 @@ def test_demo_writes_a_generated_report_with_plots(tmp_path, shared):
                     'default face, robot | alex_rom_3.csv | alex_rom_4.csv | hard face, robot |',
                     '| inverse_nn | 2.11 | 1.42 |', '**The hard face**', 'redundant pairs',
                     'Inverse network ', 'Solver learning rate', 'stopped by',
+                    # both studies judge their ratio on the same targets, paired
+                    '| ratio [paired 95% interval] |', '| auto / button [paired 95% interval] |',
+                    'worst BD ratio ', 'Ratio intervals: paired percentile bootstrap',
                     'Learning curves: samples, robot hours, random and active collection\n\n'
                     'Not run (--curve-sizes 0).'):
         assert heading in text

@@ -6,12 +6,15 @@ import pytest
 from face_retarget.evaluation.metrics import (
     BLOCK_BOOTSTRAP_CI,
     NORMAL_CI,
+    PAIRED_BLOCK_BOOTSTRAP_CI,
+    PAIRED_BOOTSTRAP_CI,
     SIGMA_FLOOR_FRACTION,
     IntervalError,
     IntervalRule,
     blendshape_distance,
     block_bootstrap_ci,
     mean_ci,
+    paired_ratio_ci,
     wbd_weights,
     weighted_blendshape_distance,
 )
@@ -105,6 +108,45 @@ def test_interval_rule_of_a_recording_and_its_refusals():
         IntervalRule.recording(times, block_seconds=0.5)
     with pytest.raises(IntervalError, match='must increase'):
         IntervalRule.recording(np.zeros(5))
+
+
+def test_a_paired_ratio_sees_through_what_both_methods_share():
+    # Two methods on the same 300 targets: the targets' own difficulty varies a lot (shared),
+    # the second method is 3% worse with a little noise of its own. Unpaired intervals overlap
+    # completely; the paired interval of the ratio is narrow and excludes 1.
+    rng = np.random.default_rng(3)
+    shared = rng.gamma(2.0, 0.5, size=300)
+    a = shared * 1.03 + rng.normal(0, 0.01, size=300)
+    ratio = paired_ratio_ci(a, shared, seed=0)
+    assert ratio.ratio == pytest.approx(a.mean() / shared.mean())
+    assert 1.0 < ratio.low < 1.03 < ratio.high < 1.06 and ratio.method == PAIRED_BOOTSTRAP_CI
+    assert mean_ci(a).ci > 10 * (ratio.high - ratio.low) / 2 * shared.mean()
+    assert 'whole interval is above 1' in ratio.verdict(1.0)
+    assert 'whole interval is at or below 1.1' in ratio.verdict(1.1)
+    assert 'cannot tell' in ratio.verdict(1.03)
+    assert str(ratio).startswith(f'{ratio.ratio:.3f} [')
+    assert paired_ratio_ci(a, shared, seed=0) == ratio              # seeded: reproducible
+
+
+def test_a_recordings_ratio_interval_is_resampled_in_blocks():
+    # a slow drift shared by nothing: correlated frames make the ratio less certain than n
+    # independent values would say
+    times = np.arange(600) / 10.0
+    den = np.ones(600)
+    num = 1.0 + 0.2 * _ar1(600, 0.98, seed=4)
+    rule = IntervalRule.recording(times, block_seconds=5.0)
+    blocked, plain = rule.ratio_interval(num, den), IntervalRule().ratio_interval(num, den)
+    assert blocked.method == PAIRED_BLOCK_BOOTSTRAP_CI and blocked.n == 600
+    assert blocked.ratio == plain.ratio
+    assert blocked.high - blocked.low > 3 * (plain.high - plain.low)
+    with pytest.raises(ValueError, match='599 values against 600'):
+        rule.ratio_interval(num[:-1], den)
+    with pytest.raises(ValueError, match='not the same targets'):
+        paired_ratio_ci(np.ones(3), np.ones(4))
+    with pytest.raises(ValueError, match='zero or less'):
+        paired_ratio_ci(np.ones(4), np.zeros(4))
+    with pytest.raises(IntervalError, match='fewer than 2 blocks'):
+        paired_ratio_ci(np.ones(4), np.ones(4), block=3)
 
 
 def test_bad_inputs_are_refused():
