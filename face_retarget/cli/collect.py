@@ -41,8 +41,9 @@ def sampler_from_args(args: argparse.Namespace, robot: RobotDescription) -> Comm
     """The --strategy's sampler; its round lines go to the progress output."""
     settings = ActiveSettings(
         first_round=args.first_round, round_size=args.round_size,
-        random_share=args.random_share, prior_share=args.prior_share, noise=args.noise,
-        epochs=args.round_epochs, threads=args.round_threads)
+        random_share=args.random_share, prior_share=args.prior_share,
+        disagreement_share=args.disagreement_share, committee=args.committee, pool=args.pool,
+        noise=args.noise, epochs=args.round_epochs, threads=args.round_threads)
     return make_sampler(args.strategy, robot, args.seed, args.samples, priors=args.prior or (),
                         settings=settings,
                         progress=lambda line: tqdm.write(line, file=sys.stderr))
@@ -67,6 +68,15 @@ def add_strategy_arguments(p: argparse.ArgumentParser) -> None:
                    help='active: share solved for the prior\'s faces, with noise (default '
                         f'{d.prior_share:g}; drawn at random without --prior); the rest of a '
                         'round goes near the worst-predicted samples')
+    p.add_argument('--disagreement-share', type=float, default=d.disagreement_share, metavar='F',
+                   help='active: share drawn where a committee of surrogates disagrees most '
+                        f'(default {d.disagreement_share:g}: it did not beat random on the '
+                        'virtual face, see sampling.active)')
+    p.add_argument('--committee', type=int, default=d.committee, metavar='N',
+                   help=f'active: members of that committee (default {d.committee})')
+    p.add_argument('--pool', type=int, default=d.pool, metavar='N',
+                   help='active: random candidates the committee weighs per command it chooses '
+                        f'(default {d.pool})')
     p.add_argument('--noise', type=float, default=d.noise, metavar='STD',
                    help=f'active: exploration noise in normalised units (default {d.noise:g})')
     p.add_argument('--round-epochs', type=int, default=d.epochs, metavar='N',

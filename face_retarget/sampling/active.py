@@ -7,11 +7,21 @@ Then, every `round_size` samples:
    round's weights (a few epochs, `threads` torch threads);
 2. the next batch is chosen: a share of random commands (coverage of the whole range), a share
    of commands solved for human-like targets from the prior (where retargeting will be asked
-   to go; without a prior that share is drawn at random too), and the rest (none by default)
-   near the validation samples the surrogate predicts worst (where it is least sure), the last
-   two with Gaussian exploration noise in normalised units. On the virtual face the
-   worst-predicted share made both robot and human BD worse than random at 3,000 samples,
-   which is why it is off by default;
+   to go; without a prior that share is drawn at random too), a share (none by default) where a
+   committee of surrogates disagrees most (query by committee: `committee` - 1 more members,
+   each trained on a bootstrap resample of the same samples; from a pool of `pool` random
+   commands per chosen one, each is drawn with probability proportional to the members'
+   variance over the robot's blendshapes, so the batch spreads over the unsure regions rather
+   than piling into the single most unsure one), and the rest (none by default) near the
+   validation samples the surrogate predicts worst (where it is least sure), the prior's and
+   the worst-predicted with Gaussian exploration noise in normalised units. On the virtual
+   face the worst-predicted share made both robot and human BD worse than random at 3,000
+   samples, which is why it is off by default. The committee share is off too: at 5,000
+   samples, 0.4 of each round in place of random draws (no prior) gave robot BD 0.603 and
+   human BD 1.577 against random's 0.599 and 1.605, no gain; in place of random draws beside
+   the prior (0.2 random, 0.4 prior, 0.4 committee) robot 0.692 and human 1.405 against the
+   default's 0.674 and 1.396, worse (committee of 4, pool 10; the learning-curve study's
+   targets and training, 2026-12-19);
 3. every row is made safe (rounded, clipped, skin rule) and the batch is shuffled, so that a
    collection that stops inside a round still has the round's mixture.
 
@@ -55,6 +65,9 @@ class ActiveSettings:
     round_size: int = 1000        # samples per later round
     random_share: float = 0.6     # of each round: the paper's random rule (coverage)
     prior_share: float = 0.4      # ... solved for prior targets (random's, without a prior)
+    disagreement_share: float = 0.0   # ... where a committee of surrogates disagrees most
+    committee: int = 4            # members of that committee (the round's surrogate included)
+    pool: int = 10                # random candidates per command the committee chooses
     noise: float = 0.1            # exploration noise (std, normalised units, range 2)
     epochs: int = 40              # per warm-started round (three times that for a cold start)
     threads: int = 2              # torch threads while a round trains
@@ -68,9 +81,13 @@ class ActiveSettings:
         if self.first_round < 30 or self.round_size < 1:
             raise ValueError('active: first round needs at least 30 samples (to train on), '
                              'rounds at least 1')
-        if not (0 <= self.random_share <= 1 and 0 <= self.prior_share <= 1
-                and self.random_share + self.prior_share <= 1):
-            raise ValueError('active: random and prior shares must be in [0, 1] and sum to <= 1')
+        shares = (self.random_share, self.prior_share, self.disagreement_share)
+        if not (all(0 <= v <= 1 for v in shares) and sum(shares) <= 1 + 1e-9):
+            raise ValueError('active: random, prior and disagreement shares must be in [0, 1] '
+                             'and sum to <= 1')
+        if self.disagreement_share and (self.committee < 2 or self.pool < 1):
+            raise ValueError('active: a disagreement share needs a committee of at least 2 and '
+                             'a pool of at least 1 candidate per command')
         if self.noise < 0 or self.epochs < 1 or self.threads < 1:
             raise ValueError('active: noise must be >= 0, epochs and threads >= 1')
 
@@ -166,11 +183,20 @@ class ActiveSampler:
             'strategy': self.name,
             'sampling': 'active rounds: random first round, then random / solved for the prior '
                         '/ near the worst-predicted samples, with noise; made safe',
-            'strategy_settings': json.dumps(asdict(self.settings), sort_keys=True),
+            'strategy_settings': json.dumps(self._stored_settings(), sort_keys=True),
             'strategy_prior': prior,
             'strategy_rounds': json.dumps(rounds),
             'strategy_train_seconds': f'{sum(r["train_seconds"] for r in rounds):.1f}',
         }
+
+    def _stored_settings(self) -> dict[str, Any]:
+        """The settings as bags store them: without a committee, exactly as before there was
+        one (so that a bag collected then still resumes)."""
+        stored = asdict(self.settings)
+        if not self.settings.disagreement_share:
+            for key in ('disagreement_share', 'committee', 'pool'):
+                stored.pop(key)
+        return stored
 
     # ---- one round ---------------------------------------------------------------------------
     def _plan_round(self, k: int) -> None:
@@ -185,8 +211,9 @@ class ActiveSampler:
         split = SplitData.from_collection(data, self.seed)
         trained = self._train(split, k)
         model = trained.model
+        members = [model, *self._committee(split, k)] if self.settings.disagreement_share else []
         seconds = time.perf_counter() - begin
-        plan, parts = self._choose(model, data, split, start)
+        plan, parts = self._choose(model, data, split, start, members)
         rounds = [] if self.state is None else list(self.state.rounds)
         rounds.append({'round': k, 'start': start, 'trained_on': start,
                        'train_seconds': round(seconds, 2), 'epochs': trained.epochs,
@@ -199,11 +226,24 @@ class ActiveSampler:
                           f'({trained.epochs} epochs, val loss {trained.val_loss:.6f}); next '
                           f'{plan.shape[0]}: ' + ', '.join(f'{v} {n}' for n, v in parts.items()))
 
-    def _train(self, split: SplitData, k: int) -> TrainResult[SurrogateMLP]:
-        """The round's surrogate: warm-started from the last round's weights when there are any."""
+    def _committee(self, split: SplitData, k: int) -> list[SurrogateMLP]:
+        """The other members: each trained like the round's surrogate (warm-started from the
+        same weights) on its own bootstrap resample of the training samples."""
+        members = []
+        for m in range(1, self.settings.committee):
+            rng = np.random.default_rng([self.seed, k, m, 3])
+            resample = rng.choice(split.train, split.train.size, replace=True)
+            members.append(self._train(split, k, train=resample, member=m).model)
+        return members
+
+    def _train(self, split: SplitData, k: int, train: NDArray[np.int64] | None = None,
+               member: int = 0) -> TrainResult[SurrogateMLP]:
+        """The round's surrogate (or committee `member` on `train`): warm-started from the last
+        round's weights when there are any."""
         s = self.settings
         c = self.robot.num_actuators
-        torch.manual_seed(self.seed + k)
+        seed = self.seed + k + 1009 * member
+        torch.manual_seed(seed)
         model = SurrogateMLP(c, 52, s.hidden, s.depth)
         warm = self.state is not None
         if self.state is not None:
@@ -216,15 +256,15 @@ class ActiveSampler:
         threads = torch.get_num_threads()
         torch.set_num_threads(s.threads)
         try:
-            result = train_network(model, split.x[split.train], split.y[split.train],
-                                   split.x[split.val], split.y[split.val], config,
-                                   seed=self.seed + k)
+            rows = split.train if train is None else train
+            result = train_network(model, split.x[rows], split.y[rows],
+                                   split.x[split.val], split.y[split.val], config, seed=seed)
         finally:
             torch.set_num_threads(threads)
         return result
 
     def _choose(self, model: SurrogateMLP, data: CollectionData, split: SplitData,
-                start: int) -> tuple[NDArray[np.float64], dict[str, int]]:
+                start: int, members: list[SurrogateMLP]) -> tuple[NDArray[np.float64], dict[str, int]]:
         """The round's commands (shuffled) and how many came from each source."""
         s, robot = self.settings, self.robot
         rng = np.random.default_rng([self.seed, start, 1])
@@ -232,8 +272,11 @@ class ActiveSampler:
         prior_share = s.prior_share if self.prior is not None else 0.0
         n_prior = round(size * prior_share)
         n_random = round(size * (s.random_share + s.prior_share - prior_share))
-        n_error = size - n_random - n_prior
+        n_disagree = min(round(size * s.disagreement_share), size - n_random - n_prior)
+        n_error = size - n_random - n_prior - n_disagree
         rows = [sample_commands_at(robot, self.seed, start, n_random)]
+        if n_disagree:
+            rows.append(self._disagreement(members, n_disagree, start))
         if n_prior:
             assert self.prior is not None
             pick = rng.choice(self.prior.targets.shape[0], n_prior,
@@ -254,7 +297,21 @@ class ActiveSampler:
             pick = rng.choice(split.val.size, n_error, p=error / error.sum())
             rows.append(self._explore(split.x[split.val][pick], rng))
         plan = np.concatenate(rows)[rng.permutation(size)]
-        return plan, {'random': n_random, 'prior': n_prior, 'error': n_error}
+        parts = {'random': n_random, 'prior': n_prior, 'error': n_error}
+        return plan, parts | ({'disagreement': n_disagree} if s.disagreement_share else {})
+
+    def _disagreement(self, members: list[SurrogateMLP], count: int,
+                      start: int) -> NDArray[np.float64]:
+        """`count` commands from a random pool, drawn where the committee disagrees most."""
+        robot = self.robot
+        rng = np.random.default_rng([self.seed, start, 2])
+        pool = robot.sample_commands(rng, count * self.settings.pool)
+        x = torch.as_tensor(robot.normalise(pool), dtype=torch.float32)
+        with torch.no_grad():
+            predictions = torch.stack([m(x) for m in members]).numpy()
+        spread = predictions[:, :, robot.blendshape_indices].var(axis=0).sum(axis=1) + 1e-12
+        pick = rng.choice(pool.shape[0], count, replace=False, p=spread / spread.sum())
+        return robot.make_safe(pool[pick])
 
     def _explore(self, normalised: NDArray[np.float64],
                  rng: np.random.Generator) -> NDArray[np.float64]:

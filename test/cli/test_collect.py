@@ -254,6 +254,9 @@ def test_active_collection_killed_inside_a_round_resumes_with_its_plan(tmp_path)
     (['--samples', '50'], '--samples 50 is smaller than one round'),
     (['--prior', 'PRIOR_DIR/alex_rom_4.csv'], 'alex_rom_4.csv: held out for evaluation'),
     (['--prior', 'PRIOR_DIR/notes.csv'], 'notes.csv: missing column Timecode'),
+    (['--disagreement-share', '0.5'], 'disagreement shares must be in [0, 1] and sum to <= 1'),
+    (['--disagreement-share', '0.4', '--random-share', '0.2', '--committee', '1'],
+     'committee of at least 2'),
 ])
 def test_bad_active_input_is_one_line_error(tmp_path, extra, needle):
     write_take(tmp_path / 'alex_rom_4.csv')

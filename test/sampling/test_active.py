@@ -1,9 +1,11 @@
 """Active collection: rounds in the bag's metadata, safe commands, exact resume, bad input."""
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
+import torch
 from support.takes import write_take
 
 from face_retarget.data.bagio import BagError, bag_custom_data
@@ -11,6 +13,7 @@ from face_retarget.data.collection import collect, sample_commands_at
 from face_retarget.data.dataset import load_collection_bag
 from face_retarget.face.robot import load_robot
 from face_retarget.face.sim import make_virtual_face
+from face_retarget.method.training import SplitData
 from face_retarget.sampling import ActiveSettings, PriorError, make_sampler
 from face_retarget.sampling.active import STATE_FILE
 
@@ -143,3 +146,51 @@ def test_a_prior_that_is_not_a_usable_take_is_refused(tmp_path, name, content, n
 def test_random_strategy_takes_no_prior(tmp_path):
     with pytest.raises(ValueError, match='only by --strategy active'):
         make_sampler('random', ROBOT, 0, 100, priors=[write_take(tmp_path / 't.csv')])
+
+
+COMMITTEE = ActiveSettings(first_round=60, round_size=40, epochs=3, hidden=16, depth=1, threads=1,
+                           random_share=0.25, prior_share=0.25, disagreement_share=0.5,
+                           committee=3, pool=5)
+
+
+def test_a_committee_share_draws_where_the_members_disagree(tmp_path):
+    take = write_take(tmp_path / 'take.csv')
+    bag = tmp_path / 'bag'
+    collect(SteadyFace(), ROBOT, bag, 140, 3, sampler=_active(take, 140, COMMITTEE))
+    data = load_collection_bag(bag)
+    assert not ROBOT.violations(data.commands).any()
+    meta = bag_custom_data(bag)
+    stored = json.loads(meta['strategy_settings'])
+    assert (stored['disagreement_share'], stored['committee'], stored['pool']) == (0.5, 3, 5)
+    rounds = json.loads(meta['strategy_rounds'])
+    assert [(r['random'], r['prior'], r['disagreement'], r['error'])
+            for r in rounds] == [(10, 10, 20, 0)] * 2
+    # The picks come from the committee's random pool, drawn by the members' spread: they sit
+    # higher in that spread than the pool does.
+    sampler = _active(take, 140, COMMITTEE)
+    split = SplitData.from_collection(replace(data, commands=data.commands[:60],
+                                              observed=data.observed[:60]), 3)
+    members = [sampler._train(split, 1).model, *sampler._committee(split, 1)]
+    assert len(members) == 3
+    picks = sampler._disagreement(members, 20, 60)
+    pool = ROBOT.make_safe(ROBOT.sample_commands(np.random.default_rng([3, 60, 2]), 100))
+
+    def spread(commands):
+        x = torch.as_tensor(ROBOT.normalise(commands), dtype=torch.float32)
+        with torch.no_grad():
+            p = torch.stack([m(x) for m in members]).numpy()
+        return p[:, :, ROBOT.blendshape_indices].var(axis=0).sum(axis=1)
+
+    assert spread(picks).mean() > np.median(spread(pool))
+    assert {tuple(row) for row in picks} <= {tuple(row) for row in pool}
+
+
+def test_without_a_committee_bags_store_the_settings_as_before(tmp_path):
+    # a bag collected before the committee existed must still resume: same stored settings
+    stored = json.loads(make_sampler('active', ROBOT, 3, SAMPLES, settings=SETTINGS)
+                        .metadata()['strategy_settings'])
+    assert not {'disagreement_share', 'committee', 'pool'} & set(stored)
+    with pytest.raises(ValueError, match='committee of at least 2'):
+        ActiveSettings(random_share=0.3, disagreement_share=0.3, committee=1).check()
+    with pytest.raises(ValueError, match='sum to <= 1'):
+        ActiveSettings(random_share=0.6, prior_share=0.4, disagreement_share=0.1).check()
