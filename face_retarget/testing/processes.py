@@ -5,7 +5,10 @@ need the same thing: start real node processes (the console scripts), give the g
 domain id so that nothing else on the machine sees it, stop every node with SIGINT and check
 that it exited cleanly. Domain ids are allocated with an fcntl lock on
 /tmp/face_retarget_domain_<id>.lock, so parallel pytest workers and other checkouts of this
-project on the same machine never share a domain. Discovery stays on loopback.
+project on the same machine never share a domain. A free lock is not enough: a node that an
+earlier test leaked (its test failed before stopping it) stays on its domain after the lock is
+gone, and the next test there meets two graphs. So a domain that a live process still names
+in its environment is passed over. Discovery stays on loopback.
 """
 
 from __future__ import annotations
@@ -47,6 +50,10 @@ class DomainLock:
             except BlockingIOError:
                 fh.close()
                 continue
+            if candidate in domains_in_use():   # locked by nobody, yet a stray is on it
+                fcntl.flock(fh, fcntl.LOCK_UN)
+                fh.close()
+                continue
             self.fh, self.domain_id = fh, candidate
             return
         raise RuntimeError(f'no free ROS domain id in {DOMAIN_IDS}')
@@ -57,6 +64,24 @@ class DomainLock:
             fcntl.flock(self.fh, fcntl.LOCK_UN)
             self.fh.close()
             self.fh = None
+
+
+def domains_in_use(proc: Path = Path('/proc')) -> set[int]:
+    """The ROS_DOMAIN_ID of every live process that sets one (other users' processes, and
+    systems without /proc, are not seen)."""
+    found: set[int] = set()
+    for entry in proc.glob('[0-9]*'):
+        try:
+            environ = (entry / 'environ').read_bytes()
+        except OSError:
+            continue   # gone, or not ours to read
+        for item in environ.split(b'\0'):
+            if item.startswith(b'ROS_DOMAIN_ID='):
+                value = item[len(b'ROS_DOMAIN_ID='):]
+                if value.isdigit():
+                    found.add(int(value))
+                break
+    return found
 
 
 def ros_param_value(value: object) -> str:
