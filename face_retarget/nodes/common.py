@@ -229,8 +229,12 @@ def create_or_exit(factory: Callable[[], NodeT], name: str) -> NodeT:
         raise SystemExit(0) from None
 
 
-# How long a spinning node may take to notice a stop signal (spin_once's wait).
+# How long a spinning node may take to notice a stop signal (a timer wakes spin_once).
 STOP_POLL = 0.1
+
+
+def _wake() -> None:
+    """The stop poll's timer: it only has to return, so that the spin loop looks again."""
 
 
 class _StopSignals:
@@ -267,9 +271,14 @@ def run_node(factory: Callable[[], NodeT], name: str, args: list[str] | None = N
     executor = rclpy.get_global_executor()
     try:
         executor.add_node(node)
+        # One timer, made once, wakes the executor every STOP_POLL so that a stop is seen.
+        # Not spin_once(timeout_sec=...): with a timeout, every call after a callback builds a
+        # new wait generator with a new rcl timer, which cost about 1 ms of the end-to-end
+        # median and more at p99 (BENCHMARKS.md, measured against each other).
+        node.create_timer(STOP_POLL, _wake)
         stop.spinning = True
         while not stop.requested.is_set() and executor.context.ok():
-            executor.spin_once(timeout_sec=STOP_POLL)
+            executor.spin_once()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
