@@ -90,7 +90,7 @@ def live_goals(results: dict[str, Any]) -> list[str]:
     out = [
         f'motion to mimic median <= {MOTION_GOAL_MS:g} ms ({first["driver_text"]}, {method}): '
         f'{m["p50_ms"]:.0f} ms, {verdict(m["p50_ms"] <= MOTION_GOAL_MS)}',
-        f'tracking BD <= {TRACKING_GOAL:g}x static: {t["ratio_now"]:.2f}x, '
+        f'tracking BD <= {TRACKING_GOAL:g}x static: {t["ratio_now"]:.3f}x, '
         f'{verdict(t["ratio_now"] <= TRACKING_GOAL)}',
     ]
     acc = live.get('stream_accuracy')

@@ -91,6 +91,8 @@ def test_bench_writes_a_complete_consistent_report(models, tmp_path, capsys, sha
                    '## Goals of issue 11', 'motion to mimic median <= 150 ms',
                    'tracking BD <= 1.25x static', 'the live default (amortized_refine) within 5%'):
         assert needle in text, needle
+    # the ratio to three decimals: two hid which side of 1.25 a run of 1.2545 was on
+    assert re.search(r'tracking BD <= 1\.25x static: \d\.\d{3}x, ', text)
     live = re.findall(r'^\| (adam|amortized_refine)[^|]* \| ([^|]+) \| (\d+) / (\d+) \((\d+)',
                       text, flags=re.M)
     # quick, with the network in the model file: adam with the default driver, then its paper
