@@ -158,8 +158,8 @@ def calibration_study(
                 'ratio': ratio.ratio, 'ratio_interval': ratio.to_json(),
                 'first_neutral_s': auto.first_neutral, 'updates': auto.updates,
                 'not_retargeted': int((~auto.retargeted).sum()), 'ci_method': b.method})
-    met = bool(ratios) and max(r.ratio for r in ratios) <= GOAL_RATIO and not unmeasured
     worst_ratio = max(ratios, key=lambda r: r.ratio) if ratios else None
+    met = worst_ratio is not None and worst_ratio.ratio <= GOAL_RATIO and not unmeasured
     worst = (f'worst ratio {worst_ratio}: {worst_ratio.verdict(GOAL_RATIO)}' if worst_ratio
              else 'nothing measured')
     missing = f'; not measurable: {", ".join(unmeasured)}' if unmeasured else ''

@@ -151,12 +151,9 @@ class IntervalRule:
     def ratio_interval(self, numerator: ArrayLike, denominator: ArrayLike) -> RatioCI:
         """Ratio of the means of two methods' per-target values on these targets, with a
         paired percentile bootstrap (in blocks over time for a recording)."""
-        num, den = _finite(numerator), _finite(denominator)
-        if num.size != den.size:
-            raise ValueError(f'{num.size} values against {den.size}: not the same targets')
-        if self.times is not None:
-            num, den = self._checked(num), self._checked(den)
-        return paired_ratio_ci(num, den, self.block_frames(), self.resamples, self.seed)
+        # one value per frame of a recording; paired_ratio_ci holds the numerator to the same
+        return paired_ratio_ci(numerator, self._checked(denominator), self.block_frames(),
+                               self.resamples, self.seed)
 
     def _checked(self, values: ArrayLike) -> NDArray[np.float64]:
         flat = _finite(values)

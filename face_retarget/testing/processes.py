@@ -42,6 +42,7 @@ class DomainLock:
     def __init__(self) -> None:
         self.fh: IO[str] | None = None
         self.domain_id = -1
+        in_use = domains_in_use()   # once: a scan of every process's environment
         for candidate in DOMAIN_IDS:
             # held open for as long as the lock is: not a with-block
             fh = open(f'/tmp/face_retarget_domain_{candidate}.lock', 'a')  # noqa: SIM115
@@ -50,7 +51,7 @@ class DomainLock:
             except BlockingIOError:
                 fh.close()
                 continue
-            if candidate in domains_in_use():   # locked by nobody, yet a stray is on it
+            if candidate in in_use:   # locked by nobody, yet a stray is on it
                 fcntl.flock(fh, fcntl.LOCK_UN)
                 fh.close()
                 continue
