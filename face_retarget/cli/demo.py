@@ -67,6 +67,8 @@ PAPER_TEXT = SHARED / 'paper' / 'retargeting-paper.txt'
 def cmd_demo(args: argparse.Namespace) -> int:
     """`demo`: collect, train and evaluate on the virtual face; write EVALUATION.md."""
     check_evaluation_arguments(args)
+    if args.settle_seeds < 1:
+        raise CliError(f'--settle-seeds must be at least 1, got {args.settle_seeds}')
     threads = set_threads(args.threads)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -267,6 +269,9 @@ def register(subparsers: Subparsers) -> None:
     add_settle_arguments(p)
     p.add_argument('--no-settle-study', action='store_true',
                    help='skip comparing the auto-settled collection with settled readings')
+    p.add_argument('--settle-seeds', type=int, default=2, metavar='K',
+                   help='settle study: models per kind of reading, one per initial-weights '
+                        'seed, averaged (default 2; the second pair shows the training noise)')
     p.add_argument('--hard-face-samples', type=int, default=10000, metavar='N',
                    help="samples of the hard face's Table I (face.hard; 0: skip it; default 10000)")
     p.add_argument('--no-calibration-study', action='store_true',

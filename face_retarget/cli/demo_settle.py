@@ -2,9 +2,14 @@
 
 The demo's collection settles automatically (`data.settle`). Here the same commands (same
 seed) are read once more as settled readings (the face's own `observe`, what a wait of
-`settle_time` after every command gives, the paper's procedure), a model is trained on each
-with the same grid, and both are scored on the settled collection's held-out split and on the
+`settle_time` after every command gives, the paper's procedure), models are trained on each
+with the same grid, and all are scored on the settled collection's held-out split and on the
 human takes, calibrated alike (`evaluate --targets`).
+
+Two trained models differ even on the same readings (initial weights, batch order), by as much
+as the goal's 2% on a human take. So each kind of reading gets `--settle-seeds` models, one per
+initial-weights seed on the same split: the goal is judged on the ratio of the seed-averaged
+BDs, and the two settled models' own ratio shows the training noise beside it.
 """
 
 from __future__ import annotations
@@ -15,6 +20,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from tqdm import tqdm
 
 from face_retarget.cli.common import face_from_args, settled_face_from_args
@@ -42,46 +48,71 @@ def settle_study(args: argparse.Namespace, robot: RobotDescription, auto_bag: Pa
     if not is_timed(face) or meta.get('settle') != 'auto':
         return ('Not run: the face has no timed protocol, so nothing settles in time.', {})
     out = Path(args.out)
-    settled_bag, settled_model = out / 'collection_settled', out / 'model_settled.pt'
+    settled_bag = out / 'collection_settled'
     start = time.perf_counter()
     with tqdm(total=args.samples, desc='collect settled', unit='sample', file=sys.stderr,
               disable=args.quiet) as bar:
         collect(face, robot, settled_bag, args.samples, seed=args.collect_seed,
                 resume=settled_bag.exists(), face_spec=args.face, progress=bar.update,
                 settle='observe')
-    if not settled_model.exists():
-        inverse_grid = args.inverse_grid
-        args.inverse_grid = 'none'         # only the surrogates are compared
-        try:
-            save_model(settled_model, train_from_args(args, [str(settled_bag)], quiet=args.quiet))
-        finally:
-            args.inverse_grid = inverse_grid
+    # the first seed's models are the demo's own (auto) and model_settled.pt, as before
+    base = args.split_seed if args.init_seed is None else args.init_seed
+    seeds = [base + k for k in range(args.settle_seeds)]
+    models = {'auto': [auto_model] + [out / f'model_auto_init{s}.pt' for s in seeds[1:]],
+              'settled': [out / 'model_settled.pt']
+              + [out / f'model_settled_init{s}.pt' for s in seeds[1:]]}
+    bags = {'auto': auto_bag, 'settled': settled_bag}
+    for readings, paths in models.items():
+        for seed, path in zip(seeds, paths):
+            if not path.exists():
+                _train_surrogate(args, bags[readings], path, seed)
     targets = load_collections([settled_bag])
     methods = args.methods
     args.methods = ['surrogate_adam']
-    results: dict[str, list[EvaluationResult]] = {}
+    results: dict[str, list[list[EvaluationResult]]] = {'auto': [], 'settled': []}
     try:
-        for name, path, bag in (('auto', auto_model, auto_bag), ('settled', settled_model, settled_bag)):
-            retargeter = load_retargeter(path, robot=robot)
-            split = targets_split(retargeter, load_collections([bag]), targets, seed=args.seed)
-            run = run_evaluation(args, retargeter, split, settled_face_from_args(args, robot),
-                                 robot_split=True, humans=humans, plots_dir=None,
-                                 face_label=args.face)
-            results[name] = run.results
+        for readings, paths in models.items():
+            for path in paths:
+                retargeter = load_retargeter(path, robot=robot)
+                split = targets_split(retargeter, load_collections([bags[readings]]), targets,
+                                      seed=args.seed)
+                run = run_evaluation(args, retargeter, split, settled_face_from_args(args, robot),
+                                     robot_split=True, humans=humans, plots_dir=None,
+                                     face_label=args.face)
+                results[readings].append(run.results)
     finally:
         args.methods = methods
     seconds = time.perf_counter() - start
-    return _report(meta, robot, results, args.samples, seconds)
+    return _report(meta, robot, results, seeds, args.samples, seconds)
+
+
+def _train_surrogate(args: argparse.Namespace, bag: Path, path: Path, init_seed: int) -> None:
+    """Train and save a surrogate on `bag` like the demo's, from initial-weights `init_seed`
+    (only the surrogates are compared: no inverse baseline)."""
+    saved = args.inverse_grid, args.init_seed
+    args.inverse_grid, args.init_seed = 'none', init_seed
+    try:
+        save_model(path, train_from_args(args, [str(bag)], quiet=args.quiet))
+    finally:
+        args.inverse_grid, args.init_seed = saved
+
+
+def _per_target(runs: list[EvaluationResult]) -> np.ndarray:
+    """surrogate_adam's BD per target, averaged over the models (seeds) of `runs`."""
+    return np.mean([r.methods['surrogate_adam'].bd_per_target for r in runs], axis=0)
 
 
 def _report(meta: dict[str, str], robot: RobotDescription,
-            results: dict[str, list[EvaluationResult]], samples: int,
+            results: dict[str, list[list[EvaluationResult]]], seeds: list[int], samples: int,
             seconds: float) -> tuple[str, dict[str, Any]]:
     robot_seconds = float(meta['robot_seconds'])
     # The paper's procedure: settle_time after each command, then one camera frame.
     frame = 1.0 / 60.0
     fixed_seconds = samples * (robot.settle_time + frame)
     fraction = robot_seconds / fixed_seconds
+    k = len(seeds)
+    seed_text = ', '.join(str(s) for s in seeds)
+    noisy = k > 1
     lines = [
         f'The demo collection ({samples} samples) settled automatically: robot time '
         f'{robot_seconds:.0f} s ({robot_seconds / 3600:.2f} h), mean settle '
@@ -99,34 +130,63 @@ def _report(meta: dict[str, str], robot: RobotDescription,
         f'{fixed_seconds:.0f} s ({fixed_seconds / 3600:.2f} h): auto uses **{fraction:.3f}** of '
         f'it (goal: at most {GOAL_TIME_FRACTION:g}).',
         '',
-        'Both surrogates (same grid, same commands) are scored with surrogate_adam on the settled '
+        f'Surrogates (same grid, same commands, same split; {k} per kind of reading, initial '
+        f'weights seed {seed_text}) are scored with surrogate_adam on the settled '
         "collection's held-out split and the human takes, readings calibrated with the settled "
-        "collection's robot default:",
+        "collection's robot default. BD is the mean over the seeds' models, target by target:",
         '',
-        '| targets | BD, trained on settled readings | BD, trained on auto readings | ratio '
-        '[paired 95% interval] |',
-        '| --- | --- | --- | --- |',
+        '| targets | BD, trained on settled readings | BD, trained on auto readings | auto / '
+        'settled [paired 95% interval] |'
+        + (f' training noise: settled seed {seeds[1]} / seed {seeds[0]} |' if noisy else ''),
+        '| --- | --- | --- | --- |' + (' --- |' if noisy else ''),
     ]
     data: dict[str, Any] = {'robot_seconds': robot_seconds, 'fixed_seconds': fixed_seconds,
-                            'time_fraction': fraction, 'rows': []}
-    ratios = []
-    for settled, auto in zip(results['settled'], results['auto']):
-        s, a = settled.methods['surrogate_adam'], auto.methods['surrogate_adam']
-        # the same targets for both models, so the ratio is judged paired (a hard stretch of a
-        # take is hard for both and cancels)
-        ratio = settled.interval.ratio_interval(a.bd_per_target, s.bd_per_target)
+                            'time_fraction': fraction, 'init_seeds': seeds, 'rows': []}
+    ratios, per_seed = [], []
+    for i, first in enumerate(results['settled'][0]):
+        rule = first.interval
+        settled_runs = [runs[i] for runs in results['settled']]
+        auto_runs = [runs[i] for runs in results['auto']]
+        settled, auto = _per_target(settled_runs), _per_target(auto_runs)
+        # the same targets for every model, so the ratio is judged paired (a hard stretch of
+        # a take is hard for all and cancels)
+        ratio = rule.ratio_interval(auto, settled)
         ratios.append(ratio)
-        label = settled.label.split(': ', 1)[-1]
-        lines.append(f'| {label} | {s.bd} | {a.bd} | {ratio} |')
-        data['rows'].append({'targets': label, 'bd_settled': s.bd.mean, 'bd_auto': a.bd.mean,
-                             'ratio': ratio.ratio, 'ratio_interval': ratio.to_json()})
+        label = first.label.split(': ', 1)[-1]
+        row = f'| {label} | {rule.interval(settled)} | {rule.interval(auto)} | {ratio} |'
+        entry: dict[str, Any] = {
+            'targets': label, 'bd_settled': float(settled.mean()), 'bd_auto': float(auto.mean()),
+            'ratio': ratio.ratio, 'ratio_interval': ratio.to_json(), 'per_seed': []}
+        if noisy:
+            noise = rule.ratio_interval(
+                settled_runs[1].methods['surrogate_adam'].bd_per_target,
+                settled_runs[0].methods['surrogate_adam'].bd_per_target)
+            row += f' {noise} |'
+            entry['training_noise'] = noise.to_json()
+        lines.append(row)
+        for seed, s_run, a_run in zip(seeds, settled_runs, auto_runs):
+            s, a = s_run.methods['surrogate_adam'], a_run.methods['surrogate_adam']
+            one = rule.ratio_interval(a.bd_per_target, s.bd_per_target)
+            per_seed.append(f'| {label} | {seed} | {s.bd} | {a.bd} | {one} |')
+            entry['per_seed'].append({'init_seed': seed, 'bd_settled': s.bd.mean,
+                                      'bd_auto': a.bd.mean, 'ratio': one.ratio,
+                                      'ratio_interval': one.to_json()})
+        data['rows'].append(entry)
     worst = max(ratios, key=lambda r: r.ratio)
     met = fraction <= GOAL_TIME_FRACTION and worst.ratio <= GOAL_BD_RATIO
     lines += ['', 'Ratio intervals: paired percentile bootstrap of the ratio of mean BDs, the '
-                  'two models resampled on the same targets (independent robot targets one by '
-                  'one; a take\'s frames in blocks over time, as its own interval).',
-              '', f'Goal (robot time <= {GOAL_TIME_FRACTION:g} of the fixed wait, BD within '
-                  f'{(GOAL_BD_RATIO - 1) * 100:.0f}%): **{"met" if met else "NOT met"}** '
+                  'models resampled on the same targets (independent robot targets one by '
+                  'one; a take\'s frames in blocks over time, as its own interval). They cover '
+                  'the targets, not the training: the training-noise column is how far two '
+                  'models trained on the same readings fall apart.']
+    if noisy:
+        lines += ['', 'Each seed on its own (one model per kind of reading):', '',
+                  '| targets | initial weights seed | BD, settled readings | BD, auto readings '
+                  '| auto / settled [paired 95% interval] |',
+                  '| --- | --- | --- | --- | --- |', *per_seed]
+    lines += ['', f'Goal (robot time <= {GOAL_TIME_FRACTION:g} of the fixed wait, BD within '
+                  f'{(GOAL_BD_RATIO - 1) * 100:.0f}%, judged on the {k}-seed mean): '
+                  f'**{"met" if met else "NOT met"}** '
                   f'(time {fraction:.3f}, worst BD ratio {worst}: {worst.verdict(GOAL_BD_RATIO)}'
                   f'). Study wall time {seconds:.0f} s.']
     data['met'] = met

@@ -72,6 +72,8 @@ def add_training_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument('--max-epochs', type=int, default=TrainConfig.max_epochs,
                    help=f'epochs per config at most (default {TrainConfig.max_epochs})')
     p.add_argument('--split-seed', type=int, default=0, help='train/val/test split seed')
+    p.add_argument('--init-seed', type=int, default=None,
+                   help='seed of the initial weights and batch order (default: the split seed)')
     p.add_argument('--workers', type=int, default=2, metavar='N',
                    help='processes training grid configurations in parallel, one thread each '
                         '(default 2: the machine\'s cores; 1: one after another, per-epoch progress)')
@@ -152,8 +154,9 @@ def train_from_args(args: argparse.Namespace, bags: list[str], quiet: bool = Fal
         bar.set_postfix_str(f'{label} val {val:.5f}')
 
     start = time.perf_counter()
-    bundle = fit_model(data, configs, inverse, seed=args.split_seed, device=device,
-                       solver=solver_from_args(args), progress=tracked, workers=workers)
+    bundle = fit_model(data, configs, inverse, seed=args.split_seed, init_seed=args.init_seed,
+                       device=device, solver=solver_from_args(args), progress=tracked,
+                       workers=workers)
     bar.close()
     bundle.metadata['training']['seconds'] = round(time.perf_counter() - start, 1)
     bundle.metadata['training']['threads'] = torch.get_num_threads()

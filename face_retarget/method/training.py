@@ -310,23 +310,31 @@ def fit_model(
     inverse_configs: Sequence[TrainConfig] = (),
     *,
     seed: int = 0,
+    init_seed: int | None = None,
     device: str = 'cpu',
     solver: SolverSettings | None = None,
     progress: Progress | None = None,
     workers: int = 1,
 ) -> ModelBundle:
-    """Collection -> model bundle: split, grid-search surrogate (and inverse baseline);
-    `workers` processes train configurations in parallel."""
+    """Collection -> model bundle: split with `seed`, grid-search surrogate (and inverse
+    baseline) from initial weights and batch order drawn with `init_seed` (default: `seed`, so
+    that one seed names a model); `workers` processes train configurations in parallel.
+
+    Two models on the same split with different `init_seed` show the training noise: how far
+    apart two models trained on the *same* readings fall."""
     split = SplitData.from_collection(data, seed)
-    best, grid = train_surrogate(split, configs, seed=seed, device=device, progress=progress,
-                                 workers=workers)
+    weights_seed = seed if init_seed is None else init_seed
+    best, grid = train_surrogate(split, configs, seed=weights_seed, device=device,
+                                 progress=progress, workers=workers)
     inverse = None
     if inverse_configs:
         tagged = None if progress is None else (
             lambda label, *rest: progress(f'inverse {label}', *rest))
-        inverse, _ = train_inverse(split, inverse_configs, seed=seed, device=device,
+        inverse, _ = train_inverse(split, inverse_configs, seed=weights_seed, device=device,
                                    progress=tagged, workers=workers)
-    return build_bundle(data, split, best, grid, inverse, solver or default_solver_settings())
+    bundle = build_bundle(data, split, best, grid, inverse, solver or default_solver_settings())
+    bundle.metadata['training']['init_seed'] = weights_seed
+    return bundle
 
 
 def choose_solver_lr(bundle: ModelBundle, data: CollectionData, split_seed: int) -> LrChoice:

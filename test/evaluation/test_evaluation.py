@@ -231,6 +231,11 @@ def test_demo_writes_a_generated_report_with_plots(tmp_path, shared):
     # the amortized network trains on the surrogate's own split (seed 3), not on its test targets
     bundle = load_model(tmp_path / 'run' / 'model.pt')
     assert bundle.metadata['amortized']['split_seed'] == bundle.metadata['training']['split_seed'] == 3
+    # the settle study: two initial-weights seeds per kind of reading, on the same split
+    study = json.loads((tmp_path / 'run' / 'evaluation.json').read_text())['settle_study']
+    assert study['init_seeds'] == [3, 4] and all(len(r['per_seed']) == 2 for r in study['rows'])
+    second = load_model(tmp_path / 'run' / 'model_settled_init4.pt').metadata['training']
+    assert (second['init_seed'], second['split_seed']) == (4, 3)
     text = report.read_text()
     assert 'Amortized (one network pass)' in text and 'Amortized + 10 Adam steps' in text
     # the paper's own recipe beside the default in every table, its learning rate stated
@@ -251,7 +256,9 @@ def test_demo_writes_a_generated_report_with_plots(tmp_path, shared):
                     '| inverse_nn | 2.11 | 1.42 |', '**The hard face**', 'redundant pairs',
                     'Inverse network ', 'Solver learning rate', 'stopped by',
                     # both studies judge their ratio on the same targets, paired
-                    '| ratio [paired 95% interval] |', '| auto / button [paired 95% interval] |',
+                    '| auto / settled [paired 95% interval] | training noise: settled seed 4 / '
+                    'seed 3 |', '| auto / button [paired 95% interval] |',
+                    'Each seed on its own', 'judged on the 2-seed mean',
                     'worst BD ratio ', 'Ratio intervals: paired percentile bootstrap',
                     'Learning curves: samples, robot hours, random and active collection\n\n'
                     'Not run (--curve-sizes 0).'):

@@ -156,6 +156,24 @@ def test_model_file_round_trip_keeps_weights_metadata_and_solver(tmp_path):
     assert (r.init, r.lr, r.steps, r.projection) == ('mid', 0.1, 17, 'step')
 
 
+def test_init_seed_changes_the_weights_not_the_split():
+    """Training noise is measured with a second initial-weights seed on the same split."""
+    data = small_collection()
+    config = replace(FAST, max_epochs=2)
+    first = fit_model(data, [config], seed=5)
+    same = fit_model(data, [config], seed=5, init_seed=5)
+    other = fit_model(data, [config], seed=5, init_seed=6)
+    assert first.metadata['training']['init_seed'] == 5
+    assert other.metadata['training']['init_seed'] == 6
+    assert other.metadata['training']['split_seed'] == 5
+    np.testing.assert_array_equal(other.extra_state['train_set']['x'],
+                                  first.extra_state['train_set']['x'])
+    x = torch.rand(7, data.robot.num_actuators) * 2 - 1
+    with torch.no_grad():
+        torch.testing.assert_close(same.surrogate(x), first.surrogate(x))
+        assert not torch.allclose(other.surrogate(x), first.surrogate(x))
+
+
 def test_model_for_another_robot_is_refused(tmp_path):
     data = small_collection(100)
     path = tmp_path / 'model.pt'
