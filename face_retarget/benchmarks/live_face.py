@@ -13,7 +13,11 @@ own delivery delay, as it would at a real face filmed by its own ARKit camera:
 * tracking: a human take streamed at 60 Hz; at every camera frame the BD between the phone's
   frame now (calibrated with the user's neutral) and the face now (calibrated with the robot
   default), beside the static closed-loop BD of the same frames (each solved offline and read
-  settled), the lag that minimises the BD, and the jitter of the applied commands.
+  settled), the lag that minimises the BD, and the jitter of the applied commands. The
+  settings are compared on one 12 s stretch; the shipped default is scored once more on
+  `goal_seconds` of the take (several such stretches), with a paired block-bootstrap interval
+  over time on its ratio and the ratio of each stretch, since one stretch's ratio moves by a
+  few hundredths from run to run.
 
 Each driver setting is set on the running driver through its parameters (they are honoured at
 run time), so every setting meets the same graph, model and face.
@@ -29,9 +33,13 @@ from typing import Any
 
 import numpy as np
 
-from face_retarget.evaluation.metrics import blendshape_distance
+from face_retarget.evaluation.metrics import (
+    DEFAULT_BLOCK_SECONDS,
+    IntervalRule,
+    blendshape_distance,
+)
 from face_retarget.evaluation.motion import (
-    DEFAULT_LAGS,
+    Tracking,
     held_values,
     jitter,
     motion_to_mimic,
@@ -77,12 +85,17 @@ class LiveTest:
     poses: np.ndarray          # (K, 52) raw phone frames, held HOLD s each in turn
     take: np.ndarray           # (M, 52) raw phone frames streamed at RATE
     neutral: np.ndarray        # (52,) the user's raw neutral (calibration)
+    goal_take: np.ndarray      # (G, 52) the longer stretch the default is judged on
+    stretch_seconds: float     # the length of `take`, the unit `goal_take` is cut into
 
 
 def live_test(times: np.ndarray, frames: np.ndarray, neutral: np.ndarray, robot: RobotDescription,
-              *, poses: int = 10, track_seconds: float = 12.0, seed: int = 5) -> LiveTest:
+              *, poses: int = 10, track_seconds: float = 12.0, goal_seconds: float = 48.0,
+              seed: int = 5) -> LiveTest:
     """Poses: frames of the take at least 0.5 s apart, chained so that each differs clearly
-    from the one before (over the robot's shapes); the take from 2 s on for tracking."""
+    from the one before (over the robot's shapes); the take from 2 s on for tracking, for
+    `track_seconds` (the settings compared) and for `goal_seconds` (the default's goal, as
+    much of it as the take holds)."""
     idx = robot.blendshape_indices
     start = int(np.searchsorted(times, 2.0))
     candidates = frames[start::max(1, int(0.5 * RATE))]
@@ -94,7 +107,9 @@ def live_test(times: np.ndarray, frames: np.ndarray, neutral: np.ndarray, robot:
         if np.abs(calibrate(candidates[k], neutral) - calibrate(chain[-1], neutral))[idx].sum() > 1.0:
             chain.append(candidates[k])
     take = frames[start:start + int(track_seconds * RATE)]
-    return LiveTest(np.array(chain), take, np.asarray(neutral, dtype=np.float64))
+    goal = frames[start:start + int(max(goal_seconds, track_seconds) * RATE)]
+    return LiveTest(np.array(chain), take, np.asarray(neutral, dtype=np.float64), goal,
+                    track_seconds)
 
 
 class Phone:
@@ -218,34 +233,70 @@ def measure_setting(phone: Phone, recorder: TopicRecorder, test: LiveTest,
             continue
         times, readings = _frames(recorder, 'blendshapes/observed', steps[k], ends[k])
         motion.append(motion_to_mimic(times, readings, steps[k], before, after, indices=idx))
-    first = len(phone.sent_at)
-    phone.play(test.take)
-    sent_at = np.array(phone.sent_at[first:])
-    begin, end = sent_at[0], sent_at[-1]
-    frame_at, frames = _frames(recorder, 'blendshapes/observed', begin, end + 0.05)
-    face = calibrate(frames, retargeter.robot_default)
-    sent = calibrate(np.stack(phone.sent[first:]), test.neutral)
-    track = tracking(sent_at, sent, frame_at, face, indices=idx)
-    scored = (frame_at >= begin + max(DEFAULT_LAGS)) & (frame_at <= end)   # as tracking scores
-    static_now = float(held_values(sent_at, static[:, None], frame_at[scored])[:, 0].mean())
+    track, static_now, (begin, end) = _track(phone, recorder, test.take, test.neutral,
+                                             retargeter, static)
     _, applied = _frames(recorder, 'commands/applied', begin, end)
     return {
         'motion_to_mimic': percentiles(motion) | {'skipped': float(skipped)},
-        'tracking': track.to_json() | {'static_bd': static_now,
-                                       'ratio_now': track.bd_now / static_now,
-                                       'ratio_best_lag': track.bd_best_lag / static_now},
+        'tracking': _tracking_json(track, static_now),
         'jitter_per_tick': jitter(applied),
         'ticks': int(applied.shape[0]),
     }
 
 
+def _track(phone: Phone, recorder: TopicRecorder, take: np.ndarray, neutral: np.ndarray,
+           retargeter: Retargeter, static: np.ndarray
+           ) -> tuple[Tracking, np.ndarray, tuple[float, float]]:
+    """Stream `take` and score the face's frames: the tracking, the static BD held at each
+    scored frame, and the stream's first and last send time."""
+    first = len(phone.sent_at)
+    phone.play(take)
+    sent_at = np.array(phone.sent_at[first:])
+    begin, end = float(sent_at[0]), float(sent_at[-1])
+    frame_at, frames = _frames(recorder, 'blendshapes/observed', begin, end + 0.05)
+    face = calibrate(frames, retargeter.robot_default)
+    sent = calibrate(np.stack(phone.sent[first:]), neutral)
+    track = tracking(sent_at, sent, frame_at, face, indices=retargeter.robot.blendshape_indices)
+    static_at = held_values(sent_at, static[:, None], track.frame_times)[:, 0]
+    return track, static_at, (begin, end)
+
+
+def _tracking_json(track: Tracking, static_at: np.ndarray) -> dict[str, Any]:
+    static_now = float(static_at.mean())
+    return track.to_json() | {'static_bd': static_now, 'ratio_now': track.bd_now / static_now,
+                              'ratio_best_lag': track.bd_best_lag / static_now}
+
+
+def goal_tracking(track: Tracking, static_at: np.ndarray, stretch_seconds: float) -> dict[str, Any]:
+    """The tracking figures of a long stream with the ratio's paired block-bootstrap interval
+    over time (BD now and static BD resampled on the same blocks of frames; blocks of
+    DEFAULT_BLOCK_SECONDS, at most half a stretch) and the ratio of each `stretch_seconds`
+    stretch of it."""
+    times = track.frame_times
+    block_seconds = min(DEFAULT_BLOCK_SECONDS, stretch_seconds / 2)
+    ratio = IntervalRule.recording(times, block_seconds, 'the tracked stream').ratio_interval(
+        track.bd_now_per_frame, static_at)
+    stretch = np.floor((times - times[0]) / stretch_seconds).astype(np.int64)
+    # a last stretch of less than half the length is too short to stand for one
+    keep = [k for k in np.unique(stretch)
+            if (times[stretch == k][-1] - times[stretch == k][0]) >= stretch_seconds / 2]
+    stretches = [float(track.bd_now_per_frame[stretch == k].mean() / static_at[stretch == k].mean())
+                 for k in keep]
+    return _tracking_json(track, static_at) | {
+        'seconds': float(times[-1] - times[0]), 'ratio_interval': ratio.to_json(),
+        'block_seconds': block_seconds,
+        'stretch_seconds': stretch_seconds, 'stretch_ratios': stretches}
+
+
 def measure_live_face(
     domain_id: int, connect: Callable[[], Any], retargeter: Retargeter, test: LiveTest,
     face: VirtualFace, drivers: Sequence[DriverSettings] = DRIVER_SETTINGS,
-    optimiser: Sequence[dict[str, Any]] = (),
+    optimiser: Sequence[dict[str, Any]] = (), goal: bool = False,
 ) -> list[dict[str, Any]]:
     """Every driver setting with the optimiser as started, then each optimiser variant
     (parameters set at run time, e.g. {'warm_start': 'paper'}) with the default driver.
+    With `goal`, the first setting also streams `test.goal_take`: its run gets
+    'goal_tracking' (`goal_tracking`).
 
     `connect()` opens a tcp_json connection to the graph's ingest (calibrated already);
     `face` is a copy of the graph's virtual face, for the static BD.
@@ -254,7 +305,7 @@ def measure_live_face(
     params = ParameterClient(observer.node, None)
     recorder = observer.recorder(sensor=['blendshapes/observed'], command=['commands/applied'])
     static = static_bd(retargeter, test.take, test.neutral, face)
-    runs = []
+    runs: list[dict[str, Any]] = []
     phone = Phone(connect(), test.poses[0])
     try:
         if not recorder.wait_for_publishers(30):
@@ -266,6 +317,11 @@ def measure_live_face(
             params.set_all('optimiser', **(_DEFAULT_OPTIMISER | variant))
             phone.play(test.poses[:1], repeat=int(RATE))   # settle on the first pose
             result = measure_setting(phone, recorder, test, retargeter, static)
+            if goal and not runs:
+                long_static = static_bd(retargeter, test.goal_take, test.neutral, face)
+                track, static_at, _ = _track(phone, recorder, test.goal_take, test.neutral,
+                                             retargeter, long_static)
+                result['goal_tracking'] = goal_tracking(track, static_at, test.stretch_seconds)
             runs.append({'driver': asdict(driver), 'driver_text': driver.describe(),
                          'optimiser': variant} | result)
     finally:

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from typing import Any
 
+from face_retarget.evaluation.metrics import RatioCI
+
 MOTION_GOAL_MS = 150.0     # median motion to mimic, default driver and method
 TRACKING_GOAL = 1.25       # tracking BD at most this times the static BD of the same frames
 STREAM_GOAL = 1.05         # the live default's BD at most this times the offline method's
@@ -61,6 +63,19 @@ def render_live(results: dict[str, Any]) -> list[str]:
             f'{t["bd_now"]:.3f} / {t["static_bd"]:.3f} | {t["ratio_now"]:.2f} | '
             f'{t["best_lag_ms"]:.0f} ({t["ratio_best_lag"]:.2f}) | '
             f'{run["jitter_per_tick"]:.2f} ({run["jitter_per_tick"] * rate:.0f}) |')
+    goal = next((run.get('goal_tracking') for _, run in live_runs(results)
+                 if run.get('goal_tracking')), None)
+    if goal:
+        ci = goal['ratio_interval']
+        stretches = ', '.join(f'{r:.3f}' for r in goal['stretch_ratios'])
+        lines += ['', f'The default (first row) streamed once more for the tracking goal: '
+                  f'{live.get("goal_source")}, {goal["frames"]} camera frames scored. Tracking BD '
+                  f'{goal["bd_now"]:.3f} / static {goal["static_bd"]:.3f}: ratio now '
+                  f'**{goal["ratio_now"]:.3f}** [{ci["low"]:.3f}, {ci["high"]:.3f}] (paired '
+                  f'block bootstrap over time, {goal["block_seconds"]:g} s blocks, both BDs '
+                  f'resampled on the same blocks; 2.5 and 97.5 percentiles); each stretch: '
+                  f'{stretches}; best lag {goal["best_lag_ms"]:.0f} ms (ratio there '
+                  f'{goal["ratio_best_lag"]:.2f}).']
     acc = live.get('stream_accuracy')
     if acc:
         lines += ['', f'The optimiser node\'s solver fed every one of {acc["frames"]} frames of '
@@ -86,11 +101,18 @@ def live_goals(results: dict[str, Any]) -> list[str]:
         return [f'live face goals: {live.get("status", "not measured")}']
     default = live.get('default_method')
     method, first = next(((m, r) for m, r in runs if m == default and not r['optimiser']), runs[0])
-    m, t = first['motion_to_mimic'], first['tracking']
+    m = first['motion_to_mimic']
+    # judged on the long stream where there is one (several stretches, with an interval)
+    t = first.get('goal_tracking') or first['tracking']
+    over = ''
+    if 'ratio_interval' in t:
+        ci = t['ratio_interval']
+        over = (f' [{ci["low"]:.3f}, {ci["high"]:.3f}] over {t["seconds"]:.0f} s of the take '
+                f"({_ratio_ci(ci).verdict(TRACKING_GOAL)})")
     out = [
         f'motion to mimic median <= {MOTION_GOAL_MS:g} ms ({first["driver_text"]}, {method}): '
         f'{m["p50_ms"]:.0f} ms, {verdict(m["p50_ms"] <= MOTION_GOAL_MS)}',
-        f'tracking BD <= {TRACKING_GOAL:g}x static: {t["ratio_now"]:.3f}x, '
+        f'tracking BD <= {TRACKING_GOAL:g}x static: {t["ratio_now"]:.3f}x{over}, '
         f'{verdict(t["ratio_now"] <= TRACKING_GOAL)}',
     ]
     acc = live.get('stream_accuracy')
@@ -101,3 +123,10 @@ def live_goals(results: dict[str, Any]) -> list[str]:
                    f'within {100 * (STREAM_GOAL - 1):.0f}% of the offline BD (or below): '
                    f'{ratio:.3f}x, {verdict(ratio <= STREAM_GOAL)}')
     return out
+
+
+
+def _ratio_ci(data: dict[str, Any]) -> RatioCI:
+    """A RatioCI back from its JSON."""
+    return RatioCI(float(data['ratio']), float(data['low']), float(data['high']), int(data['n']),
+                   str(data['ci_method']))

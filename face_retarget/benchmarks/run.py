@@ -68,7 +68,8 @@ class LiveFaceRunner:
         rec = read_livelink_csv(take)
         self.neutral = take_neutral(rec.times, rec.blendshapes)
         self.test = live_test(rec.times, rec.blendshapes, self.neutral, robot,
-                              poses=4 if quick else 10, track_seconds=3.0 if quick else 12.0)
+                              poses=4 if quick else 10, track_seconds=3.0 if quick else 12.0,
+                              goal_seconds=6.0 if quick else 48.0)
         self.retargeter = load_retargeter(model, robot=robot)
         self.default_method = live_method('auto', self.retargeter.bundle)
         # The graph's virtual_face node: the robot's own sim file (or `sim_parameters`), camera
@@ -77,6 +78,8 @@ class LiveFaceRunner:
         self.quick, self.say = quick, say
         self.source = (f'{Path(take).name}: {len(self.test.poses)} poses held {HOLD:g} s each, '
                        f'then {len(self.test.take) / RATE:g} s of the take from 2 s on')
+        self.goal_source = (f'{len(self.test.goal_take) / RATE:g} s of {Path(take).name} from '
+                            f'2 s on, in stretches of {self.test.stretch_seconds:g} s')
 
     def __call__(self, method: str, domain_id: int, connect: Callable[[], Any]) -> dict[str, Any]:
         """Measure on the running graph whose optimiser runs `method`."""
@@ -86,7 +89,8 @@ class LiveFaceRunner:
         self.say(f'bench: the live face, optimiser {method}, {len(drivers) + len(variants)} '
                  'settings ...')
         return {'runs': measure_live_face(domain_id, connect, self.retargeter, self.test,
-                                          self.face, drivers, variants)}
+                                          self.face, drivers, variants,
+                                          goal=method == self.default_method)}
 
     def stream_accuracy(self) -> dict[str, Any]:
         """The optimiser's solver on every frame of the take, against the offline method."""
@@ -188,7 +192,9 @@ def run_bench(model: str | Path, argv: list[str], *, robot: str | None = None,
                             'from 2 s on') if human else None,
         'target_sets': set_notes,
         'end_to_end': e2e,
-        'live_face': {'source': live.source if live else None, 'stream_accuracy': accuracy,
+        'live_face': {'source': live.source if live else None,
+                      'goal_source': live.goal_source if live else None,
+                      'stream_accuracy': accuracy,
                       'default_method': live.default_method if live else None,
                       'status': 'measured' if live else (
                           'not measured: needs --human and the end-to-end graph'

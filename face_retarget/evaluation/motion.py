@@ -14,7 +14,7 @@ long as one clock stamps both series:
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -78,6 +78,9 @@ class Tracking:
     bd_best_lag: float     # the same with the phone's frames shifted by `best_lag`
     best_lag: float        # s, the shift that minimises the mean BD
     frames: int            # camera frames scored
+    # the scored frames' times and BD now, one each (for intervals over time)
+    frame_times: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
+    bd_now_per_frame: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
 
     def to_json(self) -> dict[str, float]:
         """The figures as a JSON object."""
@@ -98,10 +101,12 @@ def tracking(
     if not inside.any():
         raise ValueError('no camera frame falls inside the streamed take')
     ft, face = ft[inside], face[inside]
-    per_lag = [float(blendshape_distance(face, held_values(st, sent, ft - lag), indices).mean())
-               for lag in lags]
+    per_frame = [blendshape_distance(face, held_values(st, sent, ft - lag), indices)
+                 for lag in lags]
+    per_lag = [float(bd.mean()) for bd in per_frame]
     best = int(np.argmin(per_lag))
-    return Tracking(per_lag[0], per_lag[best], float(lags[best]), int(ft.size))
+    return Tracking(per_lag[0], per_lag[best], float(lags[best]), int(ft.size), ft,
+                    np.asarray(per_frame[0], dtype=np.float64))
 
 
 def jitter(applied: ArrayLike) -> float:

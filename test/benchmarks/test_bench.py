@@ -92,7 +92,13 @@ def test_bench_writes_a_complete_consistent_report(models, tmp_path, capsys, sha
                    'tracking BD <= 1.25x static', 'the live default (amortized_refine) within 5%'):
         assert needle in text, needle
     # the ratio to three decimals: two hid which side of 1.25 a run of 1.2545 was on
-    assert re.search(r'tracking BD <= 1\.25x static: \d\.\d{3}x, ', text)
+    # judged on the longer stream (two stretches when quick), with its paired interval
+    ratio, low, high = _number(r'tracking BD <= 1\.25x static: (\d\.\d{3})x \[(\d\.\d{3}), '
+                               r'(\d\.\d{3})\] over \d+ s of the take \(the ', text)
+    assert low <= ratio <= high
+    stretches = _number(r'each stretch: ([\d.]+), ([\d.]+); best lag', text)
+    assert min(stretches) <= ratio <= max(stretches)
+    assert 'streamed once more for the tracking goal: 6 s of alex_rom_3.csv' in text
     live = re.findall(r'^\| (adam|amortized_refine)[^|]* \| ([^|]+) \| (\d+) / (\d+) \((\d+)',
                       text, flags=re.M)
     # quick, with the network in the model file: adam with the default driver, then its paper

@@ -53,6 +53,10 @@ def test_tracking_finds_the_lag_that_was_put_in_and_scores_now_worse():
     assert result.best_lag == pytest.approx(0.1, abs=1 / 60)
     assert result.bd_best_lag < 0.2 * result.bd_now
     assert result.to_json()['best_lag_ms'] == pytest.approx(1000 * result.best_lag)
+    # the frames behind the mean, for an interval over time
+    assert result.frame_times.shape == result.bd_now_per_frame.shape == (result.frames,)
+    assert result.bd_now_per_frame.mean() == pytest.approx(result.bd_now)
+    assert result.frame_times[0] >= 0.3 and 'bd_now_per_frame' not in result.to_json()
 
 
 def test_jitter_and_percentiles():
