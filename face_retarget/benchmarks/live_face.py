@@ -55,6 +55,7 @@ from face_retarget.method.solver import Retargeter
 from face_retarget.method.streaming import StreamSolver
 from face_retarget.testing.observer import GraphObserver, TopicRecorder
 from face_retarget.testing.parameters import ParameterClient
+from face_retarget.testing.waiting import wait_until
 
 RATE = 60.0            # the phone's frame rate
 HOLD = 1.0             # s, each expression of the step test
@@ -303,13 +304,19 @@ def measure_live_face(
     """
     observer = GraphObserver(domain_id, name='live_face_observer', background=True)
     params = ParameterClient(observer.node, None)
-    recorder = observer.recorder(sensor=['blendshapes/observed'], command=['commands/applied'])
+    recorder = observer.recorder(sensor=['blendshapes/observed'], command=['commands/applied'],
+                                 latched=['calibration/neutral'])
     static = static_bd(retargeter, test.take, test.neutral, face)
     runs: list[dict[str, Any]] = []
-    phone = Phone(connect(), test.poses[0])
+    phone = Phone(connect(), test.neutral)    # holds the user's neutral for calibration
     try:
         if not recorder.wait_for_publishers(30):
             raise RuntimeError('the live face observer matched no publisher of its topics')
+        # The graph was calibrated for the end-to-end run's take, another session's neutral:
+        # this user calibrates, as a person starting a session would, so that the graph is
+        # asked for exactly the targets it is scored on.
+        calibrate_graph(observer)
+        neutral_error = _graph_neutral_error(observer, recorder, test.neutral)
         plan: list[tuple[DriverSettings, dict[str, Any]]] = [(d, {}) for d in drivers]
         plan += [(drivers[0], o) for o in optimiser]
         for driver, variant in plan:
@@ -323,11 +330,47 @@ def measure_live_face(
                                              retargeter, long_static)
                 result['goal_tracking'] = goal_tracking(track, static_at, test.stretch_seconds)
             runs.append({'driver': asdict(driver), 'driver_text': driver.describe(),
-                         'optimiser': variant} | result)
+                         'optimiser': variant, 'neutral_error': neutral_error} | result)
     finally:
         phone.close()
         observer.close()
     return runs
+
+
+def calibrate_graph(observer: GraphObserver, timeout: float = 30.0) -> str:
+    """Press the graph's calibrate button (std_srvs/Trigger) while the phone holds the
+    neutral; asked again while it refuses (a frame of the previous stream in its window), for
+    up to `timeout` s. Its answer; RuntimeError if it never calibrated."""
+    from std_srvs.srv import Trigger
+
+    client = observer.node.create_client(Trigger, 'calibrate')
+    if not observer.wait_until(client.service_is_ready, timeout):
+        raise RuntimeError('the live face found no calibrate service')
+    answers: list[Any] = []
+
+    def calibrated() -> bool:
+        future = client.call_async(Trigger.Request())
+        if not observer.wait_until(future.done, timeout):
+            raise RuntimeError('calibrate did not answer')
+        answers.append(future.result())
+        return bool(answers[-1].success)
+
+    if not wait_until(calibrated, timeout, step=0.1):
+        raise RuntimeError(f'calibration refused: {answers[-1].message}')
+    return str(answers[-1].message)
+
+
+def _graph_neutral_error(observer: GraphObserver, recorder: TopicRecorder,
+                         neutral: np.ndarray, timeout: float = 10.0) -> float:
+    """Largest |graph's neutral - `neutral`| once calibration/neutral (latched) says the new
+    one; the last one heard if it never matches within float32 precision."""
+    def matches() -> bool:
+        got = recorder.messages('calibration/neutral')
+        return bool(got) and float(np.abs(got[-1].values - neutral).max()) < 1e-6
+
+    observer.wait_until(matches, timeout)
+    got = recorder.messages('calibration/neutral')
+    return float(np.abs(got[-1].values - neutral).max()) if got else float('inf')
 
 
 # The optimiser node's defaults for what the variants change (set back after each).

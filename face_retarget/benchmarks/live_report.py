@@ -48,6 +48,11 @@ def render_live(results: dict[str, Any]) -> list[str]:
         '- **jitter**: mean |change| of the applied commands per control tick (actuator units; '
         'per second = per tick x rate).',
         '',
+        'Before the face is measured, the phone holds the take\'s own neutral and the graph '
+        'is calibrated on it (the end-to-end run before calibrated it for its own take), so '
+        'the graph is asked for the targets it is scored on: largest difference between the '
+        f'graph\'s neutral and the take\'s {_neutral_error(results):.1e}.',
+        '',
         '| optimiser | driver | motion to mimic p50 / p90 ms (n) | tracking BD / static | '
         'ratio now | best lag ms (ratio there) | jitter per tick (per s) |',
         '| --- | --- | --- | --- | --- | --- | --- |',
@@ -130,3 +135,9 @@ def _ratio_ci(data: dict[str, Any]) -> RatioCI:
     """A RatioCI back from its JSON."""
     return RatioCI(float(data['ratio']), float(data['low']), float(data['high']), int(data['n']),
                    str(data['ci_method']))
+
+
+def _neutral_error(results: dict[str, Any]) -> float:
+    """The worst calibration mismatch of the live-face graphs (inf where one never matched)."""
+    return max((run.get('neutral_error', float('inf')) for _, run in live_runs(results)),
+               default=float('inf'))

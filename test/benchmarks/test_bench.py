@@ -71,8 +71,11 @@ def _number(pattern: str, text: str) -> list[float]:
 @pytest.mark.graph
 def test_bench_writes_a_complete_consistent_report(models, tmp_path, capsys, shared):
     out = tmp_path / 'BENCHMARKS.md'
+    # two takes: the end-to-end run streams the first, the live face the last, another
+    # session with its own neutral
     assert main(['bench', '--model', str(models['amortized']), '--quick', '--quiet',
-                 '--out', str(out), '--human', str(shared / HUMAN)]) == 0
+                 '--out', str(out), '--human', str(shared / HUMAN),
+                 str(shared / HUMAN.with_name('alex_rom_4.csv'))]) == 0
     text = out.read_text()
     assert capsys.readouterr().out.strip() == text.strip()
     assert text.startswith('# Benchmarks')
@@ -87,7 +90,7 @@ def test_bench_writes_a_complete_consistent_report(models, tmp_path, capsys, sha
                    # and once more with every core busy (reported, not held to the goal)
                    'optimiser method `adam`, under load: paced',
                    # the live face: both driver settings measured at the face, and its goals
-                   '## The live face: what a person sees', 'alex_rom_3.csv: 4 poses',
+                   '## The live face: what a person sees', 'alex_rom_4.csv: 4 poses',
                    '## Goals of issue 11', 'motion to mimic median <= 150 ms',
                    'tracking BD <= 1.25x static', 'the live default (amortized_refine) within 5%'):
         assert needle in text, needle
@@ -98,7 +101,11 @@ def test_bench_writes_a_complete_consistent_report(models, tmp_path, capsys, sha
     assert low <= ratio <= high
     stretches = _number(r'each stretch: ([\d.]+), ([\d.]+); best lag', text)
     assert min(stretches) <= ratio <= max(stretches)
-    assert 'streamed once more for the tracking goal: 6 s of alex_rom_3.csv' in text
+    assert 'streamed once more for the tracking goal: 6 s of alex_rom_4.csv' in text
+    # the live face's graph was calibrated on the live take's neutral, not the first take's
+    error, = _number(r"largest difference between the graph's neutral and the take's "
+                     r"([\d.e+-]+)\.", text)
+    assert error < 1e-6
     live = re.findall(r'^\| (adam|amortized_refine)[^|]* \| ([^|]+) \| (\d+) / (\d+) \((\d+)',
                       text, flags=re.M)
     # quick, with the network in the model file: adam with the default driver, then its paper
