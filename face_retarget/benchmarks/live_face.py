@@ -234,12 +234,12 @@ def measure_setting(phone: Phone, recorder: TopicRecorder, test: LiveTest,
             continue
         times, readings = _frames(recorder, 'blendshapes/observed', steps[k], ends[k])
         motion.append(motion_to_mimic(times, readings, steps[k], before, after, indices=idx))
-    track, static_now, (begin, end) = _track(phone, recorder, test.take, test.neutral,
-                                             retargeter, static)
+    track, static_at, (begin, end) = _track(phone, recorder, test.take, test.neutral,
+                                            retargeter, static)
     _, applied = _frames(recorder, 'commands/applied', begin, end)
     return {
         'motion_to_mimic': percentiles(motion) | {'skipped': float(skipped)},
-        'tracking': _tracking_json(track, static_now),
+        'tracking': _tracking_json(track, static_at),
         'jitter_per_tick': jitter(applied),
         'ticks': int(applied.shape[0]),
     }
