@@ -31,6 +31,7 @@ from face_retarget.data.collection import collect
 from face_retarget.data.dataset import load_collections
 from face_retarget.data.settle import CALIBRATION_SAMPLES
 from face_retarget.evaluation.closed_loop import EvaluationResult, targets_split
+from face_retarget.evaluation.metrics import RatioCI
 from face_retarget.face.backend import is_timed
 from face_retarget.face.robot import RobotDescription
 from face_retarget.method.model import save_model
@@ -102,6 +103,38 @@ def _per_target(runs: list[EvaluationResult]) -> np.ndarray:
     return np.mean([r.methods['surrogate_adam'].bd_per_target for r in runs], axis=0)
 
 
+def _targets_row(settled_runs: list[EvaluationResult], auto_runs: list[EvaluationResult],
+                 seeds: list[int]) -> tuple[RatioCI, str, list[str], dict[str, Any]]:
+    """One set of targets, scored by every seed's pair of models: the seed-mean ratio, its
+    table row (with the training noise when there are two seeds or more), each seed's own
+    row, and the JSON entry."""
+    first = settled_runs[0]
+    rule = first.interval
+    settled, auto = _per_target(settled_runs), _per_target(auto_runs)
+    # the same targets for every model, so the ratio is judged paired (a hard stretch of a
+    # take is hard for all and cancels)
+    ratio = rule.ratio_interval(auto, settled)
+    label = first.label.split(': ', 1)[-1]
+    row = f'| {label} | {rule.interval(settled)} | {rule.interval(auto)} | {ratio} |'
+    entry: dict[str, Any] = {
+        'targets': label, 'bd_settled': float(settled.mean()), 'bd_auto': float(auto.mean()),
+        'ratio': ratio.ratio, 'ratio_interval': ratio.to_json(), 'per_seed': []}
+    if len(seeds) > 1:
+        noise = rule.ratio_interval(settled_runs[1].methods['surrogate_adam'].bd_per_target,
+                                    settled_runs[0].methods['surrogate_adam'].bd_per_target)
+        row += f' {noise} |'
+        entry['training_noise'] = noise.to_json()
+    seed_rows = []
+    for seed, s_run, a_run in zip(seeds, settled_runs, auto_runs):
+        s, a = s_run.methods['surrogate_adam'], a_run.methods['surrogate_adam']
+        one = rule.ratio_interval(a.bd_per_target, s.bd_per_target)
+        seed_rows.append(f'| {label} | {seed} | {s.bd} | {a.bd} | {one} |')
+        entry['per_seed'].append({'init_seed': seed, 'bd_settled': s.bd.mean,
+                                  'bd_auto': a.bd.mean, 'ratio': one.ratio,
+                                  'ratio_interval': one.to_json()})
+    return ratio, row, seed_rows, entry
+
+
 def _report(meta: dict[str, str], robot: RobotDescription,
             results: dict[str, list[list[EvaluationResult]]], seeds: list[int], samples: int,
             seconds: float) -> tuple[str, dict[str, Any]]:
@@ -143,34 +176,12 @@ def _report(meta: dict[str, str], robot: RobotDescription,
     data: dict[str, Any] = {'robot_seconds': robot_seconds, 'fixed_seconds': fixed_seconds,
                             'time_fraction': fraction, 'init_seeds': seeds, 'rows': []}
     ratios, per_seed = [], []
-    for i, first in enumerate(results['settled'][0]):
-        rule = first.interval
-        settled_runs = [runs[i] for runs in results['settled']]
-        auto_runs = [runs[i] for runs in results['auto']]
-        settled, auto = _per_target(settled_runs), _per_target(auto_runs)
-        # the same targets for every model, so the ratio is judged paired (a hard stretch of
-        # a take is hard for all and cancels)
-        ratio = rule.ratio_interval(auto, settled)
+    for i in range(len(results['settled'][0])):
+        ratio, row, seed_rows, entry = _targets_row([runs[i] for runs in results['settled']],
+                                                    [runs[i] for runs in results['auto']], seeds)
         ratios.append(ratio)
-        label = first.label.split(': ', 1)[-1]
-        row = f'| {label} | {rule.interval(settled)} | {rule.interval(auto)} | {ratio} |'
-        entry: dict[str, Any] = {
-            'targets': label, 'bd_settled': float(settled.mean()), 'bd_auto': float(auto.mean()),
-            'ratio': ratio.ratio, 'ratio_interval': ratio.to_json(), 'per_seed': []}
-        if noisy:
-            noise = rule.ratio_interval(
-                settled_runs[1].methods['surrogate_adam'].bd_per_target,
-                settled_runs[0].methods['surrogate_adam'].bd_per_target)
-            row += f' {noise} |'
-            entry['training_noise'] = noise.to_json()
         lines.append(row)
-        for seed, s_run, a_run in zip(seeds, settled_runs, auto_runs):
-            s, a = s_run.methods['surrogate_adam'], a_run.methods['surrogate_adam']
-            one = rule.ratio_interval(a.bd_per_target, s.bd_per_target)
-            per_seed.append(f'| {label} | {seed} | {s.bd} | {a.bd} | {one} |')
-            entry['per_seed'].append({'init_seed': seed, 'bd_settled': s.bd.mean,
-                                      'bd_auto': a.bd.mean, 'ratio': one.ratio,
-                                      'ratio_interval': one.to_json()})
+        per_seed += seed_rows
         data['rows'].append(entry)
     worst = max(ratios, key=lambda r: r.ratio)
     met = fraction <= GOAL_TIME_FRACTION and worst.ratio <= GOAL_BD_RATIO
