@@ -63,7 +63,8 @@ class TopicFuzz:
     kinds: Counter[str] = field(default_factory=Counter)
     probes: int = 0
     probes_through: int = 0
-    fresh_probes: int = 0   # of those through, seen only by a fresh subscription (see _fresh_sees)
+    # of those through, seen only by a second opinion (_fresh_sees, _face_view_sees)
+    fresh_probes: int = 0
 
     @property
     def sent(self) -> int:
@@ -126,6 +127,15 @@ def _fresh_sees(graph: Graph, output: str, timeout: float = 10.0) -> bool:
         node.destroy_subscription(subscription)
 
 
+def _face_view_sees(graph: Graph, output: str) -> bool:
+    """For the face's camera (blendshapes/observed): whether face_view, another process that
+    subscribes to it, draws new frames. Once in a full test run under load, neither the
+    observer's recorder nor a fresh subscription of it saw a frame for 40 s while every node
+    stayed alive; face_view tells whether the virtual face published (the node under test) or
+    only the observer heard nothing. Counted with the fresh subscription's second opinions."""
+    return output == 'blendshapes/observed' and _passed_on(graph, FACE_VIEW, time.monotonic())
+
+
 def _seen_observed(graph: Graph) -> int:
     counts = face_view_counts(graph)
     return -1 if counts is None else counts['observed']
@@ -186,7 +196,7 @@ def _fuzz_topic(graph: Graph, topic: str, n: int, rng: np.random.Generator) -> T
             result.probes += 1
             through = _passed_on(graph, output, time.monotonic())
             if not through and output != FACE_VIEW:
-                through = _fresh_sees(graph, output)
+                through = _fresh_sees(graph, output) or _face_view_sees(graph, output)
                 result.fresh_probes += through
             result.probes_through += through
     graph.observer.node.destroy_publisher(publisher)
@@ -241,8 +251,9 @@ def check_dds_fuzz(quick: bool, workdir: Path) -> CheckResult:
             *[f'{r.topic} (feeds {FUZZED[r.topic][0]}): {r.sent} hostile ('
               + ', '.join(f'{k} {v}' for k, v in sorted(r.kinds.items())) + ')'
               + f'; valid data through after {r.probes_through}/{r.probes} batches'
-              + (f' ({r.fresh_probes} seen only by a fresh subscription: the observer\'s '
-                 'recorder had stopped taking that topic)' if r.fresh_probes else '')
+              + (f' ({r.fresh_probes} seen only by a fresh subscription or, for the '
+                 'camera, face_view: the observer\'s recorder had stopped taking that topic)'
+                 if r.fresh_probes else '')
               for r in results],
             f'face_view refused {phone["face_view refused_observed"]} observed frames (read '
             'from its page); it keeps drawing the valid ones',
