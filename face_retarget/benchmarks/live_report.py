@@ -113,7 +113,7 @@ def live_goals(results: dict[str, Any]) -> list[str]:
     if 'ratio_interval' in t:
         ci = t['ratio_interval']
         over = (f' [{ci["low"]:.3f}, {ci["high"]:.3f}] over {t["seconds"]:.0f} s of the take '
-                f"({_ratio_ci(ci).verdict(TRACKING_GOAL)})")
+                f"({RatioCI.from_json(ci).verdict(TRACKING_GOAL)})")
     out = [
         f'motion to mimic median <= {MOTION_GOAL_MS:g} ms ({first["driver_text"]}, {method}): '
         f'{m["p50_ms"]:.0f} ms, {verdict(m["p50_ms"] <= MOTION_GOAL_MS)}',
@@ -128,13 +128,6 @@ def live_goals(results: dict[str, Any]) -> list[str]:
                    f'within {100 * (STREAM_GOAL - 1):.0f}% of the offline BD (or below): '
                    f'{ratio:.3f}x, {verdict(ratio <= STREAM_GOAL)}')
     return out
-
-
-
-def _ratio_ci(data: dict[str, Any]) -> RatioCI:
-    """A RatioCI back from its JSON."""
-    return RatioCI(float(data['ratio']), float(data['low']), float(data['high']), int(data['n']),
-                   str(data['ci_method']))
 
 
 def _neutral_error(results: dict[str, Any]) -> float:

@@ -67,7 +67,8 @@ def settle_study(args: argparse.Namespace, robot: RobotDescription, auto_bag: Pa
         for seed, path in zip(seeds, paths):
             if not path.exists():
                 _train_surrogate(args, bags[readings], path, seed)
-    targets = load_collections([settled_bag])
+    # each bag read once: its models' training splits, and the settled one's targets
+    collections = {readings: load_collections([bag]) for readings, bag in bags.items()}
     methods = args.methods
     args.methods = ['surrogate_adam']
     results: dict[str, list[list[EvaluationResult]]] = {'auto': [], 'settled': []}
@@ -75,8 +76,8 @@ def settle_study(args: argparse.Namespace, robot: RobotDescription, auto_bag: Pa
         for readings, paths in models.items():
             for path in paths:
                 retargeter = load_retargeter(path, robot=robot)
-                split = targets_split(retargeter, load_collections([bags[readings]]), targets,
-                                      seed=args.seed)
+                split = targets_split(retargeter, collections[readings],
+                                      collections['settled'], seed=args.seed)
                 run = run_evaluation(args, retargeter, split, settled_face_from_args(args, robot),
                                      robot_split=True, humans=humans, plots_dir=None,
                                      face_label=args.face)

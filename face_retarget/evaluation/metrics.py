@@ -24,7 +24,9 @@ no weight exceeds 1 / SIGMA_FLOOR_FRACTION.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -71,6 +73,12 @@ class RatioCI:
         """The figures as a JSON object."""
         return {'ratio': self.ratio, 'low': self.low, 'high': self.high, 'n': self.n,
                 'ci_method': self.method}
+
+    @classmethod
+    def from_json(cls, data: Mapping[str, Any]) -> RatioCI:
+        """A RatioCI back from `to_json`'s object."""
+        return cls(float(data['ratio']), float(data['low']), float(data['high']), int(data['n']),
+                   str(data['ci_method']))
 
     def verdict(self, bound: float) -> str:
         """Where the interval lies against `bound` (a goal: ratio <= bound)."""

@@ -126,6 +126,7 @@ def test_a_paired_ratio_sees_through_what_both_methods_share():
     assert 'cannot tell' in ratio.verdict(1.03)
     assert str(ratio).startswith(f'{ratio.ratio:.3f} [')
     assert paired_ratio_ci(a, shared, seed=0) == ratio              # seeded: reproducible
+    assert type(ratio).from_json(ratio.to_json()) == ratio            # reports read it back
 
 
 def test_a_recordings_ratio_interval_is_resampled_in_blocks():
