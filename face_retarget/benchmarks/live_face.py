@@ -4,8 +4,12 @@ face (issue 11, part 4).
 A phone (this process, tcp_json) -> ingest -> calibration -> optimiser -> safety_filter ->
 nikola_driver -> virtual_face (moving in real time: delays, lags, rate limits, skin play, a
 60 Hz camera delivering each frame one frame late). The camera's frames are recorded here as
-they arrive, on the clock that stamps the phone's sends, so every figure includes the camera's
-own delivery delay, as it would at a real face filmed by its own ARKit camera:
+they arrive, on the clock that stamps the phone's sends. A person watching the robot sees the
+face itself, not its camera's picture a frame later, so the figures are taken at the face: each
+frame at the time it was captured, the camera's known latency (`FaceDynamics.camera_latency`,
+the delay the virtual_face node gives it) before it arrived. The same figures as the camera
+delivers the frames (latency included, as a lab filming the face with its own ARKit camera
+would first measure them) are kept beside them, under 'delivered':
 
 * motion to mimic: the phone holds one expression, then steps to another; the time from the
   first frame of the new one until the face's reading has covered 90% of its way
@@ -189,18 +193,20 @@ class Phone:
         self.connection.close()
 
 
-def _mean_between(recorder: TopicRecorder, topic: str, start: float, end: float) -> np.ndarray:
-    _, rows = _frames(recorder, topic, start, end)
+def _mean_between(recorder: TopicRecorder, topic: str, start: float, end: float,
+                  shift: float = 0.0) -> np.ndarray:
+    _, rows = _frames(recorder, topic, start, end, shift)
     if not len(rows):
         raise RuntimeError(f'no {topic} frame between {start:.3f} and {end:.3f}')
     mean: np.ndarray = rows.mean(axis=0)
     return mean
 
 
-def _frames(recorder: TopicRecorder, topic: str, start: float,
-            end: float) -> tuple[np.ndarray, np.ndarray]:
-    got = [m for m in recorder.messages(topic) if start <= m.at < end]
-    return (np.array([m.at for m in got]),
+def _frames(recorder: TopicRecorder, topic: str, start: float, end: float,
+            shift: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """The messages whose time (arrival minus `shift`) lies in [start, end), at that time."""
+    got = [m for m in recorder.messages(topic) if start <= m.at - shift < end]
+    return (np.array([m.at - shift for m in got]),
             np.stack([m.values for m in got]) if got else np.zeros((0, 0)))
 
 
@@ -217,49 +223,80 @@ def static_bd(retargeter: Retargeter, frames: np.ndarray, neutral: np.ndarray,
     return bd
 
 
-def measure_setting(phone: Phone, recorder: TopicRecorder, test: LiveTest,
-                    retargeter: Retargeter, static: np.ndarray) -> dict[str, Any]:
-    """Steps, then the take, with whatever driver setting is running; the figures."""
-    robot = retargeter.robot
-    idx = robot.blendshape_indices
-    steps = phone.play(test.poses, repeat=int(HOLD * RATE))
+def _motion(recorder: TopicRecorder, steps: list[float], idx: np.ndarray,
+            shift: float) -> dict[str, float]:
+    """Motion to mimic of each step, the camera's frames stamped `shift` s before arrival."""
     ends = [*steps[1:], steps[-1] + HOLD]
     motion: list[float | None] = []
     skipped = 0
     for k in range(1, len(steps)):
-        before = _mean_between(recorder, 'blendshapes/observed', steps[k] - REST_WINDOW, steps[k])
-        after = _mean_between(recorder, 'blendshapes/observed', ends[k] - REST_WINDOW, ends[k])
+        before = _mean_between(recorder, 'blendshapes/observed', steps[k] - REST_WINDOW,
+                               steps[k], shift)
+        after = _mean_between(recorder, 'blendshapes/observed', ends[k] - REST_WINDOW, ends[k],
+                              shift)
         if np.linalg.norm((after - before)[idx]) < MIN_WAY:
             skipped += 1   # the face barely moved between these two: nothing to time
             continue
-        times, readings = _frames(recorder, 'blendshapes/observed', steps[k], ends[k])
+        times, readings = _frames(recorder, 'blendshapes/observed', steps[k], ends[k], shift)
         motion.append(motion_to_mimic(times, readings, steps[k], before, after, indices=idx))
-    track, static_at, (begin, end) = _track(phone, recorder, test.take, test.neutral,
-                                            retargeter, static)
+    return percentiles(motion) | {'skipped': float(skipped)}
+
+
+def measure_setting(phone: Phone, recorder: TopicRecorder, test: LiveTest,
+                    retargeter: Retargeter, static: np.ndarray,
+                    camera_latency: float = 0.0) -> dict[str, Any]:
+    """Steps, then the take, with whatever driver setting is running; the figures at the face
+    (each camera frame at the time it was captured, `camera_latency` s before it arrived) and
+    under 'delivered' as the camera delivers them."""
+    idx = retargeter.robot.blendshape_indices
+    steps = phone.play(test.poses, repeat=int(HOLD * RATE))
+    stream = _stream(phone, test.take)
+    camera = _camera_frames(recorder)
+    calibration = test.neutral, retargeter.robot_default, idx
+    track, static_at = score_stream(camera, stream, *calibration, static, camera_latency)
+    delivered, delivered_static = score_stream(camera, stream, *calibration, static, 0.0)
+    begin, end = float(stream[0][0]), float(stream[0][-1])
     _, applied = _frames(recorder, 'commands/applied', begin, end)
     return {
-        'motion_to_mimic': percentiles(motion) | {'skipped': float(skipped)},
+        'camera_latency_ms': 1000 * camera_latency,
+        'motion_to_mimic': _motion(recorder, steps, idx, camera_latency),
         'tracking': _tracking_json(track, static_at),
+        'delivered': {'motion_to_mimic': _motion(recorder, steps, idx, 0.0),
+                      'tracking': _tracking_json(delivered, delivered_static)},
         'jitter_per_tick': jitter(applied),
         'ticks': int(applied.shape[0]),
     }
 
 
-def _track(phone: Phone, recorder: TopicRecorder, take: np.ndarray, neutral: np.ndarray,
-           retargeter: Retargeter, static: np.ndarray
-           ) -> tuple[Tracking, np.ndarray, tuple[float, float]]:
-    """Stream `take` and score the face's frames: the tracking, the static BD held at each
-    scored frame, and the stream's first and last send time."""
+def _camera_frames(recorder: TopicRecorder) -> tuple[np.ndarray, np.ndarray]:
+    """Every camera frame recorded so far: arrival times, raw readings."""
+    got = recorder.messages('blendshapes/observed')
+    return np.array([m.at for m in got]), np.stack([m.values for m in got])
+
+
+def _stream(phone: Phone, take: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Stream `take`: each frame's send time and the frames as sent."""
     first = len(phone.sent_at)
     phone.play(take)
-    sent_at = np.array(phone.sent_at[first:])
-    begin, end = float(sent_at[0]), float(sent_at[-1])
-    frame_at, frames = _frames(recorder, 'blendshapes/observed', begin, end + 0.05)
-    face = calibrate(frames, retargeter.robot_default)
-    sent = calibrate(np.stack(phone.sent[first:]), neutral)
-    track = tracking(sent_at, sent, frame_at, face, indices=retargeter.robot.blendshape_indices)
+    return np.array(phone.sent_at[first:]), np.stack(phone.sent[first:])
+
+
+def score_stream(camera: tuple[np.ndarray, np.ndarray], stream: tuple[np.ndarray, np.ndarray],
+                 neutral: np.ndarray, robot_default: np.ndarray, indices: np.ndarray,
+                 static: np.ndarray, shift: float) -> tuple[Tracking, np.ndarray]:
+    """The tracking of a streamed take (its frames' send times and raw frames; the user's
+    `neutral`) against the face's `camera` frames (arrival times, raw readings; calibrated
+    with `robot_default`, scored over `indices`), each stamped `shift` s before it arrived;
+    and `static` (one BD per frame sent) held at each scored frame."""
+    sent_at, sent_raw = stream
+    arrived, readings = camera
+    at = np.asarray(arrived, dtype=np.float64) - shift
+    inside = (at >= sent_at[0]) & (at < sent_at[-1] + 0.05)
+    face = calibrate(readings[inside], robot_default)
+    sent = calibrate(sent_raw, neutral)
+    track = tracking(sent_at, sent, at[inside], face, indices=indices)
     static_at = held_values(sent_at, static[:, None], track.frame_times)[:, 0]
-    return track, static_at, (begin, end)
+    return track, static_at
 
 
 def _tracking_json(track: Tracking, static_at: np.ndarray) -> dict[str, Any]:
@@ -307,6 +344,10 @@ def measure_live_face(
     recorder = observer.recorder(sensor=['blendshapes/observed'], command=['commands/applied'],
                                  latched=['calibration/neutral'])
     static = static_bd(retargeter, test.take, test.neutral, face)
+    # What a person sees is the face itself; the camera is only how it is measured here. So
+    # each frame is scored at the time it was captured, its known latency before it arrived
+    # (the same the virtual_face node delays it by), and as delivered beside it.
+    latency = face.dynamics.camera_latency
     runs: list[dict[str, Any]] = []
     phone = Phone(connect(), test.neutral)    # holds the user's neutral for calibration
     try:
@@ -323,12 +364,18 @@ def measure_live_face(
             params.set_all('nikola_driver', **_driver_params(driver))
             params.set_all('optimiser', **(_DEFAULT_OPTIMISER | variant))
             phone.play(test.poses[:1], repeat=int(RATE))   # settle on the first pose
-            result = measure_setting(phone, recorder, test, retargeter, static)
+            result = measure_setting(phone, recorder, test, retargeter, static, latency)
             if goal and not runs:
                 long_static = static_bd(retargeter, test.goal_take, test.neutral, face)
-                track, static_at, _ = _track(phone, recorder, test.goal_take, test.neutral,
-                                             retargeter, long_static)
-                result['goal_tracking'] = goal_tracking(track, static_at, test.stretch_seconds)
+                stream = _stream(phone, test.goal_take)
+                calibration = (test.neutral, retargeter.robot_default,
+                               retargeter.robot.blendshape_indices)
+                camera = _camera_frames(recorder)
+                result['goal_tracking'] = goal_tracking(
+                    *score_stream(camera, stream, *calibration, long_static, latency),
+                    test.stretch_seconds) | {'delivered': goal_tracking(
+                        *score_stream(camera, stream, *calibration, long_static, 0.0),
+                        test.stretch_seconds)}
             runs.append({'driver': asdict(driver), 'driver_text': driver.describe(),
                          'optimiser': variant, 'neutral_error': neutral_error} | result)
     finally:

@@ -35,9 +35,12 @@ def render_live(results: dict[str, Any]) -> list[str]:
     lines += [
         f'The whole graph of the end-to-end run, with the virtual face moving in real time '
         f'(docs/NODES.md, `virtual_face`), driven from {live["source"]}. The phone is this '
-        'process; the face is seen through its camera (60 Hz, each frame delivered one frame '
-        'late), so every time below includes that camera\'s delay. Each driver setting is set '
-        'on the running driver through its parameters.',
+        'process; the face is read by its camera (60 Hz, each frame delivered one frame late, '
+        f'{_latency_ms(results):.1f} ms). A person watching sees the face itself, so the '
+        'figures are taken **at the face**: each camera frame at the time it was captured. The '
+        'same figures as the camera delivers the frames (its latency included) are given '
+        'beside them ("delivered"). Each driver setting is set on the running driver through '
+        'its parameters.',
         '',
         '- **motion to mimic**: from the first frame of a new expression until the face\'s '
         'reading has covered 90% of its way from the old expression\'s reading to the new '
@@ -53,34 +56,30 @@ def render_live(results: dict[str, Any]) -> list[str]:
         'the graph is asked for the targets it is scored on: largest difference between the '
         f'graph\'s neutral and the take\'s {_neutral_error(results):.1e}.',
         '',
-        '| optimiser | driver | motion to mimic p50 / p90 ms (n) | tracking BD / static | '
-        'ratio now | best lag ms (ratio there) | jitter per tick (per s) |',
+        '| optimiser | driver | motion to mimic p50 / p90 ms (n); delivered p50 | tracking BD / '
+        'static | ratio now (delivered) | best lag ms (ratio there) | jitter per tick (per s) |',
         '| --- | --- | --- | --- | --- | --- | --- |',
     ]
     for method, run in live_runs(results):
         m, t = run['motion_to_mimic'], run['tracking']
+        dm, dt = _delivered(run)
         default = live.get('default_method')
         rate = run['driver']['control_rate']
         never = f', {m["missed"]:.0f} never' if m['missed'] else ''
         lines.append(
             f'| {_optimiser(method, run, default)} | {run["driver_text"]} | {m["p50_ms"]:.0f} / '
-            f'{m["p90_ms"]:.0f} ({m["n"]:.0f}{never}) | '
-            f'{t["bd_now"]:.3f} / {t["static_bd"]:.3f} | {t["ratio_now"]:.2f} | '
-            f'{t["best_lag_ms"]:.0f} ({t["ratio_best_lag"]:.2f}) | '
+            f'{m["p90_ms"]:.0f} ({m["n"]:.0f}{never}); {dm["p50_ms"]:.0f} | '
+            f'{t["bd_now"]:.3f} / {t["static_bd"]:.3f} | {t["ratio_now"]:.2f} '
+            f'({dt["ratio_now"]:.2f}) | {t["best_lag_ms"]:.0f} ({t["ratio_best_lag"]:.2f}) | '
             f'{run["jitter_per_tick"]:.2f} ({run["jitter_per_tick"] * rate:.0f}) |')
     goal = next((run.get('goal_tracking') for _, run in live_runs(results)
                  if run.get('goal_tracking')), None)
     if goal:
-        ci = goal['ratio_interval']
-        stretches = ', '.join(f'{r:.3f}' for r in goal['stretch_ratios'])
         lines += ['', f'The default (first row) streamed once more for the tracking goal: '
-                  f'{live.get("goal_source")}, {goal["frames"]} camera frames scored. Tracking BD '
-                  f'{goal["bd_now"]:.3f} / static {goal["static_bd"]:.3f}: ratio now '
-                  f'**{goal["ratio_now"]:.3f}** [{ci["low"]:.3f}, {ci["high"]:.3f}] (paired '
-                  f'block bootstrap over time, {goal["block_seconds"]:g} s blocks, both BDs '
-                  f'resampled on the same blocks; 2.5 and 97.5 percentiles); each stretch: '
-                  f'{stretches}; best lag {goal["best_lag_ms"]:.0f} ms (ratio there '
-                  f'{goal["ratio_best_lag"]:.2f}).']
+                  f'{live.get("goal_source")}, {goal["frames"]} camera frames scored. At the '
+                  f'face: {_goal_line(goal)}. As delivered: {_goal_line(goal.get("delivered"))}. '
+                  'Intervals: paired block bootstrap over time, both BDs resampled on the same '
+                  'blocks; 2.5 and 97.5 percentiles.']
     acc = live.get('stream_accuracy')
     if acc:
         lines += ['', f'The optimiser node\'s solver fed every one of {acc["frames"]} frames of '
@@ -106,19 +105,16 @@ def live_goals(results: dict[str, Any]) -> list[str]:
         return [f'live face goals: {live.get("status", "not measured")}']
     default = live.get('default_method')
     method, first = next(((m, r) for m, r in runs if m == default and not r['optimiser']), runs[0])
-    m = first['motion_to_mimic']
+    m, (dm, _) = first['motion_to_mimic'], _delivered(first)
     # judged on the long stream where there is one (several stretches, with an interval)
     t = first.get('goal_tracking') or first['tracking']
-    over = ''
-    if 'ratio_interval' in t:
-        ci = t['ratio_interval']
-        over = (f' [{ci["low"]:.3f}, {ci["high"]:.3f}] over {t["seconds"]:.0f} s of the take '
-                f"({RatioCI.from_json(ci).verdict(TRACKING_GOAL)})")
+    delivered = t.get('delivered') or _delivered(first)[1]
     out = [
         f'motion to mimic median <= {MOTION_GOAL_MS:g} ms ({first["driver_text"]}, {method}): '
-        f'{m["p50_ms"]:.0f} ms, {verdict(m["p50_ms"] <= MOTION_GOAL_MS)}',
-        f'tracking BD <= {TRACKING_GOAL:g}x static: {t["ratio_now"]:.3f}x{over}, '
-        f'{verdict(t["ratio_now"] <= TRACKING_GOAL)}',
+        f'{m["p50_ms"]:.0f} ms at the face ({dm["p50_ms"]:.0f} ms as delivered), '
+        f'{verdict(m["p50_ms"] <= MOTION_GOAL_MS)}',
+        f'tracking BD <= {TRACKING_GOAL:g}x static: {_ratio(t)} at the face (as delivered: '
+        f'{_ratio(delivered)}), {verdict(t["ratio_now"] <= TRACKING_GOAL)}',
     ]
     acc = live.get('stream_accuracy')
     row = 'amortized_refine' if default == 'amortized_refine' else 'best'
@@ -128,6 +124,38 @@ def live_goals(results: dict[str, Any]) -> list[str]:
                    f'within {100 * (STREAM_GOAL - 1):.0f}% of the offline BD (or below): '
                    f'{ratio:.3f}x, {verdict(ratio <= STREAM_GOAL)}')
     return out
+
+
+def _ratio(t: dict[str, Any]) -> str:
+    """A tracking ratio, with its interval and verdict where it has one."""
+    text = f'{t["ratio_now"]:.3f}x'
+    if 'ratio_interval' in t:
+        ci = t['ratio_interval']
+        text += (f' [{ci["low"]:.3f}, {ci["high"]:.3f}] over {t["seconds"]:.0f} s of the take '
+                 f'({RatioCI.from_json(ci).verdict(TRACKING_GOAL)})')
+    return text
+
+
+def _goal_line(goal: dict[str, Any] | None) -> str:
+    """One long stream's tracking: the ratio, its interval, each stretch's, the best lag."""
+    if not goal:
+        return 'not measured'
+    ci = goal['ratio_interval']
+    stretches = ', '.join(f'{r:.3f}' for r in goal['stretch_ratios'])
+    return (f'tracking BD {goal["bd_now"]:.3f} / static {goal["static_bd"]:.3f}, ratio now '
+            f'**{goal["ratio_now"]:.3f}** [{ci["low"]:.3f}, {ci["high"]:.3f}] '
+            f'({goal["block_seconds"]:g} s blocks); each stretch: {stretches}; best lag '
+            f'{goal["best_lag_ms"]:.0f} ms (ratio there {goal["ratio_best_lag"]:.2f})')
+
+
+def _delivered(run: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
+    """A run's motion and tracking as the camera delivered the frames."""
+    return run['delivered']['motion_to_mimic'], run['delivered']['tracking']
+
+
+def _latency_ms(results: dict[str, Any]) -> float:
+    """The camera latency the live-face figures were taken at the face with."""
+    return max((run.get('camera_latency_ms', 0.0) for _, run in live_runs(results)), default=0.0)
 
 
 def _neutral_error(results: dict[str, Any]) -> float:

@@ -54,12 +54,17 @@ class FaceDynamics:
         """Seconds between camera frames."""
         return 1.0 / self.camera_rate
 
+    @property
+    def camera_latency(self) -> float:
+        """Seconds from a frame's capture to its delivery (`camera_delay` frames)."""
+        return self.camera_delay / self.camera_rate
+
     def settle_estimate(self, fraction: float = 0.99) -> float:
         """Time for the slowest actuator to cover `fraction` of a full-range step (no play)."""
         tau = self.time_constant
         lag = np.where(tau > 0, -tau * np.log(1.0 - fraction), 0.0)
         ramp = np.where(np.isfinite(self.rate_limit), 1.0 / self.rate_limit, 0.0)
-        return float(np.max(self.delay + np.maximum(lag, ramp)) + self.camera_delay / self.camera_rate)
+        return float(np.max(self.delay + np.maximum(lag, ramp)) + self.camera_latency)
 
 
 class DynamicsError(ValueError):

@@ -318,9 +318,8 @@ class VirtualFace:
 
         The frame delivered at t shows the face `camera_delay` frames earlier.
         """
-        period = self.dynamics.frame_period
-        self.clock += period
-        captured_at = self.clock - self.dynamics.camera_delay * period
+        self.clock += self.dynamics.frame_period
+        captured_at = self.clock - self.dynamics.camera_latency
         return self.clock, self.capture(max(captured_at, self._state.time))
 
 

@@ -57,7 +57,7 @@ class VirtualFaceNode(Node):
             raise StartupError(str(exc)) from None
         rate = rate or self.face.camera_rate
         # A frame shows the face camera_delay frames before it is delivered (the sim's camera).
-        self.latency = self.face.dynamics.camera_delay / self.face.camera_rate if self.moving else 0.0
+        self.latency = self.face.dynamics.camera_latency if self.moving else 0.0
         self.warnings = ThrottledWarnings(self)
         self.commands = self.robot.rest.copy()
         self.publisher = self.create_publisher(Float32MultiArray, 'blendshapes/observed', SENSOR_QOS)

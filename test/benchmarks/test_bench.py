@@ -101,6 +101,11 @@ def test_bench_writes_a_complete_consistent_report(models, tmp_path, capsys, sha
     assert low <= ratio <= high
     stretches = _number(r'each stretch: ([\d.]+), ([\d.]+); best lag', text)
     assert min(stretches) <= ratio <= max(stretches)
+    # at the face (frames at capture), and the same as the camera delivered them
+    d_ratio, d_low, d_high = _number(r'at the face \(as delivered: (\d\.\d{3})x \[(\d\.\d{3}), '
+                                     r'(\d\.\d{3})\] over \d+ s', text)
+    assert d_low <= d_ratio <= d_high
+    assert 'At the face: tracking BD' in text and '. As delivered: tracking BD' in text
     assert 'streamed once more for the tracking goal: 6 s of alex_rom_4.csv' in text
     # the live face's graph was calibrated on the live take's neutral, not the first take's
     error, = _number(r"largest difference between the graph's neutral and the take's "
@@ -119,6 +124,10 @@ def test_bench_writes_a_complete_consistent_report(models, tmp_path, capsys, sha
     assert '| adam (warm_start paper) |' in text and '| amortized_refine (default) |' in text
     for _, _, p50, p90, n in live:
         assert 0 < int(p50) <= int(p90) < 2000 and int(n) >= 1   # the face did follow
+    delivered = re.findall(r'^\| (?:adam|amortized_refine)[^|]* \| [^|]+ \| \d+ / \d+ \(\d+\); '
+                           r'(\d+) \| [^|]+ \| [\d.]+ \(([\d.]+)\) \|', text, flags=re.M)
+    assert len(delivered) == len(live)
+    assert all(int(p50) > 0 and float(ratio) > 0 for p50, ratio in delivered)
     plain_med, _, fast_med, _, ratio = _number(
         r'latency, batch 1, 1 thread: median / p99 ms \| ([\d.e+-]+) / ([\d.e+-]+) \| '
         r'([\d.e+-]+) / ([\d.e+-]+) \(\w+ kernel\) \| \*\*([\d.]+)x', text)
