@@ -113,8 +113,8 @@ def live_goals(results: dict[str, Any]) -> list[str]:
         f'motion to mimic median <= {MOTION_GOAL_MS:g} ms ({first["driver_text"]}, {method}): '
         f'{m["p50_ms"]:.0f} ms at the face ({dm["p50_ms"]:.0f} ms as delivered), '
         f'{verdict(m["p50_ms"] <= MOTION_GOAL_MS)}',
-        f'tracking BD <= {TRACKING_GOAL:g}x static: {_ratio(t)} at the face (as delivered: '
-        f'{_ratio(delivered)}), {verdict(t["ratio_now"] <= TRACKING_GOAL)}',
+        f'tracking BD <= {TRACKING_GOAL:g}x static: {_ratio(t)} at the face; as delivered: '
+        f'{_ratio(delivered)}; judged at the face: {verdict(t["ratio_now"] <= TRACKING_GOAL)}',
     ]
     acc = live.get('stream_accuracy')
     row = 'amortized_refine' if default == 'amortized_refine' else 'best'

@@ -102,7 +102,7 @@ def test_bench_writes_a_complete_consistent_report(models, tmp_path, capsys, sha
     stretches = _number(r'each stretch: ([\d.]+), ([\d.]+); best lag', text)
     assert min(stretches) <= ratio <= max(stretches)
     # at the face (frames at capture), and the same as the camera delivered them
-    d_ratio, d_low, d_high = _number(r'at the face \(as delivered: (\d\.\d{3})x \[(\d\.\d{3}), '
+    d_ratio, d_low, d_high = _number(r'at the face; as delivered: (\d\.\d{3})x \[(\d\.\d{3}), '
                                      r'(\d\.\d{3})\] over \d+ s', text)
     assert d_low <= d_ratio <= d_high
     assert 'At the face: tracking BD' in text and '. As delivered: tracking BD' in text
