@@ -23,6 +23,11 @@ MAX_NEUTRAL_VARIANCE = 2e-3      # per blendshape; a still face varies far less
 # starts to rise.
 NEUTRAL_MEMORY = 60.0
 UP_RATE = 0.02
+# A still pose is more relaxed than the neutral only if no shape in it is higher than the
+# neutral's by more than a still face's own frame-to-frame spread (the standard deviation the
+# calibration threshold allows): a lower total alone also fits a look upward (eyeLookDown and
+# eyeBlink fall while eyeLookUp and eyeWide rise), which is gaze, not rest.
+MAX_RELAXED_RISE = float(np.sqrt(MAX_NEUTRAL_VARIANCE))
 
 
 class CalibrationError(ValueError):
@@ -85,12 +90,15 @@ class NeutralTracker:
     expressions, and expressions are excursions *up* from it. Frames are grouped into windows
     of `window` frames at least `interval` apart; a window whose variance passes the
     calibration threshold is a *still* pose. A still pose lower (less expressive, summed over
-    the shapes) than the neutral pulls it down at once (`down_rate`). A higher one, such as a
-    held smile, moves it only when no still pose of the last `memory` seconds is as low as the
-    neutral, and then slowly (`up_rate`) toward the lowest of them, never past it: so a held
-    expression does not creep in while the person has relaxed within that time. A new user
-    with a lower resting face is followed within a few still moments; one with a higher
-    resting face once every lower pose is older than `memory`.
+    the shapes) than the neutral, with no shape higher than the neutral's by more than
+    `max_rise`, pulls it down at once (`down_rate`). Any other still pose, such as a held smile
+    or a look upward, moves it only when no still pose of the last `memory` seconds is as
+    relaxed as the neutral (no higher in total, no shape above it by more than `max_rise`), and
+    then slowly (`up_rate`) toward the lowest of them, never past it: so a held expression
+    does not creep in while the person has relaxed within that time. A new user with a resting
+    face lower in every shape is followed within a few still moments; one with a higher (or a
+    partly higher) resting face once every pose as relaxed as the neutral is older than
+    `memory`.
     """
 
     def __init__(
@@ -101,6 +109,7 @@ class NeutralTracker:
         down_rate: float = 0.5,
         up_rate: float = UP_RATE,
         memory: float = NEUTRAL_MEMORY,
+        max_rise: float = MAX_RELAXED_RISE,
     ) -> None:
         if window < 2:
             raise ValueError(f'window must be at least 2 frames, got {window}')
@@ -109,8 +118,11 @@ class NeutralTracker:
                 raise ValueError(f'{name} must lie in (0, 1], got {rate}')
         if not memory >= 0.0:
             raise ValueError(f'memory must be at least 0 s, got {memory}')
+        if not max_rise >= 0.0:
+            raise ValueError(f'max_rise must be at least 0, got {max_rise}')
         self.window, self.interval, self.max_variance = window, interval, max_variance
         self.down_rate, self.up_rate, self.memory = down_rate, up_rate, memory
+        self.max_rise = max_rise
         self.neutral: np.ndarray | None = None
         self._still: deque[tuple[float, float, np.ndarray]] = deque()  # (t, pose sum, pose)
         self._frames: list[np.ndarray] = []
@@ -141,11 +153,17 @@ class NeutralTracker:
         if self.neutral is None:
             self.neutral = pose
             return True
-        neutral_level = float(self.neutral.sum())
-        if level < neutral_level:   # a more relaxed face: once, quickly
-            self.neutral = self.neutral + self.down_rate * (pose - self.neutral)
-        else:   # slowly up, toward the most relaxed recent face, never past it
-            _, lowest_level, lowest = min(self._still, key=lambda still: still[1])
-            if lowest_level > neutral_level:
-                self.neutral = self.neutral + self.up_rate * (lowest - self.neutral)
-        return True
+        neutral = self.neutral
+        if self._relaxed(pose, neutral) and level < float(neutral.sum()):
+            self.neutral = neutral + self.down_rate * (pose - neutral)   # once, quickly
+        elif not any(self._relaxed(still, neutral) for _, _, still in self._still):
+            # slowly, toward the lowest recent face, never past it
+            _, _, lowest = min(self._still, key=lambda still: still[1])
+            self.neutral = neutral + self.up_rate * (lowest - neutral)
+        return not np.array_equal(self.neutral, neutral)
+
+    def _relaxed(self, pose: np.ndarray, neutral: np.ndarray) -> bool:
+        """Whether `pose` is as relaxed as `neutral`: no higher in total, and no shape above
+        the neutral's by more than `max_rise`."""
+        return bool(pose.sum() <= neutral.sum() + 1e-12
+                    and (pose - neutral).max() <= self.max_rise)

@@ -138,3 +138,36 @@ def test_neutral_tracker_holds_the_lowest_recent_still_pose_then_follows_a_highe
     np.testing.assert_allclose(tracker.neutral, higher, atol=0.02)
     with pytest.raises(ValueError, match='memory'):
         NeutralTracker(memory=-1.0)
+
+
+def test_a_look_upward_lowers_the_total_but_is_not_a_more_relaxed_face():
+    # looking up: eyeLookDown and eyeBlink fall more than eyeLookUp and eyeWide rise, so the
+    # pose is lower in total; it is gaze, not rest, and must not pull the neutral down
+    rng = np.random.default_rng(2)
+    neutral = np.full(52, 0.05)
+    down = [arkit.blendshape_index(n) for n in ('eyeLookDownLeft', 'eyeLookDownRight',
+                                                'eyeBlinkLeft', 'eyeBlinkRight')]
+    up = [arkit.blendshape_index(n) for n in ('eyeLookUpLeft', 'eyeLookUpRight')]
+    neutral[down] = 0.3
+    look_up = neutral.copy()
+    look_up[down], look_up[up] = 0.05, 0.3
+    assert look_up.sum() < neutral.sum()
+    tracker = NeutralTracker(memory=5.0, up_rate=0.5)
+    t = 0.0
+
+    def hold(pose: np.ndarray, seconds: int) -> None:
+        nonlocal t
+        for _ in range(seconds):
+            for frame in _still(pose, rng):
+                tracker.update(t, frame)
+                t += 0.1
+
+    hold(neutral, 1)
+    hold(look_up, 2)
+    np.testing.assert_allclose(tracker.neutral, neutral, atol=0.02)
+    # a resting face partly higher than the old one (a new user) is still followed, slowly,
+    # once no pose as relaxed as the neutral is recent
+    hold(look_up, 10)
+    np.testing.assert_allclose(tracker.neutral, look_up, atol=0.02)
+    with pytest.raises(ValueError, match='max_rise'):
+        NeutralTracker(max_rise=-0.1)
