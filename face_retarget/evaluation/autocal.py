@@ -127,16 +127,25 @@ def calibration_study(
     unmeasured: list[str] = []
     for take in takes:
         name = take.source.rsplit('/', 1)[-1] or 'take'
-        try:
-            measured = {c: calibrated_take(take, c, samples) for c in CALIBRATIONS}
-            interval = take_interval(measured[BUTTON].times, block_seconds, name)
-        except (CalibrationError, NoNeutralError, IntervalError) as exc:
-            reason = str(exc).replace('|', '/')
-            if isinstance(exc, CalibrationError):
-                reason = (f'the button refuses this {take.times[-1]:.1f} s take ({reason}), '
-                          'so there is no reference to score either calibration against')
-            lines.append(f'| {name} | | {len(take.times)} | not measured: {reason} | | | | |')
-            data['rows'].append({'take': name, 'measured': False, 'reason': str(exc)})
+        measured, reasons = {}, []
+        for calibration in CALIBRATIONS:   # each one's own answer, so the row gives both
+            try:
+                measured[calibration] = calibrated_take(take, calibration, samples)
+            except CalibrationError as exc:
+                reasons.append(f'the button refuses this {take.times[-1]:.1f} s take ({exc}), '
+                               'so there is no reference to score either calibration against')
+            except NoNeutralError as exc:
+                reasons.append(f'auto: {exc}')
+        if not reasons:
+            try:
+                interval = take_interval(measured[BUTTON].times, block_seconds, name)
+            except IntervalError as exc:
+                reasons.append(str(exc))
+        if reasons:
+            reason = '; '.join(reasons)
+            lines.append(f'| {name} | | {len(take.times)} | not measured: '
+                         f'{reason.replace("|", "/")} | | | | |')
+            data['rows'].append({'take': name, 'measured': False, 'reason': reason})
             unmeasured.append(name)
             continue
         results = {c: evaluate_methods(methods, t.reference, backend, robot, robot_default,

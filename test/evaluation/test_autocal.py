@@ -77,3 +77,22 @@ def test_a_take_with_no_still_moment_says_no_neutral_was_found():
         calibrated_take(moving, AUTO)
     with pytest.raises(ValueError, match='calibration must be one of'):
         calibrated_take(conversation(), 'guess')
+
+
+def test_a_take_neither_calibration_can_use_is_reported_with_both_reasons():
+    from face_retarget.evaluation.autocal import calibration_study
+    from face_retarget.face.robot import load_robot
+    from face_retarget.face.sim import make_virtual_face
+
+    rng = np.random.default_rng(4)
+    times = np.arange(0, 3, 1 / 60)
+    moving = Recording(times, rng.random((times.size, 52)), 'capture.gesichter')
+    robot = load_robot()
+    text, data = calibration_study({}, [moving], make_virtual_face(robot), robot,
+                                   np.zeros(52), np.ones(52))
+    row, = data['rows']
+    assert not row['measured'] and not data['met']
+    assert 'the button refuses this 3.0 s take (face moved' in row['reason']
+    assert 'auto: capture.gesichter: no neutral found by automatic calibration' in row['reason']
+    assert '| capture.gesichter | | 180 | not measured: the button refuses' in text
+    assert 'NOT met' in text and 'not measurable: capture.gesichter' in text
