@@ -269,9 +269,9 @@ def register(subparsers: Subparsers) -> None:
     add_settle_arguments(p)
     p.add_argument('--no-settle-study', action='store_true',
                    help='skip comparing the auto-settled collection with settled readings')
-    p.add_argument('--settle-seeds', type=int, default=2, metavar='K',
+    p.add_argument('--settle-seeds', type=int, default=4, metavar='K',
                    help='settle study: models per kind of reading, one per initial-weights '
-                        'seed, averaged (default 2; the second pair shows the training noise)')
+                        'seed, averaged (default 4; the second pair shows the training noise)')
     p.add_argument('--hard-face-samples', type=int, default=10000, metavar='N',
                    help="samples of the hard face's Table I (face.hard; 0: skip it; default 10000)")
     p.add_argument('--no-calibration-study', action='store_true',

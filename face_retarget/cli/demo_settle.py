@@ -6,10 +6,11 @@ seed) are read once more as settled readings (the face's own `observe`, what a w
 with the same grid, and all are scored on the settled collection's held-out split and on the
 human takes, calibrated alike (`evaluate --targets`).
 
-Two trained models differ even on the same readings (initial weights, batch order), by as much
-as the goal's 2% on a human take. So each kind of reading gets `--settle-seeds` models, one per
-initial-weights seed on the same split: the goal is judged on the ratio of the seed-averaged
-BDs, and the two settled models' own ratio shows the training noise beside it.
+Two trained models differ even on the same readings (initial weights, batch order), by more
+than the goal's 2% on a human take (2.5% on alex_rom_3 with two seeds). So each kind of reading
+gets `--settle-seeds` models (default 4), one per initial-weights seed on the same split: the
+goal is judged on the ratio of the seed-averaged BDs, and the first two settled models' own
+ratio shows the training noise beside it.
 """
 
 from __future__ import annotations
