@@ -31,6 +31,19 @@ def _still(level: np.ndarray, rng, n=10):
     return [level + rng.normal(0, 0.005, 52) for _ in range(n)]
 
 
+class _Holder:
+    """Feeds a tracker still poses, a second (10 frames at 0.1 s) at a time, on one clock."""
+
+    def __init__(self, tracker: NeutralTracker, rng: np.random.Generator) -> None:
+        self.tracker, self.rng, self.t = tracker, rng, 0.0
+
+    def __call__(self, pose: np.ndarray, seconds: int) -> None:
+        for _ in range(seconds):
+            for frame in _still(pose, self.rng):
+                self.tracker.update(self.t, frame)
+                self.t += 0.1
+
+
 def test_neutral_tracker_follows_relaxed_face_not_expressions():
     rng = np.random.default_rng(0)
     neutral = np.full(52, 0.1)
@@ -116,15 +129,7 @@ def test_neutral_tracker_holds_the_lowest_recent_still_pose_then_follows_a_highe
     i = arkit.blendshape_index('mouthSmileLeft')
     smile[i] = 0.8
     tracker = NeutralTracker(memory=5.0, up_rate=0.5)
-    t = 0.0
-
-    def hold(pose: np.ndarray, seconds: int) -> None:
-        nonlocal t
-        for _ in range(seconds):
-            for frame in _still(pose, rng):
-                tracker.update(t, frame)
-                t += 0.1
-
+    hold = _Holder(tracker, rng)
     hold(relaxed, 1)
     # A held smile is still, but not the lowest pose of the last 5 s: nothing creeps in, even at
     # an up_rate of 0.5 per still moment.
@@ -153,15 +158,7 @@ def test_a_look_upward_lowers_the_total_but_is_not_a_more_relaxed_face():
     look_up[down], look_up[up] = 0.05, 0.3
     assert look_up.sum() < neutral.sum()
     tracker = NeutralTracker(memory=5.0, up_rate=0.5)
-    t = 0.0
-
-    def hold(pose: np.ndarray, seconds: int) -> None:
-        nonlocal t
-        for _ in range(seconds):
-            for frame in _still(pose, rng):
-                tracker.update(t, frame)
-                t += 0.1
-
+    hold = _Holder(tracker, rng)
     hold(neutral, 1)
     hold(look_up, 2)
     np.testing.assert_allclose(tracker.neutral, neutral, atol=0.02)
