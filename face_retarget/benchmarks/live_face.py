@@ -37,6 +37,7 @@ from typing import Any
 
 import numpy as np
 
+from face_retarget.evaluation.live_path import PathTiming, simulate_live_path
 from face_retarget.evaluation.metrics import (
     DEFAULT_BLOCK_SECONDS,
     IntervalRule,
@@ -44,11 +45,10 @@ from face_retarget.evaluation.metrics import (
 )
 from face_retarget.evaluation.motion import (
     Tracking,
-    held_values,
     jitter,
     motion_to_mimic,
     percentiles,
-    tracking,
+    score_stream,
 )
 from face_retarget.face.arkit import calibrate
 from face_retarget.face.robot import RobotDescription
@@ -281,24 +281,6 @@ def _stream(phone: Phone, take: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.array(phone.sent_at[first:]), np.stack(phone.sent[first:])
 
 
-def score_stream(camera: tuple[np.ndarray, np.ndarray], stream: tuple[np.ndarray, np.ndarray],
-                 neutral: np.ndarray, robot_default: np.ndarray, indices: np.ndarray,
-                 static: np.ndarray, shift: float) -> tuple[Tracking, np.ndarray]:
-    """The tracking of a streamed take (its frames' send times and raw frames; the user's
-    `neutral`) against the face's `camera` frames (arrival times, raw readings; calibrated
-    with `robot_default`, scored over `indices`), each stamped `shift` s before it arrived;
-    and `static` (one BD per frame sent) held at each scored frame."""
-    sent_at, sent_raw = stream
-    arrived, readings = camera
-    at = np.asarray(arrived, dtype=np.float64) - shift
-    inside = (at >= sent_at[0]) & (at < sent_at[-1] + 0.05)
-    face = calibrate(readings[inside], robot_default)
-    sent = calibrate(sent_raw, neutral)
-    track = tracking(sent_at, sent, at[inside], face, indices=indices)
-    static_at = held_values(sent_at, static[:, None], track.frame_times)[:, 0]
-    return track, static_at
-
-
 def _tracking_json(track: Tracking, static_at: np.ndarray) -> dict[str, Any]:
     static_now = float(static_at.mean())
     return track.to_json() | {'static_bd': static_now, 'ratio_now': track.bd_now / static_now,
@@ -428,6 +410,39 @@ def _driver_params(driver: DriverSettings) -> dict[str, Any]:
     values = asdict(driver)
     return {k: values[k] for k in ('control_rate', 'smoothing', 'time_constant', 'lead',
                                    'one_euro_beta', 'ema_alpha', 'interpolation_steps')}
+
+
+def solved_stream(retargeter: Retargeter, method: str, targets: np.ndarray) -> np.ndarray:
+    """(N, C) the commands the optimiser node's `method` gives for `targets` fed in order
+    (adam with its default warm start, which carries state from frame to frame)."""
+    if method == 'adam':
+        solver = StreamSolver(retargeter, mode=_DEFAULT_OPTIMISER['warm_start'])
+        return np.stack([solver.solve(t) for t in targets])
+    one_pass = amortized_methods(retargeter.bundle)[method]
+    return np.stack([one_pass(t[None, :])[0] for t in targets])
+
+
+def simulated_tracking(commands: np.ndarray, test: LiveTest, retargeter: Retargeter,
+                       static: np.ndarray, fresh_face: Callable[[], VirtualFace],
+                       driver: DriverSettings, timing: PathTiming | None = None,
+                       seeds: Sequence[int] = (0, 1)) -> dict[str, Any]:
+    """The table's 12 s stretch through `evaluation.live_path` (no ROS) with `driver`:
+    the tracking ratio at the face and as delivered, averaged over `seeds` (phases and
+    jitter), beside the graph's own figures."""
+    send = np.arange(len(test.take)) / RATE
+    calibration = test.neutral, retargeter.robot_default, retargeter.robot.blendshape_indices
+    at_face: list[float] = []
+    delivered: list[float] = []
+    for seed in seeds:
+        face = fresh_face()
+        captured, frames = simulate_live_path(send, commands, face, driver, timing, seed)
+        latency = face.dynamics.camera_latency
+        for shift, out in ((latency, at_face), (0.0, delivered)):   # as measure_setting does
+            track, static_at = score_stream((captured + latency, frames), (send, test.take),
+                                            *calibration, static, shift)
+            out.append(track.bd_now / float(static_at.mean()))
+    return {'ratio_now': float(np.mean(at_face)), 'ratio_delivered': float(np.mean(delivered)),
+            'seeds': len(seeds), 'timing': asdict(timing or PathTiming())}
 
 
 def stream_accuracy(retargeter: Retargeter, frames: np.ndarray, neutral: np.ndarray,

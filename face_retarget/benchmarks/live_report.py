@@ -49,7 +49,13 @@ def render_live(results: dict[str, Any]) -> list[str]:
         'the face now, over the static closed-loop BD of the same frames (each solved offline, '
         'read settled); also at the lag that minimises it;',
         '- **jitter**: mean |change| of the applied commands per control tick (actuator units; '
-        'per second = per tick x rate).',
+        'per second = per tick x rate);',
+        '- **simulated**: the same stretch through `evaluation.live_path`, the live path '
+        'simulated without ROS (the driver\'s and the face\'s own code on one clock, the commands '
+        'solved beforehand; the software latency is the same graph\'s measured 60 Hz stream '
+        f'latency as a constant plus an exponential, {_timing(results)}; the mean of 2 seeds '
+        'of clock phases and jitter): its tracking ratio at the face (delivered), a check of '
+        'the simulation against the graph, so that settings can be tried in seconds.',
         '',
         'Before the face is measured, the phone holds the take\'s own neutral and the graph '
         'is calibrated on it (the end-to-end run before calibrated it for its own take), so '
@@ -57,8 +63,9 @@ def render_live(results: dict[str, Any]) -> list[str]:
         f'graph\'s neutral and the take\'s {_neutral_error(results):.1e}.',
         '',
         '| optimiser | driver | motion to mimic p50 / p90 ms (n); delivered p50 | tracking BD / '
-        'static | ratio now (delivered) | best lag ms (ratio there) | jitter per tick (per s) |',
-        '| --- | --- | --- | --- | --- | --- | --- |',
+        'static | ratio now (delivered) | best lag ms (ratio there) | jitter per tick (per s) | '
+        'simulated ratio (delivered) |',
+        '| --- | --- | --- | --- | --- | --- | --- | --- |',
     ]
     for method, run in live_runs(results):
         m, t = run['motion_to_mimic'], run['tracking']
@@ -71,7 +78,8 @@ def render_live(results: dict[str, Any]) -> list[str]:
             f'{m["p90_ms"]:.0f} ({m["n"]:.0f}{never}); {dm["p50_ms"]:.0f} | '
             f'{t["bd_now"]:.3f} / {t["static_bd"]:.3f} | {t["ratio_now"]:.2f} '
             f'({dt["ratio_now"]:.2f}) | {t["best_lag_ms"]:.0f} ({t["ratio_best_lag"]:.2f}) | '
-            f'{run["jitter_per_tick"]:.2f} ({run["jitter_per_tick"] * rate:.0f}) |')
+            f'{run["jitter_per_tick"]:.2f} ({run["jitter_per_tick"] * rate:.0f}) | '
+            f'{_simulated(run)} |')
     goal = next((run.get('goal_tracking') for _, run in live_runs(results)
                  if run.get('goal_tracking')), None)
     if goal:
@@ -151,6 +159,22 @@ def _goal_line(goal: dict[str, Any] | None) -> str:
 def _delivered(run: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
     """A run's motion and tracking as the camera delivered the frames."""
     return run['delivered']['motion_to_mimic'], run['delivered']['tracking']
+
+
+def _simulated(run: dict[str, Any]) -> str:
+    """A run's simulated tracking ratios, or nothing where it was not simulated."""
+    sim = run.get('simulated')
+    return f'{sim["ratio_now"]:.2f} ({sim["ratio_delivered"]:.2f})' if sim else ''
+
+
+def _timing(results: dict[str, Any]) -> str:
+    """The simulated software timing, in words."""
+    sims = [run['simulated'] for _, run in live_runs(results) if run.get('simulated')]
+    if not sims:
+        return 'not run'
+    t = sims[-1]['timing']   # the default method's graph
+    return (f'here {1000 * t["latency"]:.1f} ms plus {1000 * t["latency_jitter"]:.1f} ms on '
+            f'average, and ticks late by {1000 * t["tick_jitter"]:g} ms on average')
 
 
 def _latency_ms(results: dict[str, Any]) -> float:

@@ -16,6 +16,9 @@ from face_retarget.benchmarks.live_face import (
     RATE,
     live_test,
     measure_live_face,
+    simulated_tracking,
+    solved_stream,
+    static_bd,
     stream_accuracy,
 )
 from face_retarget.benchmarks.report import machine_context
@@ -30,9 +33,12 @@ from face_retarget.benchmarks.solver import (
     robot_like_targets,
 )
 from face_retarget.data.livelink import read_livelink_csv
+from face_retarget.evaluation.live_path import PathTiming
+from face_retarget.face.arkit import calibrate
 from face_retarget.face.robot import RobotDescription, load_robot
-from face_retarget.face.sim import make_virtual_face
+from face_retarget.face.sim import VirtualFace, make_virtual_face
 from face_retarget.live.calibration import take_neutral
+from face_retarget.live.smoothing import DriverSettings
 from face_retarget.method import amortized as amz
 from face_retarget.method.model import ModelBundle, load_model
 from face_retarget.method.solver import load_retargeter
@@ -75,6 +81,7 @@ class LiveFaceRunner:
         # The graph's virtual_face node: the robot's own sim file (or `sim_parameters`), camera
         # seed 0. (The model file's copy of the robot does not know where that file is.)
         self.face = make_virtual_face(robot, seed=0, params_path=sim_parameters)
+        self.robot, self.sim_parameters = robot, sim_parameters
         self.quick, self.say = quick, say
         self.source = (f'{Path(take).name}: {len(self.test.poses)} poses held {HOLD:g} s each, '
                        f'then {len(self.test.take) / RATE:g} s of the take from 2 s on')
@@ -91,6 +98,32 @@ class LiveFaceRunner:
         return {'runs': measure_live_face(domain_id, connect, self.retargeter, self.test,
                                           self.face, drivers, variants,
                                           goal=method == self.default_method)}
+
+    def simulate(self, e2e: dict[str, Any]) -> None:
+        """Every driver setting measured on each method's graph once more through the ROS-free
+        simulation of the live path (`evaluation.live_path`), with that graph's own measured
+        60 Hz stream latency (to the phone's acknowledgement: one DDS hop and a TCP answer
+        past the driver's input, a slight overestimate): each such run gets 'simulated'."""
+        for method, run in (e2e.get('runs') or {}).items():
+            runs = [r for r in ((run.get('then') or {}).get('runs') or []) if not r['optimiser']]
+            stream = run.get('stream') or {}
+            if runs and stream.get('n'):
+                timing = PathTiming.from_latency(stream['median_ms'] / 1000,
+                                                 stream['p99_ms'] / 1000)
+                self.simulate_runs(method, runs, timing)
+
+    def simulate_runs(self, method: str, runs: list[dict[str, Any]],
+                      timing: PathTiming | None = None) -> None:
+        """`runs`' driver settings with `method` through the simulation: run['simulated']."""
+        def fresh_face() -> VirtualFace:   # the graph's face, from its start
+            return make_virtual_face(self.robot, seed=0, params_path=self.sim_parameters)
+
+        static = static_bd(self.retargeter, self.test.take, self.neutral, fresh_face())
+        commands = solved_stream(self.retargeter, method, calibrate(self.test.take, self.neutral))
+        for run in runs:
+            run['simulated'] = simulated_tracking(commands, self.test, self.retargeter, static,
+                                                  fresh_face, DriverSettings(**run['driver']),
+                                                  timing)
 
     def stream_accuracy(self) -> dict[str, Any]:
         """The optimiser's solver on every frame of the take, against the offline method."""
@@ -168,6 +201,9 @@ def run_bench(model: str | Path, argv: list[str], *, robot: str | None = None,
         say('bench: the live solver on every frame of the take ...')
         accuracy = live.stream_accuracy()
     e2e = _end_to_end(model, human, bundle, quick, end_to_end, live, sim_parameters)
+    if live is not None:
+        say('bench: the live path simulated without ROS, each setting ...')
+        live.simulate(e2e)
     context['load_after'] = os.getloadavg() if hasattr(os, 'getloadavg') else None
     arch = bundle.surrogate.config
     meta_am = bundle.metadata.get(amz.AMORTIZED_KEY) or {}

@@ -9,6 +9,8 @@ long as one clock stamps both series:
   new one's, judged along that way over the robot's blendshapes;
 * `tracking`: at every camera frame, the BD between what the phone sends at that moment
   (shifted by a trial lag) and what the face shows, and the lag that minimises it;
+* `score_stream`: `tracking` of raw phone frames against raw camera frames, each calibrated
+  with its own neutral, the frames stamped a given latency before they arrived;
 * `jitter`: mean |change| of the applied commands per control tick, in actuator units.
 """
 
@@ -20,6 +22,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from face_retarget.evaluation.metrics import blendshape_distance
+from face_retarget.face.arkit import calibrate
 
 DEFAULT_FRACTION = 0.9
 DEFAULT_LAGS = tuple(np.round(np.arange(0.0, 0.3001, 1 / 120), 6))  # s, half-frame steps at 60 Hz
@@ -107,6 +110,24 @@ def tracking(
     best = int(np.argmin(per_lag))
     return Tracking(per_lag[0], per_lag[best], float(lags[best]), int(ft.size), ft,
                     np.asarray(per_frame[0], dtype=np.float64))
+
+
+def score_stream(camera: tuple[np.ndarray, np.ndarray], stream: tuple[np.ndarray, np.ndarray],
+                 neutral: np.ndarray, robot_default: np.ndarray, indices: np.ndarray,
+                 static: np.ndarray, shift: float) -> tuple[Tracking, np.ndarray]:
+    """The tracking of a streamed take (its frames' send times and raw frames; the user's
+    `neutral`) against the face's `camera` frames (arrival times, raw readings; calibrated
+    with `robot_default`, scored over `indices`), each stamped `shift` s before it arrived;
+    and `static` (one BD per frame sent) held at each scored frame."""
+    sent_at, sent_raw = stream
+    arrived, readings = camera
+    at = np.asarray(arrived, dtype=np.float64) - shift
+    inside = (at >= sent_at[0]) & (at < sent_at[-1] + 0.05)
+    face = calibrate(readings[inside], robot_default)
+    sent = calibrate(sent_raw, neutral)
+    track = tracking(sent_at, sent, at[inside], face, indices=indices)
+    static_at = held_values(sent_at, static[:, None], track.frame_times)[:, 0]
+    return track, static_at
 
 
 def jitter(applied: ArrayLike) -> float:

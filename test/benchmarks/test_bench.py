@@ -128,6 +128,11 @@ def test_bench_writes_a_complete_consistent_report(models, tmp_path, capsys, sha
                            r'(\d+) \| [^|]+ \| [\d.]+ \(([\d.]+)\) \|', text, flags=re.M)
     assert len(delivered) == len(live)
     assert all(int(p50) > 0 and float(ratio) > 0 for p50, ratio in delivered)
+    # every driver setting simulated without ROS beside it; the optimiser variant is not
+    simulated = re.findall(r'^\| (adam|amortized_refine)([^|]*) \|.* \| ([\d.]+ \([\d.]+\))? \|$',
+                           text, flags=re.M)
+    assert [(m, bool(sim)) for m, _, sim in simulated] == [
+        ('adam', True), ('adam', False), ('amortized_refine', True), ('amortized_refine', True)]
     plain_med, _, fast_med, _, ratio = _number(
         r'latency, batch 1, 1 thread: median / p99 ms \| ([\d.e+-]+) / ([\d.e+-]+) \| '
         r'([\d.e+-]+) / ([\d.e+-]+) \(\w+ kernel\) \| \*\*([\d.]+)x', text)
@@ -172,6 +177,29 @@ def test_the_live_face_runs_on_another_sim_file(models, tmp_path, shared):
     runner = LiveFaceRunner(models['amortized'], robot, shared / HUMAN, True, print, str(slow))
     tau = runner.face.dynamics.time_constant
     assert 0.05 in tau and not np.array_equal(tau, default.face.dynamics.time_constant)
+
+
+@pytest.mark.data
+def test_the_live_path_simulation_rates_each_driver_setting(models, shared):
+    from dataclasses import asdict
+
+    from face_retarget.benchmarks.run import LiveFaceRunner
+    from face_retarget.evaluation.live_path import PathTiming
+    from face_retarget.live.smoothing import DriverSettings
+
+    # the full 12 s stretch: the quick one's 3 s hardly move
+    runner = LiveFaceRunner(models['amortized'], load_robot(), shared / HUMAN, False, print)
+    runs = [{'driver': asdict(DriverSettings()), 'optimiser': {}},
+            {'driver': asdict(DriverSettings(smoothing='paper', control_rate=20.0)),
+             'optimiser': {}}]
+    timing = PathTiming.from_latency(0.008, 0.020)
+    runner.simulate_runs('amortized_refine', runs, timing)
+    for sim in (run['simulated'] for run in runs):
+        # the camera's latency only adds lag: as delivered is not closer than at the face
+        assert 0 < sim['ratio_now'] <= sim['ratio_delivered'] + 0.02
+        assert sim['seeds'] == 2 and sim['timing'] == asdict(timing)
+    # (that lag and latency are what the simulation adds is test_live_path's: this test
+    # model's commands hardly follow the take, so its ratios hardly depend on the lag)
 
 
 def test_bench_input_errors_are_one_line(models, tmp_path, capsys):

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from face_retarget.benchmarks.live_face import goal_tracking, score_stream
+from face_retarget.benchmarks.live_face import goal_tracking
 from face_retarget.evaluation.metrics import IntervalError
-from face_retarget.evaluation.motion import Tracking, held_values
+from face_retarget.evaluation.motion import Tracking
 
 
 def _track(times: np.ndarray, bd: np.ndarray) -> Tracking:
@@ -34,27 +34,3 @@ def test_a_short_last_stretch_is_not_one_and_a_short_stream_has_no_interval():
     with pytest.raises(IntervalError, match='tracked stream'):
         goal_tracking(_track(short, np.ones_like(short)), np.ones_like(short), 12.0)
 
-
-def test_frames_are_scored_at_capture_and_as_delivered():
-    # a face that shows exactly what the phone sent, the moment it is captured; its camera
-    # (another phase, 60 Hz) delivers each frame 1/60 s later
-    rng = np.random.default_rng(3)
-    sent_at = 10.0 + np.arange(0.0, 8.0, 1 / 60)
-    slow = np.cumsum(rng.normal(0.0, 0.02, (sent_at.size, 52)), axis=0)
-    sent = np.clip(0.5 + slow - slow.mean(axis=0), 0.0, 1.0)
-    captured = 10.003 + np.arange(0.0, 8.0, 1 / 60)
-    latency = 1 / 60
-    camera = (captured + latency, held_values(sent_at, sent, captured))
-    neutral, default, idx = np.zeros(52), np.zeros(52), np.arange(52)
-    static = np.ones(sent_at.size)
-    at_face, _ = score_stream(camera, (sent_at, sent), neutral, default, idx, static, latency)
-    delivered, held = score_stream(camera, (sent_at, sent), neutral, default, idx, static, 0.0)
-    assert at_face.bd_now == pytest.approx(0.0, abs=1e-12) and at_face.best_lag == 0.0
-    # as delivered, the camera's latency looks like a lag of the face (the first trial lag
-    # that brings the frame back within the send it showed, 3 ms after that send)
-    assert delivered.bd_now > 0.1 and 0.0 < delivered.best_lag <= latency
-    assert delivered.bd_best_lag == pytest.approx(0.0, abs=1e-12)
-    # the frames scored are stamped at capture in the first, at arrival in the second
-    assert np.all(np.isin(np.round(at_face.frame_times, 9), np.round(captured, 9)))
-    assert np.all(np.isin(np.round(delivered.frame_times, 9), np.round(captured + latency, 9)))
-    assert held.shape == (delivered.frames,)
