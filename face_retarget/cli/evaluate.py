@@ -21,7 +21,7 @@ from face_retarget.cli.common import (
 )
 from face_retarget.cli.train import add_common_arguments, set_threads
 from face_retarget.data.dataset import load_collections
-from face_retarget.data.livelink import read_livelink_csv
+from face_retarget.data.livelink import read_take
 from face_retarget.evaluation.autocal import BUTTON, CALIBRATIONS, NoNeutralError, calibrated_take
 from face_retarget.evaluation.closed_loop import (
     DEFAULT_HUMAN_SAMPLES,
@@ -194,7 +194,11 @@ def run_evaluation(
         print_result(run.results[-1])
     for csv in humans:
         calibration = getattr(args, 'calibration', BUTTON)
-        take = calibrated_take(read_livelink_csv(csv), calibration, args.human_samples)
+        try:
+            take = calibrated_take(read_take(csv), calibration, args.human_samples)
+        except CalibrationError as exc:   # the button's: say which take, and why
+            raise CalibrationError(f'{csv}: the button (the neutral of its first second) '
+                                   f'refuses this take: {exc}') from None
         # A take's frames are correlated in time: its intervals come from a block bootstrap.
         interval = take_interval(take.times, args.block_seconds, Path(csv).name)
         suffix = '' if calibration == BUTTON else f', calibration {calibration}'
@@ -333,9 +337,10 @@ def register(subparsers: Subparsers) -> None:
     add_face_arguments(p)
     p.add_argument('--data', metavar='BAG', default=None,
                    help='collection bag the model was trained on (default: the one it records)')
-    p.add_argument('--human', action='append', metavar='CSV',
-                   help='a Live Link Face CSV take to retarget (repeatable); without it the '
-                        "model's robot test split is evaluated")
+    p.add_argument('--human', action='append', metavar='TAKE',
+                   help='a Live Link Face take to retarget, its CSV export or a .gesichter '
+                        "capture of its UDP packets (repeatable); without it the model's robot "
+                        'test split is evaluated')
     p.add_argument('--targets', metavar='BAG', default=None,
                    help="score on this collection's held-out test split, calibrated with its own "
                         'robot default, whatever the model was trained on (compare models)')

@@ -49,6 +49,8 @@ from face_retarget.data.livelink import (
     parse_livelink_packet,
     read_gesichter,
     read_livelink_csv,
+    read_take,
+    recording_from_capture,
 )
 
 __all__ = [
@@ -58,5 +60,6 @@ __all__ = [
     'bag_topics', 'collect', 'decode_multiarray', 'encode_livelink_packet', 'encode_multiarray',
     'iter_messages', 'load_collection_bag', 'load_collections', 'parse_livelink_packet',
     'read_gesichter', 'read_livelink_csv', 'read_metadata', 'read_multiarray_topic',
-    'read_robot_default', 'sample_commands_at', 'split_indices', 'write_bag',
+    'read_robot_default', 'read_take', 'recording_from_capture', 'sample_commands_at',
+    'split_indices', 'write_bag',
 ]

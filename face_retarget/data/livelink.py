@@ -252,3 +252,18 @@ def recording_from_capture(path: str | Path) -> Recording:
     times = np.array([p.time for p in faces])
     return Recording(times=times - times[0], blendshapes=np.stack([p.blendshapes for p in faces]),
                      source=str(path))
+
+
+GZIP_MAGIC = b'\x1f\x8b'
+
+
+def read_take(path: str | Path) -> Recording:
+    """A recorded take, whichever way Live Link Face recorded it: a `.gesichter` capture of
+    its UDP packets (gzip, told by its first bytes) or a CSV export."""
+    path = Path(path)
+    try:
+        with open(path, 'rb') as fh:
+            head = fh.read(2)
+    except OSError as exc:
+        raise LiveLinkFormatError(f'{path}: cannot read: {exc.strerror or exc}') from None
+    return recording_from_capture(path) if head == GZIP_MAGIC else read_livelink_csv(path)

@@ -128,3 +128,17 @@ def test_nan_and_oversized_packets_are_refused():
         parse_livelink_packet(encode_livelink_packet(values, frame=1))
     with pytest.raises(LiveLinkFormatError, match='oversized'):
         parse_livelink_packet(b'\x06' + b'\x00' * 5000)
+
+
+@pytest.mark.data
+def test_read_take_tells_a_capture_from_a_csv_export(shared, tmp_path):
+    from face_retarget.data.livelink import read_livelink_csv, read_take, recording_from_capture
+
+    capture = read_take(shared / CAPTURE)
+    np.testing.assert_array_equal(capture.blendshapes,
+                                  recording_from_capture(shared / CAPTURE).blendshapes)
+    csv_take = shared / 'data' / 'human-arkit' / 'alex_rom_3.csv'
+    np.testing.assert_array_equal(read_take(csv_take).blendshapes,
+                                  read_livelink_csv(csv_take).blendshapes)
+    with pytest.raises(LiveLinkFormatError, match='nope.csv: cannot read'):
+        read_take(tmp_path / 'nope.csv')

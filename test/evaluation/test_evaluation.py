@@ -339,3 +339,36 @@ def test_linked_reports_name_each_reports_robot_date_and_commit(tmp_path):
     assert '`make unseen`' in text
     assert ('- [other20](evaluation/unseen/other20.md): other20 (20 actuators) (generated '
             '2026-12-13 20:20 UTC, commit abc1234)') in text
+
+
+@pytest.mark.data
+def test_evaluate_reads_a_live_link_packet_capture_as_a_take(model, tmp_path, shared, capsys):
+    import gzip
+    import struct
+
+    from face_retarget.data.livelink import encode_livelink_packet, read_livelink_csv
+
+    # the first 20 s of the CSV take as the UDP packets Live Link Face sends, in a capture
+    rec = read_livelink_csv(shared / HUMAN)
+    keep = rec.times < 20.0
+    packets = [encode_livelink_packet(b, frame=round(60 * t))
+               for t, b in zip(rec.times[keep], rec.blendshapes[keep])]
+    blob = b''.join(struct.pack('>I', len(p)) + p for p in packets)
+    capture = tmp_path / 'take.gesichter'
+    capture.write_bytes(gzip.compress(struct.pack('>BI', 6, len(packets)) + blob))
+    out = tmp_path / 'capture.json'
+    assert main(['evaluate', '--model', str(model), '--human', str(capture), '--human-samples',
+                 '20', '--methods', 'linear_regression', '--json', str(out), '--quiet']) == 0
+    (take,) = json.loads(out.read_text())['evaluations']
+    assert take['label'].startswith('Human take take.gesichter')
+    assert len(take['target_times']) == 20
+    # the shared capture has no still moment: neither calibration has a neutral, each says so
+    capsys.readouterr()
+    dao = shared / 'data' / 'livelink' / 'dao.gesichter'
+    for calibration, says in (('auto', 'dao.gesichter: no neutral found by automatic calibration'),
+                              ('button', 'dao.gesichter: the button (the neutral of its first '
+                                         'second) refuses this take: face moved')):
+        assert main(['evaluate', '--model', str(model), '--human', str(dao), '--methods',
+                     'linear_regression', '--calibration', calibration, '--quiet']) == 2
+        err = capsys.readouterr().err.strip()
+        assert says in err and err.count('\n') == 0
