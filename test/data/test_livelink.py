@@ -140,5 +140,5 @@ def test_read_take_tells_a_capture_from_a_csv_export(shared, tmp_path):
     csv_take = shared / 'data' / 'human-arkit' / 'alex_rom_3.csv'
     np.testing.assert_array_equal(read_take(csv_take).blendshapes,
                                   read_livelink_csv(csv_take).blendshapes)
-    with pytest.raises(LiveLinkFormatError, match='nope.csv: cannot read'):
+    with pytest.raises(LiveLinkFormatError, match=r'nope\.csv: cannot read'):
         read_take(tmp_path / 'nope.csv')
