@@ -70,21 +70,21 @@ def settle_study(args: argparse.Namespace, robot: RobotDescription, auto_bag: Pa
                 _train_surrogate(args, bags[readings], path, seed)
     # each bag read once: its models' training splits, and the settled one's targets
     collections = {readings: load_collections([bag]) for readings, bag in bags.items()}
-    methods = args.methods
-    args.methods = ['surrogate_adam']
+    # only surrogate_adam's closed-loop BD is compared: none of the demo's solver studies,
+    # which the demo runs once on its own model (they took most of the study's time)
+    study = argparse.Namespace(**vars(args))
+    study.methods = ['surrogate_adam']
+    study.compare_solvers = study.steps_sweep = study.lr_sweep = False
     results: dict[str, list[list[EvaluationResult]]] = {'auto': [], 'settled': []}
-    try:
-        for readings, paths in models.items():
-            for path in paths:
-                retargeter = load_retargeter(path, robot=robot)
-                split = targets_split(retargeter, collections[readings],
-                                      collections['settled'], seed=args.seed)
-                run = run_evaluation(args, retargeter, split, settled_face_from_args(args, robot),
-                                     robot_split=True, humans=humans, plots_dir=None,
-                                     face_label=args.face)
-                results[readings].append(run.results)
-    finally:
-        args.methods = methods
+    for readings, paths in models.items():
+        for path in paths:
+            retargeter = load_retargeter(path, robot=robot)
+            split = targets_split(retargeter, collections[readings],
+                                  collections['settled'], seed=args.seed)
+            run = run_evaluation(study, retargeter, split, settled_face_from_args(args, robot),
+                                 robot_split=True, humans=humans, plots_dir=None,
+                                 face_label=args.face)
+            results[readings].append(run.results)
     seconds = time.perf_counter() - start
     return _report(meta, robot, results, seeds, args.samples, seconds)
 

@@ -219,15 +219,19 @@ def test_evaluate_cli_user_errors_are_one_line(model, tmp_path, capsys):
 
 
 @pytest.mark.data  # the demo's human takes: the shared data by default
-def test_demo_writes_a_generated_report_with_plots(tmp_path, shared):
+def test_demo_writes_a_generated_report_with_plots(tmp_path, shared, capsys):
     report = tmp_path / 'EVALUATION.md'
     rc = main(['demo', '--out', str(tmp_path / 'run'), '--samples', '200', '--grid', 'tiny',
                '--inverse-grid', 'tiny', '--max-epochs', '3', '--human-samples', '8',
                '--solver-samples', '8', '--steps-list', '0', '5', '--report', str(report),
                '--plots', str(tmp_path / 'plots'), '--quiet', '--threads', '1',
                '--amortized-steps', '20', '--split-seed', '3', '--hard-face-samples', '200',
-               '--curve-sizes', '0'])
+               '--curve-sizes', '0', '--settle-seeds', '2'])
     assert rc == 0
+    # the solver studies run once, on the demo's model, not again for each settle-study model
+    out = capsys.readouterr().out
+    for study in ('Solver comparison', 'Steps sweep', 'Learning-rate sweep'):
+        assert out.count(study) == 1, study
     # the amortized network trains on the surrogate's own split (seed 3), not on its test targets
     bundle = load_model(tmp_path / 'run' / 'model.pt')
     assert bundle.metadata['amortized']['split_seed'] == bundle.metadata['training']['split_seed'] == 3
