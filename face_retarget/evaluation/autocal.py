@@ -134,8 +134,8 @@ def calibration_study(
             except CalibrationError as exc:
                 reasons.append(f'the button refuses this {take.times[-1]:.1f} s take ({exc}), '
                                'so there is no reference to score either calibration against')
-            except NoNeutralError as exc:
-                reasons.append(f'auto: {exc}')
+            except NoNeutralError as exc:   # the take by its name, as in the first column
+                reasons.append(f'auto: {str(exc).replace(take.source, name)}')
         if not reasons:
             try:
                 interval = take_interval(measured[BUTTON].times, block_seconds, name)

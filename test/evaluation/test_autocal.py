@@ -86,7 +86,7 @@ def test_a_take_neither_calibration_can_use_is_reported_with_both_reasons():
 
     rng = np.random.default_rng(4)
     times = np.arange(0, 3, 1 / 60)
-    moving = Recording(times, rng.random((times.size, 52)), 'capture.gesichter')
+    moving = Recording(times, rng.random((times.size, 52)), '/some/lab/path/capture.gesichter')
     robot = load_robot()
     text, data = calibration_study({}, [moving], make_virtual_face(robot), robot,
                                    np.zeros(52), np.ones(52))
@@ -96,3 +96,4 @@ def test_a_take_neither_calibration_can_use_is_reported_with_both_reasons():
     assert 'auto: capture.gesichter: no neutral found by automatic calibration' in row['reason']
     assert '| capture.gesichter | | 180 | not measured: the button refuses' in text
     assert 'NOT met' in text and 'not measurable: capture.gesichter' in text
+    assert '/some/lab/path' not in text
