@@ -251,27 +251,19 @@ def measure_setting(phone: Phone, recorder: TopicRecorder, test: LiveTest,
     idx = retargeter.robot.blendshape_indices
     steps = phone.play(test.poses, repeat=int(HOLD * RATE))
     stream = _stream(phone, test.take)
-    camera = _camera_frames(recorder)
-    calibration = test.neutral, retargeter.robot_default, idx
-    track, static_at = score_stream(camera, stream, *calibration, static, camera_latency)
-    delivered, delivered_static = score_stream(camera, stream, *calibration, static, 0.0)
+    at_face, delivered = _scored(_frames(recorder, 'blendshapes/observed', -np.inf, np.inf),
+                                 stream, test, retargeter, static, camera_latency)
     begin, end = float(stream[0][0]), float(stream[0][-1])
     _, applied = _frames(recorder, 'commands/applied', begin, end)
     return {
         'camera_latency_ms': 1000 * camera_latency,
         'motion_to_mimic': _motion(recorder, steps, idx, camera_latency),
-        'tracking': _tracking_json(track, static_at),
+        'tracking': _tracking_json(*at_face),
         'delivered': {'motion_to_mimic': _motion(recorder, steps, idx, 0.0),
-                      'tracking': _tracking_json(delivered, delivered_static)},
+                      'tracking': _tracking_json(*delivered)},
         'jitter_per_tick': jitter(applied),
         'ticks': int(applied.shape[0]),
     }
-
-
-def _camera_frames(recorder: TopicRecorder) -> tuple[np.ndarray, np.ndarray]:
-    """Every camera frame recorded so far: arrival times, raw readings."""
-    got = recorder.messages('blendshapes/observed')
-    return np.array([m.at for m in got]), np.stack([m.values for m in got])
 
 
 def _stream(phone: Phone, take: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -279,6 +271,16 @@ def _stream(phone: Phone, take: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     first = len(phone.sent_at)
     phone.play(take)
     return np.array(phone.sent_at[first:]), np.stack(phone.sent[first:])
+
+
+def _scored(camera: tuple[np.ndarray, np.ndarray], stream: tuple[np.ndarray, np.ndarray],
+            test: LiveTest, retargeter: Retargeter, static: np.ndarray, latency: float
+            ) -> tuple[tuple[Tracking, np.ndarray], tuple[Tracking, np.ndarray]]:
+    """`score_stream` of a streamed take at the face (each camera frame `latency` s before it
+    arrived) and as delivered: ((tracking, static held), (tracking, static held))."""
+    calibration = test.neutral, retargeter.robot_default, retargeter.robot.blendshape_indices
+    return (score_stream(camera, stream, *calibration, static, latency),
+            score_stream(camera, stream, *calibration, static, 0.0))
 
 
 def _tracking_json(track: Tracking, static_at: np.ndarray) -> dict[str, Any]:
@@ -349,15 +351,12 @@ def measure_live_face(
             result = measure_setting(phone, recorder, test, retargeter, static, latency)
             if goal and not runs:
                 long_static = static_bd(retargeter, test.goal_take, test.neutral, face)
-                stream = _stream(phone, test.goal_take)
-                calibration = (test.neutral, retargeter.robot_default,
-                               retargeter.robot.blendshape_indices)
-                camera = _camera_frames(recorder)
-                result['goal_tracking'] = goal_tracking(
-                    *score_stream(camera, stream, *calibration, long_static, latency),
-                    test.stretch_seconds) | {'delivered': goal_tracking(
-                        *score_stream(camera, stream, *calibration, long_static, 0.0),
-                        test.stretch_seconds)}
+                stream = _stream(phone, test.goal_take)   # then the frames it brought
+                long_face, long_delivered = _scored(
+                    _frames(recorder, 'blendshapes/observed', -np.inf, np.inf), stream, test,
+                    retargeter, long_static, latency)
+                result['goal_tracking'] = goal_tracking(*long_face, test.stretch_seconds) | {
+                    'delivered': goal_tracking(*long_delivered, test.stretch_seconds)}
             runs.append({'driver': asdict(driver), 'driver_text': driver.describe(),
                          'optimiser': variant, 'neutral_error': neutral_error} | result)
     finally:
@@ -412,14 +411,16 @@ def _driver_params(driver: DriverSettings) -> dict[str, Any]:
                                    'one_euro_beta', 'ema_alpha', 'interpolation_steps')}
 
 
-def solved_stream(retargeter: Retargeter, method: str, targets: np.ndarray) -> np.ndarray:
-    """(N, C) the commands the optimiser node's `method` gives for `targets` fed in order
-    (adam with its default warm start, which carries state from frame to frame)."""
+def solved_stream(retargeter: Retargeter, method: str, targets: np.ndarray,
+                  warm_start: str = '') -> tuple[np.ndarray, int]:
+    """(N, C) the commands the optimiser node's `method` gives for `targets` fed one at a
+    time in order, and how many of adam's warm starts it kept (`warm_start`, default the
+    node's; adam carries state from frame to frame, the amortized methods keep none: 0)."""
     if method == 'adam':
-        solver = StreamSolver(retargeter, mode=_DEFAULT_OPTIMISER['warm_start'])
-        return np.stack([solver.solve(t) for t in targets])
+        solver = StreamSolver(retargeter, mode=warm_start or _DEFAULT_OPTIMISER['warm_start'])
+        return np.stack([solver.solve(t) for t in targets]), solver.warm_kept
     one_pass = amortized_methods(retargeter.bundle)[method]
-    return np.stack([one_pass(t[None, :])[0] for t in targets])
+    return np.stack([one_pass(t[None, :])[0] for t in targets]), 0
 
 
 def simulated_tracking(commands: np.ndarray, test: LiveTest, retargeter: Retargeter,
@@ -430,18 +431,15 @@ def simulated_tracking(commands: np.ndarray, test: LiveTest, retargeter: Retarge
     the tracking ratio at the face and as delivered, averaged over `seeds` (phases and
     jitter), beside the graph's own figures."""
     send = np.arange(len(test.take)) / RATE
-    calibration = test.neutral, retargeter.robot_default, retargeter.robot.blendshape_indices
-    at_face: list[float] = []
-    delivered: list[float] = []
+    ratios = []   # (at the face, as delivered) per seed
     for seed in seeds:
         face = fresh_face()
         captured, frames = simulate_live_path(send, commands, face, driver, timing, seed)
-        latency = face.dynamics.camera_latency
-        for shift, out in ((latency, at_face), (0.0, delivered)):   # as measure_setting does
-            track, static_at = score_stream((captured + latency, frames), (send, test.take),
-                                            *calibration, static, shift)
-            out.append(track.bd_now / float(static_at.mean()))
-    return {'ratio_now': float(np.mean(at_face)), 'ratio_delivered': float(np.mean(delivered)),
+        latency = face.dynamics.camera_latency   # frames arrive that late, as on the graph
+        ratios.append([track.bd_now / float(static_at.mean()) for track, static_at in _scored(
+            (captured + latency, frames), (send, test.take), test, retargeter, static, latency)])
+    at_face, delivered = np.mean(ratios, axis=0)
+    return {'ratio_now': float(at_face), 'ratio_delivered': float(delivered),
             'seeds': len(seeds), 'timing': asdict(timing or PathTiming())}
 
 
@@ -459,20 +457,14 @@ def stream_accuracy(retargeter: Retargeter, frames: np.ndarray, neutral: np.ndar
 
     offline = bd(retargeter.solve(targets))
     out: dict[str, Any] = {'frames': len(frames), 'offline_bd': offline, 'modes': {}}
-    if has_amortized(retargeter.bundle):   # no state from frame to frame, one at a time
-        one_pass = amortized_methods(retargeter.bundle)['amortized_refine']
+    # (row, node method, warm start): amortized_refine when the model has the network
+    plan = [('amortized_refine', 'amortized_refine', '')] if has_amortized(retargeter.bundle) else []
+    plan += [(mode, 'adam', mode) for mode in modes]
+    for row, method, mode in plan:
         start = time.perf_counter()
-        commands = np.stack([one_pass(t[None, :])[0] for t in targets])
+        commands, kept = solved_stream(retargeter, method, targets, mode)
         ms = 1000 * (time.perf_counter() - start) / len(targets)
         score = bd(commands)
-        out['modes']['amortized_refine'] = {'bd': score, 'ratio': score / offline,
-                                            'ms_per_frame': ms, 'warm_kept': 0}
-    for mode in modes:
-        solver = StreamSolver(retargeter, mode=mode)
-        start = time.perf_counter()
-        commands = np.stack([solver.solve(t) for t in targets])
-        ms = 1000 * (time.perf_counter() - start) / len(targets)
-        score = bd(commands)
-        out['modes'][mode] = {'bd': score, 'ratio': score / offline,
-                              'ms_per_frame': ms, 'warm_kept': solver.warm_kept}
+        out['modes'][row] = {'bd': score, 'ratio': score / offline, 'ms_per_frame': ms,
+                             'warm_kept': kept}
     return out

@@ -78,10 +78,10 @@ class LiveFaceRunner:
                               goal_seconds=6.0 if quick else 48.0)
         self.retargeter = load_retargeter(model, robot=robot)
         self.default_method = live_method('auto', self.retargeter.bundle)
-        # The graph's virtual_face node: the robot's own sim file (or `sim_parameters`), camera
-        # seed 0. (The model file's copy of the robot does not know where that file is.)
-        self.face = make_virtual_face(robot, seed=0, params_path=sim_parameters)
+        # the robot as given, not the model file's copy: that one does not know where its sim
+        # file is
         self.robot, self.sim_parameters = robot, sim_parameters
+        self.face = self.graph_face()
         self.quick, self.say = quick, say
         self.source = (f'{Path(take).name}: {len(self.test.poses)} poses held {HOLD:g} s each, '
                        f'then {len(self.test.take) / RATE:g} s of the take from 2 s on')
@@ -114,16 +114,20 @@ class LiveFaceRunner:
 
     def simulate_runs(self, method: str, runs: list[dict[str, Any]],
                       timing: PathTiming | None = None) -> None:
-        """`runs`' driver settings with `method` through the simulation: run['simulated']."""
-        def fresh_face() -> VirtualFace:   # the graph's face, from its start
-            return make_virtual_face(self.robot, seed=0, params_path=self.sim_parameters)
-
-        static = static_bd(self.retargeter, self.test.take, self.neutral, fresh_face())
-        commands = solved_stream(self.retargeter, method, calibrate(self.test.take, self.neutral))
+        """`runs`' driver settings with `method` through the simulation, each on a fresh
+        copy of the graph's face: run['simulated']."""
+        static = static_bd(self.retargeter, self.test.take, self.neutral, self.graph_face())
+        commands, _ = solved_stream(self.retargeter, method,
+                                    calibrate(self.test.take, self.neutral))
         for run in runs:
             run['simulated'] = simulated_tracking(commands, self.test, self.retargeter, static,
-                                                  fresh_face, DriverSettings(**run['driver']),
-                                                  timing)
+                                                  self.graph_face,
+                                                  DriverSettings(**run['driver']), timing)
+
+    def graph_face(self) -> VirtualFace:
+        """A fresh copy of the graph's virtual_face node's face: the robot's own sim file (or
+        `sim_parameters`), camera seed 0."""
+        return make_virtual_face(self.robot, seed=0, params_path=self.sim_parameters)
 
     def stream_accuracy(self) -> dict[str, Any]:
         """The optimiser's solver on every frame of the take, against the offline method."""
