@@ -6,6 +6,14 @@ seed) are read once more as settled readings (the face's own `observe`, what a w
 with the same grid, and all are scored on the settled collection's held-out split and on the
 human takes, calibrated alike (`evaluate --targets`).
 
+Calibrated with what: each collection's robot default is the mean of 10 noisy frames at rest,
+and each model learnt its own collection's default. Calibrating the targets with the settled
+collection's default hands the settled models targets that share their default's noise (on
+other20's robot targets the same eight models read auto / settled 1.019 so, 0.993 with the auto
+collection's default). So the verdict is taken on a reference default that neither kind of model
+saw, the mean of `REFERENCE_READS` settled reads at rest; the settled default's ratios stay
+beside it.
+
 Two trained models differ even on the same readings (initial weights, batch order), by more
 than the goal's 2% on a human take (2.5% on alex_rom_3 with two seeds). So each kind of reading
 gets `--settle-seeds` models (default 4), one per initial-weights seed on the same split: the
@@ -28,7 +36,7 @@ from face_retarget.cli.common import face_from_args, settled_face_from_args
 from face_retarget.cli.evaluate import run_evaluation
 from face_retarget.cli.train import train_from_args
 from face_retarget.data.bagio import bag_custom_data
-from face_retarget.data.collection import collect
+from face_retarget.data.collection import DEFAULT_READS, collect, read_robot_default
 from face_retarget.data.dataset import load_collections
 from face_retarget.data.settle import CALIBRATION_SAMPLES
 from face_retarget.evaluation.closed_loop import EvaluationResult, targets_split
@@ -40,6 +48,9 @@ from face_retarget.method.solver.retargeter import load_retargeter
 
 GOAL_TIME_FRACTION = 0.25      # issue 11: robot time at most 1/4 of the fixed wait
 GOAL_BD_RATIO = 1.02           # ... and BD within 2% of a model trained on settled readings
+# 10 s of a 60 Hz camera: its noise is sqrt(60) below that of a collection's 10-frame default
+REFERENCE_READS = 600
+CALIBRATIONS = ('reference', 'settled')    # the verdict's, then the settled collection's own
 
 
 def settle_study(args: argparse.Namespace, robot: RobotDescription, auto_bag: Path,
@@ -75,18 +86,25 @@ def settle_study(args: argparse.Namespace, robot: RobotDescription, auto_bag: Pa
     study = argparse.Namespace(**vars(args))
     study.methods = ['surrogate_adam']
     study.compare_solvers = study.steps_sweep = study.lr_sweep = False
-    results: dict[str, list[list[EvaluationResult]]] = {'auto': [], 'settled': []}
+    defaults = {'reference': read_robot_default(settled_face_from_args(args, robot), robot,
+                                                REFERENCE_READS),
+                'settled': collections['settled'].robot_default}
+    results: dict[str, dict[str, list[list[EvaluationResult]]]] = {
+        calibration: {'auto': [], 'settled': []} for calibration in CALIBRATIONS}
     for readings, paths in models.items():
         for path in paths:
             retargeter = load_retargeter(path, robot=robot)
-            split = targets_split(retargeter, collections[readings],
-                                  collections['settled'], seed=args.seed)
-            run = run_evaluation(study, retargeter, split, settled_face_from_args(args, robot),
-                                 robot_split=True, humans=humans, plots_dir=None,
-                                 face_label=args.face)
-            results[readings].append(run.results)
+            for calibration in CALIBRATIONS:
+                split = targets_split(retargeter, collections[readings], collections['settled'],
+                                      seed=args.seed, robot_default=defaults[calibration])
+                run = run_evaluation(study, retargeter, split,
+                                     settled_face_from_args(args, robot), robot_split=True,
+                                     humans=humans, plots_dir=None, face_label=args.face)
+                results[calibration][readings].append(run.results)
     seconds = time.perf_counter() - start
-    return _report(meta, robot, results, seeds, args.samples, seconds)
+    gap = float(np.abs(defaults['reference'] - defaults['settled'])[robot.blendshape_indices]
+                .sum())
+    return _report(meta, robot, results, seeds, args.samples, seconds, gap)
 
 
 def _train_surrogate(args: argparse.Namespace, bag: Path, path: Path, init_seed: int) -> None:
@@ -138,8 +156,9 @@ def _targets_row(settled_runs: list[EvaluationResult], auto_runs: list[Evaluatio
 
 
 def _report(meta: dict[str, str], robot: RobotDescription,
-            results: dict[str, list[list[EvaluationResult]]], seeds: list[int], samples: int,
-            seconds: float) -> tuple[str, dict[str, Any]]:
+            calibrated: dict[str, dict[str, list[list[EvaluationResult]]]], seeds: list[int],
+            samples: int, seconds: float, gap: float) -> tuple[str, dict[str, Any]]:
+    results = calibrated['reference']
     robot_seconds = float(meta['robot_seconds'])
     # The paper's procedure: settle_time after each command, then one camera frame.
     frame = 1.0 / 60.0
@@ -167,8 +186,11 @@ def _report(meta: dict[str, str], robot: RobotDescription,
         '',
         f'Surrogates (same grid, same commands, same split; {k} per kind of reading, initial '
         f'weights seed {seed_text}) are scored with surrogate_adam on the settled '
-        "collection's held-out split and the human takes, readings calibrated with the settled "
-        "collection's robot default. BD is the mean over the seeds' models, target by target:",
+        "collection's held-out split and the human takes. Targets and readings are calibrated "
+        f'with a reference robot default, the mean of {REFERENCE_READS} settled reads at rest, '
+        "which neither kind of model was trained with (each collection's own default is the "
+        f'mean of {DEFAULT_READS} frames; the settled one is {gap:.3f} from the reference, L1 over the '
+        "robot's shapes). BD is the mean over the seeds' models, target by target:",
         '',
         '| targets | BD, trained on settled readings | BD, trained on auto readings | auto / '
         'settled [paired 95% interval] |'
@@ -176,7 +198,9 @@ def _report(meta: dict[str, str], robot: RobotDescription,
         '| --- | --- | --- | --- |' + (' --- |' if noisy else ''),
     ]
     data: dict[str, Any] = {'robot_seconds': robot_seconds, 'fixed_seconds': fixed_seconds,
-                            'time_fraction': fraction, 'init_seeds': seeds, 'rows': []}
+                            'time_fraction': fraction, 'init_seeds': seeds,
+                            'reference_reads': REFERENCE_READS, 'reference_gap_l1': gap,
+                            'rows': []}
     ratios, per_seed = [], []
     for i in range(len(results['settled'][0])):
         ratio, row, seed_rows, entry = _targets_row([runs[i] for runs in results['settled']],
@@ -187,6 +211,17 @@ def _report(meta: dict[str, str], robot: RobotDescription,
         data['rows'].append(entry)
     worst = max(ratios, key=lambda r: r.ratio)
     met = fraction <= GOAL_TIME_FRACTION and worst.ratio <= GOAL_BD_RATIO
+    lines += ['', "Calibrated instead with the settled collection's own robot default, which "
+                  'the settled models were trained with (so its noise favours them):', '',
+              '| targets | auto / settled, reference default | auto / settled, settled '
+              "collection's default |", '| --- | --- | --- |']
+    data['rows_settled_default'] = []
+    for i, ratio in enumerate(ratios):
+        own, _, _, entry = _targets_row(
+            [runs[i] for runs in calibrated['settled']['settled']],
+            [runs[i] for runs in calibrated['settled']['auto']], seeds)
+        lines.append(f'| {entry["targets"]} | {ratio} | {own} |')
+        data['rows_settled_default'].append(entry)
     lines += ['', 'Ratio intervals: paired percentile bootstrap of the ratio of mean BDs, the '
                   'models resampled on the same targets (independent robot targets one by '
                   'one; a take\'s frames in blocks over time, as its own interval). They cover '

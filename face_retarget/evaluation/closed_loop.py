@@ -73,12 +73,18 @@ def model_split(retargeter: Retargeter, data: CollectionData, seed: int = 0) -> 
 
 
 def targets_split(retargeter: Retargeter, trained_on: CollectionData, targets_from: CollectionData,
-                  split_seed: int = 0, seed: int = 0) -> RobotSplit:
+                  split_seed: int = 0, seed: int = 0,
+                  robot_default: np.ndarray | None = None) -> RobotSplit:
     """Another collection's held-out split as the targets, whatever the model was trained on.
 
     Targets, wBD weights and the readings of the face are calibrated with `targets_from`'s
     own robot default, so every model scored on it meets the same settled targets. The
     baselines still learn from the model's own training split (`trained_on`).
+
+    `robot_default` (52,) calibrates them instead: a default measured apart from every
+    collection compared. A collection's own default is the mean of a few noisy frames, and
+    a model trained on that collection learnt the same noise, so calibrating with it favours
+    that model over models from other collections.
     """
     for data in (trained_on, targets_from):
         if data.robot.fingerprint() != retargeter.robot.fingerprint():
@@ -87,7 +93,13 @@ def targets_split(retargeter: Retargeter, trained_on: CollectionData, targets_fr
                              f'{retargeter.robot.name!r} ({retargeter.robot.fingerprint()})')
     own = model_split(retargeter, trained_on, seed=seed)
     train, val, test = split_indices(len(targets_from), split_seed)
-    default = targets_from.robot_default
+    default = targets_from.robot_default if robot_default is None else np.asarray(
+        robot_default, dtype=np.float64)
+    if default.shape != (arkit.NUM_BLENDSHAPES,):
+        raise ValueError(f'robot_default must have shape ({arkit.NUM_BLENDSHAPES},), got '
+                         f'{default.shape}')
+    if not np.isfinite(default).all():
+        raise ValueError('robot_default holds NaN or inf')
     targets = calibrate(targets_from.observed, default)
     weights = wbd_weights(targets[train], retargeter.robot.blendshape_indices)
     return RobotSplit(own.context, targets[test], targets_from.commands[test], targets[val],

@@ -238,6 +238,12 @@ def test_demo_writes_a_generated_report_with_plots(tmp_path, shared, capsys):
     # the settle study: two initial-weights seeds per kind of reading, on the same split
     study = json.loads((tmp_path / 'run' / 'evaluation.json').read_text())['settle_study']
     assert study['init_seeds'] == [3, 4] and all(len(r['per_seed']) == 2 for r in study['rows'])
+    # judged on a reference default apart from both collections; the settled one's beside it
+    assert study['reference_reads'] == 600 and study['reference_gap_l1'] > 0
+    assert [r['targets'] for r in study['rows_settled_default']] == [
+        r['targets'] for r in study['rows']]
+    assert all(a['bd_settled'] != b['bd_settled']
+               for a, b in zip(study['rows'], study['rows_settled_default']))
     second = load_model(tmp_path / 'run' / 'model_settled_init4.pt').metadata['training']
     assert (second['init_seed'], second['split_seed']) == (4, 3)
     text = report.read_text()
@@ -264,6 +270,9 @@ def test_demo_writes_a_generated_report_with_plots(tmp_path, shared, capsys):
                     'seed 3 |', '| auto / button [paired 95% interval] |',
                     'Each seed on its own', 'judged on the 2-seed mean',
                     'worst BD ratio ', 'Ratio intervals: paired percentile bootstrap',
+                    'a reference robot default, the mean of 600 settled reads at rest',
+                    "| auto / settled, reference default | auto / settled, settled collection's "
+                    'default |',
                     'Learning curves: samples, robot hours, random and active collection\n\n'
                     'Not run (--curve-sizes 0).'):
         assert heading in text
@@ -291,6 +300,16 @@ def test_targets_of_another_collection_score_every_model_on_the_same_targets(mod
     assert not np.array_equal(theirs.test_targets, own.test_targets[:9])
     # the baselines still learn from the model's own training split
     np.testing.assert_array_equal(theirs.context.train_commands, own.context.train_commands)
+    # or calibrated with a default measured apart from both collections
+    reference = other_data.robot_default + 0.02
+    apart = targets_split(r, load_collections([BAG]), other_data, robot_default=reference)
+    np.testing.assert_array_equal(apart.robot_default, reference)
+    np.testing.assert_allclose(apart.test_targets,
+                               np.clip(theirs.test_targets + other_data.robot_default - reference,
+                                       0, 1), atol=1e-12)
+    for bad, why in ((reference[:51], r'shape \(52,\)'), (np.full(52, np.nan), 'NaN')):
+        with pytest.raises(ValueError, match=why):
+            targets_split(r, load_collections([BAG]), other_data, robot_default=bad)
     runs = []
     for _ in range(2):
         out = tmp_path / f'eval{len(runs)}.json'
