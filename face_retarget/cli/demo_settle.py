@@ -8,11 +8,11 @@ human takes, calibrated alike (`evaluate --targets`).
 
 Calibrated with what: each collection's robot default is the mean of 10 noisy frames at rest,
 and each model learnt its own collection's default. Calibrating the targets with the settled
-collection's default hands the settled models targets that share their default's noise (on
-other20's robot targets the same eight models read auto / settled 1.019 so, 0.993 with the auto
-collection's default). So the verdict is taken on a reference default that neither kind of model
-saw, the mean of `REFERENCE_READS` settled reads at rest; the settled default's ratios stay
-beside it.
+collection's default hands the settled models targets that share their default's noise. On
+other20's robot targets the same eight models read auto / settled 1.019 calibrated with the
+settled collection's default and 0.993 with the auto one's. So the verdict is taken on a
+reference default that neither kind of model saw, the mean of `REFERENCE_READS` settled reads
+at rest; the settled default's ratios stay beside it.
 
 Two trained models differ even on the same readings (initial weights, batch order), by more
 than the goal's 2% on a human take (2.5% on alex_rom_3 with two seeds). So each kind of reading
