@@ -50,6 +50,7 @@ GOAL_TIME_FRACTION = 0.25      # issue 11: robot time at most 1/4 of the fixed w
 GOAL_BD_RATIO = 1.02           # ... and BD within 2% of a model trained on settled readings
 # 10 s of a 60 Hz camera: its noise is sqrt(60) below that of a collection's 10-frame default
 REFERENCE_READS = 600
+PAPER_SETTLE_TIME = 1.0        # s: the paper's fixed wait after every command
 CALIBRATIONS = ('reference', 'settled')    # the verdict's, then the settled collection's own
 
 
@@ -155,14 +156,33 @@ def _targets_row(settled_runs: list[EvaluationResult], auto_runs: list[Evaluatio
     return ratio, row, seed_rows, entry
 
 
+def fixed_wait_seconds(settle_time: float, samples: int) -> float:
+    """Robot time of the paper's procedure: `settle_time` after each command, then a frame."""
+    return samples * (settle_time + 1.0 / 60.0)
+
+
+def wait_sentence(settle_time: float, samples: int, robot_seconds: float) -> str:
+    """What the fixed wait would cost and auto's share of it. The goal is judged against the
+    robot's own wait (its settle_time); a robot that waits less than the paper's 1 s gets the
+    paper's share too, since that is what the issue's goal names."""
+    fixed = fixed_wait_seconds(settle_time, samples)
+    own = (f'{fixed:.0f} s ({fixed / 3600:.2f} h): auto uses **{robot_seconds / fixed:.3f}** of '
+           f'it (goal: at most {GOAL_TIME_FRACTION:g})')
+    if settle_time == PAPER_SETTLE_TIME:
+        return f"The paper's fixed wait ({settle_time:g} s, then one frame) would take {own}."
+    paper = fixed_wait_seconds(PAPER_SETTLE_TIME, samples)
+    return (f"The fixed wait, this robot's settle_time ({settle_time:g} s, then one frame), "
+            f'would take {own}. The goal is judged against this wait. The paper waits '
+            f'{PAPER_SETTLE_TIME:g} s ({paper:.0f} s here): auto uses {robot_seconds / paper:.3f} '
+            'of that.')
+
+
 def _report(meta: dict[str, str], robot: RobotDescription,
             calibrated: dict[str, dict[str, list[list[EvaluationResult]]]], seeds: list[int],
             samples: int, seconds: float, gap: float) -> tuple[str, dict[str, Any]]:
     results = calibrated['reference']
     robot_seconds = float(meta['robot_seconds'])
-    # The paper's procedure: settle_time after each command, then one camera frame.
-    frame = 1.0 / 60.0
-    fixed_seconds = samples * (robot.settle_time + frame)
+    fixed_seconds = fixed_wait_seconds(robot.settle_time, samples)
     fraction = robot_seconds / fixed_seconds
     k = len(seeds)
     seed_text = ', '.join(str(s) for s in seeds)
@@ -180,9 +200,7 @@ def _report(meta: dict[str, str], robot: RobotDescription,
         f'{meta["settle_window_frames"]} frames, camera noise (median) '
         f'{float(meta["camera_noise_median"]):.4f}.',
         '',
-        f'The paper\'s fixed wait ({robot.settle_time:g} s, then one frame) would take '
-        f'{fixed_seconds:.0f} s ({fixed_seconds / 3600:.2f} h): auto uses **{fraction:.3f}** of '
-        f'it (goal: at most {GOAL_TIME_FRACTION:g}).',
+        wait_sentence(robot.settle_time, samples, robot_seconds),
         '',
         f'Surrogates (same grid, same commands, same split; {k} per kind of reading, initial '
         f'weights seed {seed_text}) are scored with surrogate_adam on the settled '
@@ -198,7 +216,10 @@ def _report(meta: dict[str, str], robot: RobotDescription,
         '| --- | --- | --- | --- |' + (' --- |' if noisy else ''),
     ]
     data: dict[str, Any] = {'robot_seconds': robot_seconds, 'fixed_seconds': fixed_seconds,
-                            'time_fraction': fraction, 'init_seeds': seeds,
+                            'time_fraction': fraction,
+                            'paper_time_fraction':
+                                robot_seconds / fixed_wait_seconds(PAPER_SETTLE_TIME, samples),
+                            'init_seeds': seeds,
                             'reference_reads': REFERENCE_READS, 'reference_gap_l1': gap,
                             'rows': []}
     ratios, per_seed = [], []
