@@ -163,7 +163,7 @@ def fixed_wait_seconds(settle_time: float, samples: int) -> float:
 
 def wait_sentence(settle_time: float, samples: int, robot_seconds: float) -> str:
     """What the fixed wait would cost and auto's share of it. The goal is judged against the
-    robot's own wait (its settle_time); a robot that waits less than the paper's 1 s gets the
+    robot's own wait (its settle_time); a robot whose wait is not the paper's 1 s gets the
     paper's share too, since that is what the issue's goal names."""
     fixed = fixed_wait_seconds(settle_time, samples)
     own = (f'{fixed:.0f} s ({fixed / 3600:.2f} h): auto uses **{robot_seconds / fixed:.3f}** of '
