@@ -36,9 +36,9 @@ from face_retarget.cli.common import face_from_args, settled_face_from_args
 from face_retarget.cli.evaluate import run_evaluation
 from face_retarget.cli.train import train_from_args
 from face_retarget.data.bagio import bag_custom_data
-from face_retarget.data.collection import DEFAULT_READS, collect, read_robot_default
+from face_retarget.data.collection import collect, read_robot_default
 from face_retarget.data.dataset import load_collections
-from face_retarget.data.settle import CALIBRATION_SAMPLES
+from face_retarget.data.settle import CALIBRATION_SAMPLES, DEFAULT_FRAMES
 from face_retarget.evaluation.closed_loop import EvaluationResult, targets_split
 from face_retarget.evaluation.metrics import RatioCI
 from face_retarget.face.backend import is_timed
@@ -207,7 +207,7 @@ def _report(meta: dict[str, str], robot: RobotDescription,
         "collection's held-out split and the human takes. Targets and readings are calibrated "
         f'with a reference robot default, the mean of {REFERENCE_READS} settled reads at rest, '
         "which neither kind of model was trained with (each collection's own default is the "
-        f'mean of {DEFAULT_READS} frames; the settled one is {gap:.3f} from the reference, L1 over the '
+        f'mean of {DEFAULT_FRAMES} frames; the settled one is {gap:.3f} from the reference, L1 over the '
         "robot's shapes). BD is the mean over the seeds' models, target by target:",
         '',
         '| targets | BD, trained on settled readings | BD, trained on auto readings | auto / '

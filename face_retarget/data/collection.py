@@ -33,7 +33,7 @@ from face_retarget.data.bagio import (
     Topic,
     encode_multiarray,
 )
-from face_retarget.data.settle import SETTLE_MODES
+from face_retarget.data.settle import DEFAULT_FRAMES, SETTLE_MODES
 from face_retarget.data.timed import SettleStats, TimedSampler, Warn
 from face_retarget.face.backend import (
     FaceBackend,
@@ -50,7 +50,6 @@ OBSERVED_TOPIC = 'blendshapes/observed'
 ROBOT_DEFAULT_TOPIC = 'blendshapes/robot_default'
 RAW_TOPIC = 'blendshapes/raw'
 COLLECTION_TOPICS = (Topic(COMMANDS_TOPIC), Topic(OBSERVED_TOPIC), Topic(ROBOT_DEFAULT_TOPIC))
-DEFAULT_READS = 10
 
 
 def sample_commands_at(
@@ -109,7 +108,7 @@ class RandomSampler:
 
 
 def read_robot_default(
-    backend: FaceBackend, robot: RobotDescription, reads: int = DEFAULT_READS
+    backend: FaceBackend, robot: RobotDescription, reads: int = DEFAULT_FRAMES
 ) -> NDArray[np.float64]:
     """The robot's resting read-out: mean of `reads` reads at the rest pose."""
     rest = np.repeat(robot.rest[None, :], reads, axis=0)

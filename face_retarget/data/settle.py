@@ -42,7 +42,7 @@ import numpy as np
 
 SETTLE_MODES = ('fixed', 'auto')
 REST_FRAMES = 30          # frames at rest to measure the camera noise (the first 10: the default)
-DEFAULT_FRAMES = 10       # the robot default: the mean of 10 frames at rest (as `observe` reads)
+DEFAULT_FRAMES = 10       # the robot default: the mean of 10 frames at rest (either protocol)
 ONSET_Z = 6.0             # a shape that moved this many sigma has certainly moved
 NO_MOTION_FACTOR = 3.0    # no visible motion after this many dead times: nothing will move
 STILL_Z = 3.5             # half-means differing less than this many standard errors: at rest
