@@ -103,6 +103,18 @@ def test_graph_replays_human_take(ros_domain, trained_model, robot, tmp_path):
         # Every node up and matched with the recorder: what they publish from now on arrives.
         assert rec.wait_for_publishers(60), {t: s.get_publisher_count()
                                              for t, s in rec.subscriptions.items()}
+        # The recorder seeing the ingest's publisher does not mean that publisher has matched
+        # the recorder yet (discovery runs both ways), and a best-effort frame sent before it
+        # has is lost. So a probe frame must be seen arriving first. Each try has its own
+        # value, and one writer's frames arrive in order: no earlier try can come after it.
+        for attempt in range(10):
+            probe, start = 0.3 + 0.01 * attempt, rec.count(RAW)
+            _tcp_exchange(port, [_frame(arkit.to_mapping(np.full(52, probe)), t=3.0 + 0.01 * attempt)])
+            if rec.wait_for(RAW, start=start, timeout=3,
+                            predicate=lambda v, p=probe: np.allclose(v, p, atol=1e-6)):
+                break
+        else:
+            pytest.fail('no frame of the ingest reached the recorder')
         before = rec.count(RAW)
         answers = _tcp_exchange(port, [line for line, _ in bad] + [_frame(good, t=3.5)])
         for (line, reason), answer in zip(bad, answers):
