@@ -8,8 +8,9 @@ from collections.abc import Callable
 from typing import TypeAlias
 
 from face_retarget.data.bagio import BagError
+from face_retarget.data.collection import COLLECT_SETTLE_MODES
 from face_retarget.data.livelink import LiveLinkFormatError
-from face_retarget.data.settle import SettleError
+from face_retarget.data.settle import DEFAULT_SETTLE, SettleError
 from face_retarget.data.timed import settled
 from face_retarget.face.backend import FaceBackend, FaceBackendError, TimedFace, resolve_face
 from face_retarget.face.robot import RobotDescription, RobotDescriptionError, load_robot
@@ -82,13 +83,15 @@ def settled_face_from_args(args: argparse.Namespace, robot: RobotDescription) ->
 def add_settle_arguments(parser: argparse.ArgumentParser) -> None:
     """--settle and --settle-time, for the commands that collect."""
     parser.add_argument(
-        '--settle', choices=('auto', 'fixed', 'observe'), default=None,
-        help='timed faces: read each sample once the camera shows the face at rest (auto, the '
-             'default) or after --settle-time (fixed, as the paper does); observe: the face\'s '
-             'own settled reading (a face with observe(); no robot time is measured)')
+        '--settle', choices=COLLECT_SETTLE_MODES, default=None,
+        help='timed faces: read each sample once the camera shows the face at rest (auto), as '
+             'soon as its approach to rest can be extrapolated (predict), or after '
+             f'--settle-time (fixed, as the paper does); default {DEFAULT_SETTLE}. observe: the '
+             "face's own settled reading (a face with observe(); no robot time is measured)")
     parser.add_argument(
         '--settle-time', type=float, default=None, metavar='SECONDS',
-        help="the fixed wait, and auto's cap (default: the robot description's settle_time)")
+        help="the fixed wait, and the cap of auto and predict (default: the robot "
+             "description's settle_time)")
 
 
 def settle_summary(result: object) -> str | None:
@@ -105,7 +108,9 @@ def settle_summary(result: object) -> str | None:
             f'{np.percentile(times, 95) * 1000:.0f} ms, {stats.capped} capped\n'
             f'  camera noise (median) {stats.noise_median:.4f}, dead time '
             f'{stats.dead_time * 1000:.0f} ms, time scale {stats.time_constant * 1000:.0f} ms, '
-            f'stillness window {stats.window} frames')
+            f'stillness window {stats.window} frames'
+            + (f'\n  predicted from the approach: {stats.predicted} samples (tail fit of '
+               f'{stats.predict_frames} frames)' if stats.mode == 'predict' else ''))
 
 
 def run_guarded(func: Callable[[argparse.Namespace], int | None], args: argparse.Namespace) -> int:

@@ -219,7 +219,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
                 f'parallel processes; surrogate validation MAE per blendshape '
                 f'{t["val_mae"]:.4f}.\n\n' + '\n'.join(grid_rows))
     sections = [('How to read this', notes), *run.sections(),
-                ('Settling: robot time and accuracy (auto against settled readings)',
+                ('Settling: robot time and accuracy (auto and predict against settled readings)',
                  settle_section),
                 ('Automatic calibration against the button (paper V-B)', calibration_section),
                 ('The paper side by side: ratios, and Table I on a hard face', paper_section),
@@ -268,7 +268,7 @@ def register(subparsers: Subparsers) -> None:
                    help='folder for the PNG plots (default evaluation/)')
     add_settle_arguments(p)
     p.add_argument('--no-settle-study', action='store_true',
-                   help='skip comparing the auto-settled collection with settled readings')
+                   help='skip comparing the auto-settled (and a predicted) collection with settled readings')
     p.add_argument('--settle-seeds', type=int, default=4, metavar='K',
                    help='settle study: models per kind of reading, one per initial-weights '
                         'seed, averaged (default 4; the second pair shows the training noise)')

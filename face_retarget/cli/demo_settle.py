@@ -14,6 +14,11 @@ settled collection's default and 0.993 with the auto one's. So the verdict is ta
 reference default that neither kind of model saw, the mean of `REFERENCE_READS` settled reads
 at rest; the settled default's ratios stay beside it.
 
+Beyond the paper, the same commands are read once more with `settle predict` (recorded as soon
+as the approach to rest can be extrapolated, `data.settle`): its robot time, and its models
+against the same settled ones, in a table of its own. It is opt-in, so the goal line above it
+is auto's.
+
 Two trained models differ even on the same readings (initial weights, batch order), by more
 than the goal's 2% on a human take (2.5% on alex_rom_3 with two seeds). So each kind of reading
 gets `--settle-seeds` models (default 4), one per initial-weights seed on the same split: the
@@ -38,7 +43,7 @@ from face_retarget.cli.train import train_from_args
 from face_retarget.data.bagio import bag_custom_data
 from face_retarget.data.collection import collect, read_robot_default
 from face_retarget.data.dataset import load_collections
-from face_retarget.data.settle import CALIBRATION_SAMPLES, DEFAULT_FRAMES
+from face_retarget.data.settle import CALIBRATION_SAMPLES, DEFAULT_FRAMES, PREDICT_LEFT_Z
 from face_retarget.evaluation.closed_loop import EvaluationResult, targets_split
 from face_retarget.evaluation.metrics import RatioCI
 from face_retarget.face.backend import is_timed
@@ -62,20 +67,22 @@ def settle_study(args: argparse.Namespace, robot: RobotDescription, auto_bag: Pa
     if not is_timed(face) or meta.get('settle') != 'auto':
         return ('Not run: the face has no timed protocol, so nothing settles in time.', {})
     out = Path(args.out)
-    settled_bag = out / 'collection_settled'
+    bags = {'auto': auto_bag, 'settled': out / 'collection_settled',
+            'predict': out / 'collection_predict'}
     start = time.perf_counter()
-    with tqdm(total=args.samples, desc='collect settled', unit='sample', file=sys.stderr,
-              disable=args.quiet) as bar:
-        collect(face, robot, settled_bag, args.samples, seed=args.collect_seed,
-                resume=settled_bag.exists(), face_spec=args.face, progress=bar.update,
-                settle='observe')
+    for readings, settle in (('settled', 'observe'), ('predict', 'predict')):
+        with tqdm(total=args.samples, desc=f'collect {readings}', unit='sample',
+                  file=sys.stderr, disable=args.quiet) as bar:
+            collect(face_from_args(args, robot), robot, bags[readings], args.samples,
+                    seed=args.collect_seed, resume=bags[readings].exists(), face_spec=args.face,
+                    progress=bar.update, settle=settle)
     # the first seed's models are the demo's own (auto) and model_settled.pt, as before
     base = args.split_seed if args.init_seed is None else args.init_seed
     seeds = [base + k for k in range(args.settle_seeds)]
     models = {'auto': [auto_model] + [out / f'model_auto_init{s}.pt' for s in seeds[1:]],
-              'settled': [out / 'model_settled.pt']
-              + [out / f'model_settled_init{s}.pt' for s in seeds[1:]]}
-    bags = {'auto': auto_bag, 'settled': settled_bag}
+              **{readings: [out / f'model_{readings}.pt']
+                 + [out / f'model_{readings}_init{s}.pt' for s in seeds[1:]]
+                 for readings in ('settled', 'predict')}}
     for readings, paths in models.items():
         for seed, path in zip(seeds, paths):
             if not path.exists():
@@ -91,7 +98,7 @@ def settle_study(args: argparse.Namespace, robot: RobotDescription, auto_bag: Pa
                                                 REFERENCE_READS),
                 'settled': collections['settled'].robot_default}
     results: dict[str, dict[str, list[list[EvaluationResult]]]] = {
-        calibration: {'auto': [], 'settled': []} for calibration in CALIBRATIONS}
+        calibration: {readings: [] for readings in models} for calibration in CALIBRATIONS}
     for readings, paths in models.items():
         for path in paths:
             retargeter = load_retargeter(path, robot=robot)
@@ -105,7 +112,8 @@ def settle_study(args: argparse.Namespace, robot: RobotDescription, auto_bag: Pa
     seconds = time.perf_counter() - start
     gap = float(np.abs(defaults['reference'] - defaults['settled'])[robot.blendshape_indices]
                 .sum())
-    return _report(meta, robot, results, seeds, args.samples, seconds, gap)
+    return _report(meta, robot, results, seeds, args.samples, seconds, gap,
+                   bag_custom_data(bags['predict']))
 
 
 def _train_surrogate(args: argparse.Namespace, bag: Path, path: Path, init_seed: int) -> None:
@@ -125,10 +133,11 @@ def _per_target(runs: list[EvaluationResult]) -> np.ndarray:
 
 
 def _targets_row(settled_runs: list[EvaluationResult], auto_runs: list[EvaluationResult],
-                 seeds: list[int]) -> tuple[RatioCI, str, list[str], dict[str, Any]]:
-    """One set of targets, scored by every seed's pair of models: the seed-mean ratio, its
-    table row (with the training noise when there are two seeds or more), each seed's own
-    row, and the JSON entry."""
+                 seeds: list[int], kind: str = 'auto'
+                 ) -> tuple[RatioCI, str, list[str], dict[str, Any]]:
+    """One set of targets, scored by every seed's pair of models (settled and `kind`): the
+    seed-mean ratio, its table row (with the training noise when there are two seeds or
+    more), each seed's own row, and the JSON entry."""
     first = settled_runs[0]
     rule = first.interval
     settled, auto = _per_target(settled_runs), _per_target(auto_runs)
@@ -138,7 +147,7 @@ def _targets_row(settled_runs: list[EvaluationResult], auto_runs: list[Evaluatio
     label = first.label.split(': ', 1)[-1]
     row = f'| {label} | {rule.interval(settled)} | {rule.interval(auto)} | {ratio} |'
     entry: dict[str, Any] = {
-        'targets': label, 'bd_settled': float(settled.mean()), 'bd_auto': float(auto.mean()),
+        'targets': label, 'bd_settled': float(settled.mean()), f'bd_{kind}': float(auto.mean()),
         'ratio': ratio.ratio, 'ratio_interval': ratio.to_json(), 'per_seed': []}
     if len(seeds) > 1:
         noise = rule.ratio_interval(settled_runs[1].methods['surrogate_adam'].bd_per_target,
@@ -151,7 +160,7 @@ def _targets_row(settled_runs: list[EvaluationResult], auto_runs: list[Evaluatio
         one = rule.ratio_interval(a.bd_per_target, s.bd_per_target)
         seed_rows.append(f'| {label} | {seed} | {s.bd} | {a.bd} | {one} |')
         entry['per_seed'].append({'init_seed': seed, 'bd_settled': s.bd.mean,
-                                  'bd_auto': a.bd.mean, 'ratio': one.ratio,
+                                  f'bd_{kind}': a.bd.mean, 'ratio': one.ratio,
                                   'ratio_interval': one.to_json()})
     return ratio, row, seed_rows, entry
 
@@ -161,25 +170,27 @@ def fixed_wait_seconds(settle_time: float, samples: int) -> float:
     return samples * (settle_time + 1.0 / 60.0)
 
 
-def wait_sentence(settle_time: float, samples: int, robot_seconds: float) -> str:
-    """What the fixed wait would cost and auto's share of it. The goal is judged against the
+def wait_sentence(settle_time: float, samples: int, robot_seconds: float,
+                  mode: str = 'auto') -> str:
+    """What the fixed wait would cost and `mode`'s share of it. The goal is judged against the
     robot's own wait (its settle_time); a robot whose wait is not the paper's 1 s gets the
     paper's share too, since that is what the issue's goal names."""
     fixed = fixed_wait_seconds(settle_time, samples)
-    own = (f'{fixed:.0f} s ({fixed / 3600:.2f} h): auto uses **{robot_seconds / fixed:.3f}** of '
-           f'it (goal: at most {GOAL_TIME_FRACTION:g})')
+    own = (f'{fixed:.0f} s ({fixed / 3600:.2f} h): {mode} uses **{robot_seconds / fixed:.3f}** '
+           f'of it (goal: at most {GOAL_TIME_FRACTION:g})')
     if settle_time == PAPER_SETTLE_TIME:
         return f"The paper's fixed wait ({settle_time:g} s, then one frame) would take {own}."
     paper = fixed_wait_seconds(PAPER_SETTLE_TIME, samples)
     return (f"The fixed wait, this robot's settle_time ({settle_time:g} s, then one frame), "
             f'would take {own}. The goal is judged against this wait. The paper waits '
-            f'{PAPER_SETTLE_TIME:g} s ({paper:.0f} s here): auto uses {robot_seconds / paper:.3f} '
-            'of that.')
+            f'{PAPER_SETTLE_TIME:g} s ({paper:.0f} s here): {mode} uses '
+            f'{robot_seconds / paper:.3f} of that.')
 
 
 def _report(meta: dict[str, str], robot: RobotDescription,
             calibrated: dict[str, dict[str, list[list[EvaluationResult]]]], seeds: list[int],
-            samples: int, seconds: float, gap: float) -> tuple[str, dict[str, Any]]:
+            samples: int, seconds: float, gap: float, predict_meta: dict[str, str]
+            ) -> tuple[str, dict[str, Any]]:
     results = calibrated['reference']
     robot_seconds = float(meta['robot_seconds'])
     fixed_seconds = fixed_wait_seconds(robot.settle_time, samples)
@@ -257,6 +268,52 @@ def _report(meta: dict[str, str], robot: RobotDescription,
                   f'{(GOAL_BD_RATIO - 1) * 100:.0f}%, judged on the {k}-seed mean): '
                   f'**{"met" if met else "NOT met"}** '
                   f'(time {fraction:.3f}, worst BD ratio {worst}: {worst.verdict(GOAL_BD_RATIO)}'
-                  f'). Study wall time {seconds:.0f} s.']
+                  ').']
     data['met'] = met
+    predict_lines, data['predict'] = _predict_section(predict_meta, robot, results, seeds,
+                                                      samples)
+    lines += ['', *predict_lines, '', f'Study wall time {seconds:.0f} s.']
     return '\n'.join(lines), data
+
+
+def _predict_section(meta: dict[str, str], robot: RobotDescription,
+                     results: dict[str, list[list[EvaluationResult]]], seeds: list[int],
+                     samples: int) -> tuple[list[str], dict[str, Any]]:
+    """settle predict against the same settled models (reference default): time and BD."""
+    robot_seconds = float(meta['robot_seconds'])
+    fraction = robot_seconds / fixed_wait_seconds(robot.settle_time, samples)
+    lines = [
+        '**Beyond the paper: `--settle predict`** (opt-in). The same commands, each recorded '
+        'as soon as a first-order tail fitted to the newest frames explains them and leaves '
+        f'at most {PREDICT_LEFT_Z:g} sigma to extrapolate (`data.settle`): robot time '
+        f'{robot_seconds:.0f} s ({robot_seconds / 3600:.2f} h), mean settle '
+        f'{float(meta["settle_run_mean"]) * 1000:.0f} ms and p95 '
+        f'{float(meta["settle_run_p95"]) * 1000:.0f} ms per sample; '
+        f'{meta["settle_run_predicted"]} of {meta["settle_run_samples"]} samples were '
+        f'extrapolated (tail fit of {meta["settle_predict_frames"]} frames), '
+        f'{meta["settle_run_capped"]} reached the cap.',
+        '',
+        wait_sentence(robot.settle_time, samples, robot_seconds, 'predict'),
+        '',
+        f'Its {len(seeds)} models against the same settled ones (reference default, as above):',
+        '',
+        '| targets | BD, trained on settled readings | BD, trained on predicted readings | '
+        'predict / settled [paired 95% interval] |',
+        '| --- | --- | --- | --- |',
+    ]
+    data: dict[str, Any] = {'robot_seconds': robot_seconds, 'time_fraction': fraction,
+                            'rows': []}
+    ratios = []
+    for i in range(len(results['settled'][0])):
+        ratio, row, _, entry = _targets_row([runs[i] for runs in results['settled']],
+                                            [runs[i] for runs in results['predict']], seeds,
+                                            kind='predict')
+        ratios.append(ratio)
+        # the training-noise column is the table above's
+        lines.append('|'.join(row.split('|')[:5]) + '|')
+        data['rows'].append(entry)
+    worst = max(ratios, key=lambda r: r.ratio)
+    data['met'] = met = fraction <= GOAL_TIME_FRACTION and worst.ratio <= GOAL_BD_RATIO
+    lines += ['', f'The same goal for predict: **{"met" if met else "NOT met"}** (time '
+                  f'{fraction:.3f}, worst BD ratio {worst}: {worst.verdict(GOAL_BD_RATIO)}).']
+    return lines, data

@@ -24,6 +24,7 @@ from face_retarget.data.bagio import (
     write_bag,
 )
 from face_retarget.data.collection import (
+    COLLECT_SETTLE_MODES,
     COMMANDS_TOPIC,
     OBSERVED_TOPIC,
     RAW_TOPIC,
@@ -54,7 +55,8 @@ from face_retarget.data.livelink import (
 )
 
 __all__ = [
-    'COMMANDS_TOPIC', 'OBSERVED_TOPIC', 'RAW_TOPIC', 'ROBOT_DEFAULT_TOPIC', 'BagError', 'BagSpaceError',
+    'COLLECT_SETTLE_MODES', 'COMMANDS_TOPIC', 'OBSERVED_TOPIC', 'RAW_TOPIC', 'ROBOT_DEFAULT_TOPIC',
+    'BagError', 'BagSpaceError',
     'CollectionData', 'CollectionResult', 'CommandSampler', 'LiveLinkFormatError',
     'LiveLinkPacket', 'RandomSampler', 'Recording', 'SplitBagWriter', 'Topic', 'bag_custom_data',
     'bag_topics', 'collect', 'decode_multiarray', 'encode_livelink_packet', 'encode_multiarray',

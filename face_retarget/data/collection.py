@@ -4,11 +4,13 @@ Sample i's commands come from its own generator seeded by (seed, i), so a resume
 draws exactly the commands an uninterrupted one would have: resuming neither repeats nor skips.
 
 A face with the timed protocol is read one command at a time (`data.timed`): with
-`settle='auto'` (the default for timed faces) until the camera shows it has come to rest, with
-`settle='fixed'` after `settle_time`, as the paper does. The bag's metadata then holds `settle`
-and `robot_seconds` (face-clock time from the first command to the last recorded frame, summed
-over resumed runs) and the settle-time statistics. A face with only `observe` is read in
-batches (`settle='observe'`: the backend settles itself; its robot time is not measured).
+`settle='auto'` until the camera shows it has come to rest, with `settle='predict'` as soon as
+the approach to rest can be extrapolated (`data.settle`), with `settle='fixed'` after
+`settle_time`, as the paper does (the default: `data.settle.DEFAULT_SETTLE`). The bag's
+metadata then holds `settle` and `robot_seconds` (face-clock time from the first command to the
+last recorded frame, summed over resumed runs) and the settle-time statistics. A face with only
+`observe` is read in batches (`settle='observe'`: the backend settles itself; its robot time is
+not measured).
 
 Where the commands come from is a seam (`CommandSampler`): `RandomSampler` is the paper's rule
 above; a strategy that learns while it collects (`face_retarget.sampling`) plugs in the same
@@ -33,7 +35,7 @@ from face_retarget.data.bagio import (
     Topic,
     encode_multiarray,
 )
-from face_retarget.data.settle import DEFAULT_FRAMES, SETTLE_MODES
+from face_retarget.data.settle import DEFAULT_FRAMES, DEFAULT_SETTLE, SETTLE_MODES
 from face_retarget.data.timed import SettleStats, TimedSampler, Warn
 from face_retarget.face.backend import (
     FaceBackend,
@@ -50,6 +52,8 @@ OBSERVED_TOPIC = 'blendshapes/observed'
 ROBOT_DEFAULT_TOPIC = 'blendshapes/robot_default'
 RAW_TOPIC = 'blendshapes/raw'
 COLLECTION_TOPICS = (Topic(COMMANDS_TOPIC), Topic(OBSERVED_TOPIC), Topic(ROBOT_DEFAULT_TOPIC))
+# How a collection reads each sample: a timed face's modes, or the face's own settled reading
+COLLECT_SETTLE_MODES = (*SETTLE_MODES, 'observe')
 
 
 def sample_commands_at(
@@ -130,14 +134,14 @@ class CollectionResult:
 
 
 def settle_mode(backend: object, settle: str | None) -> str:
-    """The settle mode for a backend: 'auto' by default for a timed face, 'observe' without.
+    """The settle mode for a backend: DEFAULT_SETTLE for a timed face, 'observe' without.
 
     'observe' may also be asked of a face with both protocols: its own settled reading.
     """
     if settle == 'observe' and has_observe(backend):
         return 'observe'
     if is_timed(backend):
-        mode = settle or 'auto'
+        mode = settle or DEFAULT_SETTLE
         if mode not in SETTLE_MODES:
             raise ValueError(f'settle must be one of {SETTLE_MODES}, got {mode!r}')
         return mode
@@ -180,7 +184,7 @@ def collect(
 
     With `resume`, an interrupted collection is continued: it must have the same robot, seed
     and settle mode. Every `checkpoint_every` samples are made durable; a crash loses at most
-    the samples since. `settle` ('auto', 'fixed'; default: 'auto' for timed faces) and
+    the samples since. `settle` ('auto', 'predict', 'fixed'; default: DEFAULT_SETTLE) and
     `settle_time` (default: the robot description's) apply to timed faces. `sampler` chooses
     the commands (default: `RandomSampler`, the paper's rule); a resumed bag must have been
     collected with the same strategy.
@@ -311,5 +315,7 @@ def _settle_metadata(sampler: TimedSampler | None, earlier_seconds: float) -> di
         'settle_dead_time': f'{s.dead_time:.4f}',
         'settle_time_constant': f'{s.time_constant:.4f}',
         'settle_window_frames': str(s.window),
+        'settle_predict_frames': str(s.predict_frames),
+        'settle_run_predicted': str(s.predicted),
         'camera_noise_median': f'{s.noise_median:.5f}',
     }

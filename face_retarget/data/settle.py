@@ -29,6 +29,20 @@ camera itself says when the face has stopped moving:
    the residual is below about RESIDUAL_Z sigma.
 5. `settle_time` stays the cap: a face that never comes to rest is read at the cap, and the
    sample is counted as capped.
+6. **Prediction** (`predict`, beyond the paper: the lag is learnt, so the reading need not wait
+   for rest). A first-order tail y(t) = a + b exp(-(t - t0) / tau), with tau the measured time
+   scale, is fitted per shape to the newest `prediction_frames` frames; its asymptote a is the
+   settled reading. It is recorded once the fit explains the frames (every shape's residual
+   within the camera noise: PREDICT_CHI2) and at most PREDICT_LEFT_Z sigma of motion is left to
+   extrapolate, in CONFIRM_FRAMES windows in a row. So a face seen to move some other way (a
+   fast ramp, an overshoot, two time scales at once) is not extrapolated until the frames look
+   like a tail again, and what is extrapolated is a few sigma at most. The window is as long as it
+   takes for the extrapolated reading to be no noisier than one camera frame (PREDICT_MAX_SE),
+   which is what a fixed wait records. The stillness test of 4 still runs beside it.
+   What it assumes: the last part of every approach is first-order. A slow ramp (a
+   rate-limited part moving at a few sigma per frame) or a part that starts late (skin play)
+   can look like a tail to a short window and be recorded a few sigma early; so `predict` is
+   asked for, not the default: `auto` waits for rest on any face.
 
 A frame with NaN/inf is dropped (the caller warns) and the next one is awaited.
 """
@@ -40,7 +54,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-SETTLE_MODES = ('fixed', 'auto')
+SETTLE_MODES = ('fixed', 'auto', 'predict')
+DEFAULT_SETTLE = 'auto'     # a timed face's mode unless told otherwise
 REST_FRAMES = 30          # frames at rest to measure the camera noise (the first 10: the default)
 DEFAULT_FRAMES = 10       # the robot default: the mean of 10 frames at rest (either protocol)
 ONSET_Z = 6.0             # a shape that moved this many sigma has certainly moved
@@ -56,6 +71,12 @@ MIN_SIGMA = 1e-4          # absolute floor of the noise estimate (a noise-free s
 SIGMA_FLOOR_FRACTION = 0.2   # ... and relative to the median shape's noise
 CLIP_EPS = 1e-9           # a reading this close to 0 or 1 was clipped by the camera
 CLIPPED_FRACTION = 0.1    # a shape clipped in more frames than this shows clipped noise
+PREDICT_LEFT_Z = 6.0      # predict: at most this much motion (sigma) is left to extrapolate
+PREDICT_CHI2 = 8.0        # predict: a shape's tail-fit residual, chi-square per degree of
+                          # freedom, above which the frames are not a first-order tail (at 2
+                          # degrees of freedom pure noise passes all 52 shapes 98% of the time)
+PREDICT_MAX_SE = 1.1      # predict: the extrapolated reading's noise in sigma (a frame's: 1)
+PREDICT_MAX_FRAMES = 12   # predict: a tail this slow for the camera is left to the stillness test
 
 
 class SettleError(RuntimeError):
@@ -119,6 +140,48 @@ def window_for(tau: float, frame_period: float) -> int:
     return int(max(2, np.ceil(h))) * 2
 
 
+def tail_prediction(times: np.ndarray, frames: np.ndarray, sigma: np.ndarray, tau: float
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Fit y = a + b exp(-(t - t0) / tau) per shape to frames (K >= 3, B) at `times` (K,).
+
+    Returns the asymptote a (B,), the motion still left after the newest frame
+    |b exp(-(t_K - t0) / tau)| / sigma (B,), and each shape's residual chi-square per degree
+    of freedom (B,), the residuals in units of sigma.
+    """
+    times, frames = np.asarray(times, dtype=np.float64), np.asarray(frames, dtype=np.float64)
+    if frames.ndim != 2 or frames.shape[0] < 3 or times.shape != (frames.shape[0],):
+        raise ValueError(f'need at least 3 frames (K, B) and K times, got {frames.shape} and '
+                         f'{times.shape}')
+    if not tau > 0:
+        raise ValueError(f'tau must be positive, got {tau}')
+    decay = np.exp(-(times - times[0]) / tau)
+    design = np.stack([np.ones_like(decay), decay], axis=1)
+    coef, *_ = np.linalg.lstsq(design, frames, rcond=None)          # (2, B)
+    residual = (frames - design @ coef) / sigma
+    chi2 = (residual ** 2).sum(axis=0) / (frames.shape[0] - 2)
+    left = np.abs(coef[1] * decay[-1]) / sigma
+    return coef[0], left, chi2
+
+
+def tail_noise(frames: int, frame_period: float, tau: float) -> float:
+    """Noise of `tail_prediction`'s asymptote from `frames` evenly spaced frames, in sigma."""
+    decay = np.exp(-np.arange(frames) * frame_period / tau)
+    design = np.stack([np.ones_like(decay), decay], axis=1)
+    return float(np.sqrt(np.linalg.inv(design.T @ design)[0, 0]))
+
+
+def prediction_frames(tau: float, frame_period: float) -> int:
+    """Frames of the tail fit: the fewest (>= 4: two degrees of freedom to judge the fit) whose
+    extrapolated reading is no noisier than PREDICT_MAX_SE sigma; 0 (no prediction) for a
+    tail too slow for the camera, or none measured."""
+    if not tau > 0:
+        return 0
+    for frames in range(4, PREDICT_MAX_FRAMES + 1):
+        if tail_noise(frames, frame_period, tau) <= PREDICT_MAX_SE:
+            return frames
+    return 0
+
+
 @dataclass
 class SettleDetector:
     """Feeds on one sample's frames; says when the face is at rest and what to record."""
@@ -128,25 +191,39 @@ class SettleDetector:
     dead_time: float = 0.0            # s after the command before anything can be judged
     cap: float = 1.0                  # s: settle_time, read then whatever happens
     confirm: int = CONFIRM_FRAMES     # windows in a row that must look still
+    tau: float = 0.0                  # s: the tail's time constant, for prediction
+    predict_frames: int = 0           # frames of the tail fit (0: no prediction)
     _times: deque[float] = field(init=False, repr=False)
     _frames: deque[np.ndarray] = field(init=False, repr=False)
     _sent_at: float = field(init=False, default=0.0)
     _before: np.ndarray | None = field(init=False, default=None)
     _moved: bool = field(init=False, default=True)
     _passes: int = field(init=False, default=0)
+    _tail_passes: int = field(init=False, default=0)
+    _prediction: np.ndarray | None = field(init=False, default=None)
 
     def __post_init__(self) -> None:
         if self.window < 2 or self.window % 2:
             raise ValueError(f'window must be an even number of frames >= 2, got {self.window}')
+        if self.predict_frames and (self.predict_frames < 3 or not self.tau > 0):
+            raise ValueError(f'prediction needs >= 3 frames and a positive tau, got '
+                             f'{self.predict_frames} frames and tau {self.tau}')
         half = self.window // 2
         # Standard error of a difference of two means of `half` frames, per shape.
         self._threshold = STILL_Z * self.sigma * np.sqrt(2.0 / half)
-        self._times = deque(maxlen=self.window)
-        self._frames = deque(maxlen=self.window)
+        keep = max(self.window, self.predict_frames)
+        self._times = deque(maxlen=keep)
+        self._frames = deque(maxlen=keep)
 
     def resize(self, window: int) -> None:
         """Use another window (after the time scale has been measured)."""
         self.window = window
+        self.__post_init__()
+
+    def predict(self, tau: float, frames: int) -> None:
+        """Record the extrapolated tail (`tail_prediction`) from `frames` frames with time
+        constant tau once it explains them; frames 0 turns prediction off."""
+        self.tau, self.predict_frames = float(tau), int(frames)
         self.__post_init__()
 
     def start(self, sent_at: float, before: np.ndarray | None = None) -> None:
@@ -154,7 +231,8 @@ class SettleDetector:
         self._sent_at = sent_at
         self._before = before
         self._moved = before is None
-        self._passes = 0
+        self._passes = self._tail_passes = 0
+        self._prediction = None
         self._times.clear()
         self._frames.clear()
 
@@ -171,10 +249,20 @@ class SettleDetector:
             self._moved = bool((np.abs(frame - self._before) / self.sigma).max() > ONSET_Z)
         if not self._moved and elapsed < NO_MOTION_FACTOR * max(self.dead_time, 1e-3):
             return False       # not started yet: a still face here says nothing either
+        if self.predict_frames and len(self._frames) >= self.predict_frames:
+            k = self.predict_frames
+            asymptote, left, chi2 = tail_prediction(
+                np.asarray(list(self._times)[-k:]), np.stack(list(self._frames)[-k:]),
+                self.sigma, self.tau)
+            tail = bool((chi2 <= PREDICT_CHI2).all() and (left <= PREDICT_LEFT_Z).all())
+            self._tail_passes = self._tail_passes + 1 if tail else 0
+            if self._tail_passes >= self.confirm:
+                self._prediction = np.minimum(np.maximum(asymptote, 0.0), 1.0)
+                return True
         if len(self._frames) < self.window:
             return False
         half = self.window // 2
-        stack = np.stack(self._frames)
+        stack = np.stack(list(self._frames)[-self.window:])
         change = np.abs(stack[half:].mean(axis=0) - stack[:half].mean(axis=0))
         self._passes = self._passes + 1 if (change <= self._threshold).all() else 0
         return self._passes >= self.confirm
@@ -184,9 +272,18 @@ class SettleDetector:
         """Whether the last sample was read at the cap, not judged at rest."""
         return bool(self._times) and self._times[-1] - self._sent_at >= self.cap
 
+    @property
+    def predicted(self) -> bool:
+        """Whether the last sample's reading is the extrapolated tail, not a mean of frames."""
+        return self._prediction is not None
+
     def reading(self) -> np.ndarray:
-        """What to record: the mean of the newer half of the window (fewer at the cap)."""
+        """What to record: the extrapolated tail if it was recorded from one, else the mean
+        of the newer half of the window (fewer at the cap)."""
+        if self._prediction is not None:
+            return self._prediction.copy()
         if not self._frames:
             raise RuntimeError('no frame was fed after the dead time')
         half = max(1, min(self.window // 2, len(self._frames)))
         return np.asarray(np.stack(list(self._frames)[-half:]).mean(axis=0), dtype=np.float64)
+

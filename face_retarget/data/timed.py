@@ -2,9 +2,10 @@
 
 A face with the timed protocol (`face.backend.TimedFace`: `camera_rate`, `apply`, `read`) is
 sampled one command at a time: send it, read camera frames until the face has come to rest
-(`data.settle`, or for `settle='fixed'` until `settle_time` has passed, as the paper does),
-record the reading. The face's own clock measures the robot time honestly, also when a
-simulator runs faster than real time.
+(`data.settle`; with `settle='predict'` until the approach to rest can be extrapolated; for
+`settle='fixed'` until `settle_time` has passed, as the paper does), record the reading. The
+face's own clock measures the robot time honestly, also when a simulator runs faster than real
+time.
 
 Faults stop the collection with a `SettleError` that names the face: a clock that goes
 backwards, and a camera that stalls (no new frame within 2 x settle_time, by the face's clock
@@ -33,6 +34,7 @@ from face_retarget.data.settle import (
     camera_noise,
     decay_time_constant,
     onset_time,
+    prediction_frames,
     window_for,
 )
 from face_retarget.face import arkit
@@ -86,6 +88,8 @@ class SettleStats:
     dead_time: float = 0.0
     time_constant: float = 0.0           # the slowest decay seen while calibrating
     window: int = 0                      # frames of the stillness test
+    predict_frames: int = 0              # frames of the tail fit (settle 'predict'; 0: none)
+    predicted: int = 0                   # samples recorded from the extrapolated tail
     noise_median: float = 0.0
     first_command: float | None = None   # face clock
     last_frame: float | None = None
@@ -210,7 +214,7 @@ class TimedSampler:
         """Apply one command and read the face until it settles; the reading recorded."""
         assert self._detector is not None and self._before is not None
         sent_at = self._send(row)
-        calibrating = self.stats.mode == 'auto' and self._samples < CALIBRATION_SAMPLES
+        calibrating = self.stats.mode != 'fixed' and self._samples < CALIBRATION_SAMPLES
         if self.stats.mode == 'fixed' or calibrating:
             times, frames = self._read_for(sent_at, self.cap)
             reading = frames[-1]
@@ -221,6 +225,7 @@ class TimedSampler:
             times, _ = self._read_until(self._detector.feed)
             reading = self._detector.reading()
             self.stats.capped += int(self._detector.capped)
+            self.stats.predicted += int(self._detector.predicted)
         self.stats.settle_times.append(times[-1] - sent_at)
         self._before = reading
         self._samples += 1
@@ -244,9 +249,13 @@ class TimedSampler:
             self.stats.dead_time = self._detector.dead_time
             self.stats.time_constant = (float(np.percentile(self._taus, 75)) if self._taus
                                         else 0.0)
-            self._detector.resize(window_for(self.stats.time_constant,
-                                             1.0 / float(self.face.camera_rate)))
+            period = 1.0 / float(self.face.camera_rate)
+            self._detector.resize(window_for(self.stats.time_constant, period))
             self.stats.window = self._detector.window
+            if self.stats.mode == 'predict':
+                tail_frames = prediction_frames(self.stats.time_constant, period)
+                self._detector.predict(self.stats.time_constant, tail_frames)
+                self.stats.predict_frames = tail_frames
 
     def close(self) -> None:
         """End the watchdog thread."""
@@ -255,7 +264,7 @@ class TimedSampler:
 
 class SettledFace:
     """The settled protocol (`observe`) for a face that has only the timed one: each row is
-    applied and read once the face has come to rest (`settle`: 'auto' or 'fixed')."""
+    applied and read once the face has come to rest (`settle`: 'auto', 'predict' or 'fixed')."""
 
     def __init__(self, face: TimedFace, robot: RobotDescription, settle: str = 'auto',
                  settle_time: float | None = None, warn: Warn | None = None) -> None:

@@ -2,16 +2,17 @@
 
 Sample commands, send them to the driver (commands/direct), read blendshapes/observed once the
 face has come to rest (`settle: auto`, judged on the live camera stream against its noise at
-rest; `fixed` waits `settle_time`, as the paper does; `observe` the ROS face's own settled
-read), record the pair: this is `data.collection.collect` with the ROS-backed face
-(`RosFaceBackend`), written into a crash-safe split bag with rosbags. Started again on an
-unfinished bag it resumes where the last checkpoint left off (same robot and seed), drawing
-exactly the samples an uninterrupted run would have. `strategy: active` (with `prior`, the
-Live Link takes of the faces it will be asked for) collects in rounds chosen by a surrogate, as
-`face-retarget collect --strategy active` does (`face_retarget.sampling`). When done it exits
-(or keeps idling with `exit_when_done: false`; that one parameter may be changed at run time,
-the others are read-only). When the disk fills it stops collecting, says so naming the bag and
-the space, and stays up idle; started again once there is space, it resumes.
+rest; `predict` as soon as its approach to rest can be extrapolated; `fixed` waits
+`settle_time`, as the paper does; `observe` the ROS face's own settled read), record the pair:
+this is `data.collection.collect` with the ROS-backed face (`RosFaceBackend`), written into a
+crash-safe split bag with rosbags. Started again on an unfinished bag it resumes where the last
+checkpoint left off (same robot and seed), drawing exactly the samples an uninterrupted run
+would have. `strategy: active` (with `prior`, the Live Link takes of the faces it will be asked
+for) collects in rounds chosen by a surrogate, as `face-retarget collect --strategy active`
+does (`face_retarget.sampling`). When done it exits (or keeps idling with `exit_when_done:
+false`; that one parameter may be changed at run time, the others are read-only). When the disk
+fills it stops collecting, says so naming the bag and the space, and stays up idle; started
+again once there is space, it resumes.
 """
 
 from __future__ import annotations
@@ -24,8 +25,8 @@ import rclpy
 from rclpy.node import Node
 
 from face_retarget.data.bagio import BagError, BagSpaceError, bag_custom_data
-from face_retarget.data.collection import CollectionResult, collect
-from face_retarget.data.settle import SettleError
+from face_retarget.data.collection import COLLECT_SETTLE_MODES, CollectionResult, collect
+from face_retarget.data.settle import DEFAULT_SETTLE, SettleError
 from face_retarget.face.backend import FaceBackendError
 from face_retarget.face.robot import RobotDescriptionError, load_robot
 from face_retarget.nodes.common import StartupError, declare, run_node, setter
@@ -46,10 +47,12 @@ class CollectorNode(Node):
         settle = declare(self, 'settle_time', -1.0,
                          'fixed wait, and the cap of auto, in seconds (negative: the robot '
                          'description)', lo=-1.0, hi=60.0)
-        self.settle = declare(self, 'settle', 'auto',
-                              "auto (the camera says when the face is at rest), fixed or observe")
-        if self.settle not in ('auto', 'fixed', 'observe'):
-            raise StartupError(f"settle {self.settle!r} is not 'auto', 'fixed' or 'observe'")
+        self.settle = declare(self, 'settle', DEFAULT_SETTLE,
+                              'auto (the camera says when the face is at rest), predict (as soon '
+                              'as its approach to rest can be extrapolated), fixed or observe')
+        if self.settle not in COLLECT_SETTLE_MODES:
+            raise StartupError(f'settle {self.settle!r} is not one of '
+                               f'{", ".join(COLLECT_SETTLE_MODES)}')
         self.checkpoint_every = declare(self, 'checkpoint_every', 100, 'samples per durable checkpoint',
                                         lo=1, hi=100000, integer=True)
         self.exit_when_done = declare(self, 'exit_when_done', True, 'shut down when the bag is complete',

@@ -105,6 +105,17 @@ def test_collect_with_a_users_timed_face(tmp_path):
     np.testing.assert_array_equal(data.commands, sample_commands_at(load_robot(), 4, 0, 40))
     truth = make_virtual_face(load_robot(), seed=3).expected(data.commands)
     assert np.abs(data.observed - truth).max() < 0.06
+    # the same commands read as soon as the approach can be extrapolated
+    predicted = tmp_path / 'predicted'
+    proc = run('collect', '--face', 'timed_face:make_face', '--samples', 40, '--seed', 4,
+               '--out', predicted, '--settle', 'predict', '--quiet')
+    assert 'settle predict' in proc.stdout and 'predicted from the approach' in proc.stdout
+    meta_predicted = bag_custom_data(predicted)
+    assert meta_predicted['settle'] == 'predict' and int(meta_predicted['settle_run_predicted']) > 0
+    assert float(meta_predicted['robot_seconds']) < float(meta['robot_seconds'])
+    again = load_collection_bag(predicted)
+    np.testing.assert_array_equal(again.commands, data.commands)
+    assert np.abs(again.observed - truth).max() < 0.1
 
 
 def test_sigkill_mid_timed_collection_then_resume(tmp_path):

@@ -70,6 +70,32 @@ def test_fixed_waits_the_settle_time_and_auto_far_less_for_readings_as_good():
     assert errors['auto'] <= 1.05 * errors['fixed']
 
 
+@pytest.mark.parametrize('name,face', list(_faces()), ids=lambda v: v if isinstance(v, str) else '')
+def test_predict_records_sooner_than_auto_with_readings_as_good_as_one_frame(name, face):
+    """settle predict extrapolates the approach: sooner, and no further from the settled face
+    than a frame at rest is (the noise a fixed wait records)."""
+    commands = ROBOT.sample_commands(np.random.default_rng(9), 120)
+    errors, seconds = {}, {}
+    for mode in ('auto', 'predict'):
+        run = copy.deepcopy(face)
+        sampler = TimedSampler(run, ROBOT, mode)
+        sampler.start()
+        rows = []
+        for k, reading in enumerate(sampler.readings(commands)):
+            if k >= CALIBRATION_SAMPLES:
+                later = copy.deepcopy(run._state)
+                rows.append(reading - run.expected(later.advance(later.time + 5.0)[None])[0])
+        sampler.close()
+        errors[mode] = np.stack(rows) / run.params.noise_std
+        seconds[mode] = np.mean(sampler.stats.settle_times[CALIBRATION_SAMPLES:])
+        if mode == 'predict':
+            assert sampler.stats.predict_frames >= 4
+            assert sampler.stats.predicted > 0.9 * (len(commands) - CALIBRATION_SAMPLES)
+    assert seconds['predict'] < 0.9 * seconds['auto'], name
+    assert np.sqrt((errors['predict'] ** 2).mean()) < 1.2, name      # a frame's noise: 1
+    assert np.abs(errors['predict']).max() < 8.0, name
+
+
 @pytest.mark.parametrize('fault,needle', [
     ('backwards', 'clock went backwards'),
     ('stall', 'the camera stalled'),
@@ -115,6 +141,19 @@ def test_robot_time_is_kept_across_a_resume(tmp_path):
     assert float(bag_custom_data(out)['robot_seconds']) == pytest.approx(second.robot_seconds, abs=1e-3)
     with pytest.raises(Exception, match="settle 'auto', not 'fixed'"):
         collect(make_virtual_face(ROBOT, seed=1), ROBOT, out, 80, seed=2, resume=True, settle='fixed')
+
+
+def test_a_predicted_collection_says_so_and_resumes_as_one(tmp_path):
+    out = tmp_path / 'bag'
+    collect(make_virtual_face(ROBOT, seed=0), ROBOT, out, 40, seed=2, settle='predict',
+            checkpoint_every=20)
+    meta = bag_custom_data(out)
+    assert meta['settle'] == 'predict' and int(meta['settle_predict_frames']) >= 4
+    assert 0 < int(meta['settle_run_predicted']) <= 40 - CALIBRATION_SAMPLES
+    second = collect(make_virtual_face(ROBOT, seed=1), ROBOT, out, 60, seed=2, resume=True)
+    assert second.settle == 'predict' and second.stats.predicted > 0
+    with pytest.raises(Exception, match="settle 'predict', not 'auto'"):
+        collect(make_virtual_face(ROBOT, seed=1), ROBOT, out, 80, seed=2, resume=True, settle='auto')
 
 
 def test_a_face_with_only_observe_cannot_settle_auto(tmp_path):

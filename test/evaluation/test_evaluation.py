@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from face_retarget.cli import main
+from face_retarget.data.bagio import bag_custom_data
 from face_retarget.data.dataset import load_collections
 from face_retarget.data.livelink import Recording, read_livelink_csv
 from face_retarget.evaluation.closed_loop import evaluate_methods, human_targets, measure, model_split
@@ -246,6 +247,15 @@ def test_demo_writes_a_generated_report_with_plots(tmp_path, shared, capsys):
                for a, b in zip(study['rows'], study['rows_settled_default']))
     second = load_model(tmp_path / 'run' / 'model_settled_init4.pt').metadata['training']
     assert (second['init_seed'], second['split_seed']) == (4, 3)
+    # settle predict: the same commands read sooner, its models against the same settled ones
+    predicted = study['predict']
+    assert 0 < predicted['robot_seconds'] < study['robot_seconds']
+    assert [r['targets'] for r in predicted['rows']] == [r['targets'] for r in study['rows']]
+    assert all(r['bd_settled'] == s['bd_settled'] and r['bd_predict'] > 0
+               for r, s in zip(predicted['rows'], study['rows']))
+    assert bag_custom_data(tmp_path / 'run' / 'collection_predict')['settle'] == 'predict'
+    np.testing.assert_array_equal(load_collections([tmp_path / 'run' / 'collection_predict']).commands,
+                                  load_collections([tmp_path / 'run' / 'collection']).commands)
     text = report.read_text()
     assert 'Amortized (one network pass)' in text and 'Amortized + 10 Adam steps' in text
     # the paper's own recipe beside the default in every table, its learning rate stated
@@ -271,6 +281,8 @@ def test_demo_writes_a_generated_report_with_plots(tmp_path, shared, capsys):
                     'Each seed on its own', 'judged on the 2-seed mean',
                     'worst BD ratio ', 'Ratio intervals: paired percentile bootstrap',
                     'a reference robot default, the mean of 600 settled reads at rest',
+                    '**Beyond the paper: `--settle predict`** (opt-in).',
+                    '| predict / settled [paired 95% interval] |', 'The same goal for predict: **',
                     "| auto / settled, reference default | auto / settled, settled collection's "
                     'default |',
                     'Learning curves: samples, robot hours, random and active collection\n\n'

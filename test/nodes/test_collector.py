@@ -35,7 +35,10 @@ def test_collector_resumes_after_a_crash(ros_domain, robot, tmp_path):
     bag = tmp_path / 'collection'
     # settle_time: the cap of auto settling, and half the stall limit: frames may come late
     # from a face on 2 busy cores.
-    params = {'out': str(bag), 'samples': 30, 'seed': 5, 'settle_time': 0.5, 'checkpoint_every': 10}
+    # settle predict: the mode is the bag's, kept across the crash (on this face without
+    # dynamics nothing decays, so it settles as auto does: data.settle.prediction_frames)
+    params = {'out': str(bag), 'samples': 30, 'seed': 5, 'settle_time': 0.5, 'checkpoint_every': 10,
+              'settle': 'predict'}
     with node_processes(ros_domain, FACE, tmp_path):
         wait_face_follows(ros_domain, robot)
         first = NodeProcess('collector', ros_domain, params, log_dir=tmp_path)
@@ -50,6 +53,7 @@ def test_collector_resumes_after_a_crash(ros_domain, robot, tmp_path):
         assert f'resuming {bag} at {crashed_at} samples' in out
     data = load_collection_bag(bag)
     assert len(data) == 30 and bag_custom_data(bag)['complete'] == 'true'
+    assert bag_custom_data(bag)['settle'] == 'predict'
     # Exactly the samples an uninterrupted run draws: none repeated, none skipped.
     np.testing.assert_array_equal(data.commands, sample_commands_at(robot, 5, 0, 30))
     assert not robot.violations(data.commands).any()
