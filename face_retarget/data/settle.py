@@ -71,7 +71,9 @@ MIN_SIGMA = 1e-4          # absolute floor of the noise estimate (a noise-free s
 SIGMA_FLOOR_FRACTION = 0.2   # ... and relative to the median shape's noise
 CLIP_EPS = 1e-9           # a reading this close to 0 or 1 was clipped by the camera
 CLIPPED_FRACTION = 0.1    # a shape clipped in more frames than this shows clipped noise
-PREDICT_LEFT_Z = 6.0      # predict: at most this much motion (sigma) is left to extrapolate
+PREDICT_LEFT_Z = 3.0      # predict: at most this much motion (sigma) is left to extrapolate:
+                          # what one frame's noise spans, so a mistaken tail costs about what a
+                          # noisy frame would (6 cost 2.3% BD on other20's robot targets, 3: 0.6%)
 PREDICT_CHI2 = 8.0        # predict: a shape's tail-fit residual, chi-square per degree of
                           # freedom, above which the frames are not a first-order tail (at 2
                           # degrees of freedom pure noise passes all 52 shapes 98% of the time)

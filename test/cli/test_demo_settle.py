@@ -18,3 +18,5 @@ def test_the_fixed_wait_is_the_robots_own_and_a_shorter_one_also_gets_the_papers
                             'would take 310 s')
     assert 'auto uses **0.394** of it' in short and 'The goal is judged against this wait.' in short
     assert 'The paper waits 1 s (610 s here): auto uses 0.200 of that.' in short
+    # the same account for another mode (settle predict's own line)
+    assert 'predict uses **0.394** of it' in wait_sentence(0.5, 600, 122.0, 'predict')

@@ -147,7 +147,7 @@ def test_prediction_records_an_approach_before_rest_and_never_a_ramp():
                 bias.append(((detector.reading() - end) * toward).mean() / 0.01)
                 assert np.abs(detector.reading() - end).max() < 0.05
     assert np.mean(stops[k]) < np.mean(stops[0]) - 1 / 60      # sooner than stillness
-    assert np.mean(behind) < -0.5 and abs(np.mean(bias)) < 0.15
+    assert np.mean(behind) < -0.3 and abs(np.mean(bias)) < 0.15
     # a steady ramp (15 sigma a frame: a rate-limited part) is read at the cap, never
     # extrapolated (a slow one can pass for a tail: data.settle says so)
     ramp = SettleDetector(sigma / 10, window=4, cap=0.5)

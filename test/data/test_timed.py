@@ -91,7 +91,7 @@ def test_predict_records_sooner_than_auto_with_readings_as_good_as_one_frame(nam
         if mode == 'predict':
             assert sampler.stats.predict_frames >= 4
             assert sampler.stats.predicted > 0.9 * (len(commands) - CALIBRATION_SAMPLES)
-    assert seconds['predict'] < 0.9 * seconds['auto'], name
+    assert seconds['predict'] < 0.95 * seconds['auto'], name
     assert np.sqrt((errors['predict'] ** 2).mean()) < 1.2, name      # a frame's noise: 1
     assert np.abs(errors['predict']).max() < 8.0, name
 
