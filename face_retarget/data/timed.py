@@ -27,6 +27,7 @@ import numpy as np
 from face_retarget.data.settle import (
     CALIBRATION_SAMPLES,
     DEFAULT_FRAMES,
+    DEFAULT_SETTLE,
     REST_FRAMES,
     SETTLE_MODES,
     SettleDetector,
@@ -105,7 +106,7 @@ class SettleStats:
 class TimedSampler:
     """Settled readings from a timed face, one command at a time."""
 
-    def __init__(self, face: TimedFace, robot: RobotDescription, settle: str = 'auto',
+    def __init__(self, face: TimedFace, robot: RobotDescription, settle: str = DEFAULT_SETTLE,
                  settle_time: float | None = None, warn: Warn | None = None) -> None:
         if settle not in SETTLE_MODES:
             raise ValueError(f'settle must be one of {SETTLE_MODES}, got {settle!r}')
@@ -266,7 +267,7 @@ class SettledFace:
     """The settled protocol (`observe`) for a face that has only the timed one: each row is
     applied and read once the face has come to rest (`settle`: 'auto', 'predict' or 'fixed')."""
 
-    def __init__(self, face: TimedFace, robot: RobotDescription, settle: str = 'auto',
+    def __init__(self, face: TimedFace, robot: RobotDescription, settle: str = DEFAULT_SETTLE,
                  settle_time: float | None = None, warn: Warn | None = None) -> None:
         self.face = face
         self.name = face_name(face)
@@ -284,7 +285,7 @@ class SettledFace:
             close()
 
 
-def settled(face: object, robot: RobotDescription, settle: str = 'auto',
+def settled(face: object, robot: RobotDescription, settle: str = DEFAULT_SETTLE,
             settle_time: float | None = None, warn: Warn | None = None) -> FaceBackend:
     """A backend with `observe`: the face itself if it has it, else `SettledFace` over it."""
     if has_observe(face):
