@@ -132,35 +132,37 @@ def _per_target(runs: list[EvaluationResult]) -> np.ndarray:
     return np.mean([r.methods['surrogate_adam'].bd_per_target for r in runs], axis=0)
 
 
-def _targets_row(settled_runs: list[EvaluationResult], auto_runs: list[EvaluationResult],
-                 seeds: list[int], kind: str = 'auto'
+def _targets_row(settled_runs: list[EvaluationResult], other_runs: list[EvaluationResult],
+                 seeds: list[int], kind: str = 'auto', noise_column: bool = True
                  ) -> tuple[RatioCI, str, list[str], dict[str, Any]]:
     """One set of targets, scored by every seed's pair of models (settled and `kind`): the
     seed-mean ratio, its table row (with the training noise when there are two seeds or
-    more), each seed's own row, and the JSON entry."""
+    more, unless `noise_column` is off: another table shows it), each seed's own row, and
+    the JSON entry."""
     first = settled_runs[0]
     rule = first.interval
-    settled, auto = _per_target(settled_runs), _per_target(auto_runs)
+    settled, other = _per_target(settled_runs), _per_target(other_runs)
     # the same targets for every model, so the ratio is judged paired (a hard stretch of a
     # take is hard for all and cancels)
-    ratio = rule.ratio_interval(auto, settled)
+    ratio = rule.ratio_interval(other, settled)
     label = first.label.split(': ', 1)[-1]
-    row = f'| {label} | {rule.interval(settled)} | {rule.interval(auto)} | {ratio} |'
+    row = f'| {label} | {rule.interval(settled)} | {rule.interval(other)} | {ratio} |'
     entry: dict[str, Any] = {
-        'targets': label, 'bd_settled': float(settled.mean()), f'bd_{kind}': float(auto.mean()),
+        'targets': label, 'bd_settled': float(settled.mean()), f'bd_{kind}': float(other.mean()),
         'ratio': ratio.ratio, 'ratio_interval': ratio.to_json(), 'per_seed': []}
     if len(seeds) > 1:
         noise = rule.ratio_interval(settled_runs[1].methods['surrogate_adam'].bd_per_target,
                                     settled_runs[0].methods['surrogate_adam'].bd_per_target)
-        row += f' {noise} |'
+        if noise_column:
+            row += f' {noise} |'
         entry['training_noise'] = noise.to_json()
     seed_rows = []
-    for seed, s_run, a_run in zip(seeds, settled_runs, auto_runs):
-        s, a = s_run.methods['surrogate_adam'], a_run.methods['surrogate_adam']
-        one = rule.ratio_interval(a.bd_per_target, s.bd_per_target)
-        seed_rows.append(f'| {label} | {seed} | {s.bd} | {a.bd} | {one} |')
+    for seed, s_run, o_run in zip(seeds, settled_runs, other_runs):
+        s, o = s_run.methods['surrogate_adam'], o_run.methods['surrogate_adam']
+        one = rule.ratio_interval(o.bd_per_target, s.bd_per_target)
+        seed_rows.append(f'| {label} | {seed} | {s.bd} | {o.bd} | {one} |')
         entry['per_seed'].append({'init_seed': seed, 'bd_settled': s.bd.mean,
-                                  f'bd_{kind}': a.bd.mean, 'ratio': one.ratio,
+                                  f'bd_{kind}': o.bd.mean, 'ratio': one.ratio,
                                   'ratio_interval': one.to_json()})
     return ratio, row, seed_rows, entry
 
@@ -307,10 +309,9 @@ def _predict_section(meta: dict[str, str], robot: RobotDescription,
     for i in range(len(results['settled'][0])):
         ratio, row, _, entry = _targets_row([runs[i] for runs in results['settled']],
                                             [runs[i] for runs in results['predict']], seeds,
-                                            kind='predict')
+                                            kind='predict', noise_column=False)
         ratios.append(ratio)
-        # the training-noise column is the table above's
-        lines.append('|'.join(row.split('|')[:5]) + '|')
+        lines.append(row)
         data['rows'].append(entry)
     worst = max(ratios, key=lambda r: r.ratio)
     data['met'] = met = fraction <= GOAL_TIME_FRACTION and worst.ratio <= GOAL_BD_RATIO
