@@ -156,19 +156,23 @@ def tail_prediction(times: np.ndarray, frames: np.ndarray, sigma: np.ndarray, ta
                          f'{times.shape}')
     if not tau > 0:
         raise ValueError(f'tau must be positive, got {tau}')
-    decay = np.exp(-(times - times[0]) / tau)
-    design = np.stack([np.ones_like(decay), decay], axis=1)
+    design = _tail_design(times - times[0], tau)
     coef, *_ = np.linalg.lstsq(design, frames, rcond=None)          # (2, B)
     residual = (frames - design @ coef) / sigma
     chi2 = (residual ** 2).sum(axis=0) / (frames.shape[0] - 2)
-    left = np.abs(coef[1] * decay[-1]) / sigma
+    left = np.abs(coef[1] * design[-1, 1]) / sigma
     return coef[0], left, chi2
+
+
+def _tail_design(elapsed: np.ndarray, tau: float) -> np.ndarray:
+    """The tail fit's design matrix (K, 2): a constant and exp(-elapsed / tau)."""
+    decay = np.exp(-elapsed / tau)
+    return np.stack([np.ones_like(decay), decay], axis=1)
 
 
 def tail_noise(frames: int, frame_period: float, tau: float) -> float:
     """Noise of `tail_prediction`'s asymptote from `frames` evenly spaced frames, in sigma."""
-    decay = np.exp(-np.arange(frames) * frame_period / tau)
-    design = np.stack([np.ones_like(decay), decay], axis=1)
+    design = _tail_design(np.arange(frames) * frame_period, tau)
     return float(np.sqrt(np.linalg.inv(design.T @ design)[0, 0]))
 
 
@@ -251,20 +255,20 @@ class SettleDetector:
             self._moved = bool((np.abs(frame - self._before) / self.sigma).max() > ONSET_Z)
         if not self._moved and elapsed < NO_MOTION_FACTOR * max(self.dead_time, 1e-3):
             return False       # not started yet: a still face here says nothing either
-        if self.predict_frames and len(self._frames) >= self.predict_frames:
+        frames = list(self._frames)
+        if self.predict_frames and len(frames) >= self.predict_frames:
             k = self.predict_frames
-            asymptote, left, chi2 = tail_prediction(
-                np.asarray(list(self._times)[-k:]), np.stack(list(self._frames)[-k:]),
-                self.sigma, self.tau)
+            asymptote, left, chi2 = tail_prediction(np.asarray(list(self._times)[-k:]),
+                                                    np.stack(frames[-k:]), self.sigma, self.tau)
             tail = bool((chi2 <= PREDICT_CHI2).all() and (left <= PREDICT_LEFT_Z).all())
             self._tail_passes = self._tail_passes + 1 if tail else 0
             if self._tail_passes >= self.confirm:
                 self._prediction = np.minimum(np.maximum(asymptote, 0.0), 1.0)
                 return True
-        if len(self._frames) < self.window:
+        if len(frames) < self.window:
             return False
         half = self.window // 2
-        stack = np.stack(list(self._frames)[-self.window:])
+        stack = np.stack(frames[-self.window:])
         change = np.abs(stack[half:].mean(axis=0) - stack[:half].mean(axis=0))
         self._passes = self._passes + 1 if (change <= self._threshold).all() else 0
         return self._passes >= self.confirm
