@@ -52,7 +52,12 @@ from face_retarget.method.model import save_model
 from face_retarget.method.solver.retargeter import load_retargeter
 from face_retarget.method.training import GRIDS, grid_configs
 from face_retarget.sampling.active import ActiveSettings
-from face_retarget.sampling.curves import DEFAULT_SIZES, CurveSpec, run_curves
+from face_retarget.sampling.curves import (
+    DEFAULT_CURVE_DISTIL_TO,
+    DEFAULT_SIZES,
+    CurveSpec,
+    run_curves,
+)
 from face_retarget.sampling.curves_report import curves_json, curves_markdown, plot_curves
 
 REPO = Path(__file__).resolve().parents[2]
@@ -69,6 +74,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
     check_evaluation_arguments(args)
     if args.settle_seeds < 1:
         raise CliError(f'--settle-seeds must be at least 1, got {args.settle_seeds}')
+    if args.curve_distil_to < 0:
+        raise CliError(f'--curve-distil-to must be 0 or more samples, got {args.curve_distil_to}')
     threads = set_threads(args.threads)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -155,6 +162,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
                          collect_seed=args.collect_seed, configs=grid_configs(args.curve_grid),
                          baseline_configs=grid_configs(args.curve_grid, inverse=True),
                          human_samples=args.human_samples, block_seconds=args.block_seconds,
+                         distil_to=args.curve_distil_to,
                          active=ActiveSettings(threads=threads))   # --threads: see set_threads
         say = (lambda line: None) if args.quiet else (lambda line: print(line, file=sys.stderr))
         curves = run_curves(spec, robot, lambda: face_from_args(args, robot), eval_backend,
@@ -282,6 +290,10 @@ def register(subparsers: Subparsers) -> None:
     p.add_argument('--curve-grid', default='fast', choices=sorted(GRIDS),
                    help="training grid of every learning-curve model (default fast: small's "
                         'faster config alone)')
+    p.add_argument('--curve-distil-to', type=int, default=DEFAULT_CURVE_DISTIL_TO, metavar='N',
+                   help='a learning-curve model of n < N samples also learns from N - n '
+                        'pseudo-samples of an additive teacher (default '
+                        f'{DEFAULT_CURVE_DISTIL_TO}; 0: the paper\'s training for all)')
     add_training_arguments(p)
     add_evaluation_arguments(p)
     add_common_arguments(p)

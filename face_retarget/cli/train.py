@@ -78,6 +78,10 @@ def add_training_arguments(p: argparse.ArgumentParser) -> None:
                    help='processes training grid configurations in parallel, one thread each '
                         '(default 2: the machine\'s cores; 1: one after another, per-epoch progress)')
     p.add_argument('--device', default='cpu', help="'cpu' (default) or 'cuda'")
+    p.add_argument('--distil', type=int, default=0, metavar='N',
+                   help='also train the surrogate on N skin-safe random commands labelled by an '
+                        'additive teacher (per-actuator prior; for small collections, '
+                        'method.distillation); default 0: the paper\'s training')
     p.add_argument('--solver-init', choices=INIT_STRATEGIES, default=None,
                    help=f"start strategy recorded in the model (default {default_solver_settings()['init']})")
     p.add_argument('--solver-projection', choices=PROJECTIONS, default=None,
@@ -132,6 +136,8 @@ def train_from_args(args: argparse.Namespace, bags: list[str], quiet: bool = Fal
     """Shared by `train` and `demo`: load bags, grid-search, return the bundle."""
     if args.max_epochs < 1 or args.workers < 1:
         raise CliError('--max-epochs and --workers must be at least 1')
+    if args.distil < 0:
+        raise CliError(f'--distil must be 0 or more pseudo-samples, got {args.distil}')
     device = resolve_device(args.device)
     data = load_collections(bags)
     if len(data) < 30:
@@ -156,7 +162,7 @@ def train_from_args(args: argparse.Namespace, bags: list[str], quiet: bool = Fal
     start = time.perf_counter()
     bundle = fit_model(data, configs, inverse, seed=args.split_seed, init_seed=args.init_seed,
                        device=device, solver=solver_from_args(args), progress=tracked,
-                       workers=workers)
+                       workers=workers, distil=args.distil)
     bar.close()
     bundle.metadata['training']['seconds'] = round(time.perf_counter() - start, 1)
     bundle.metadata['training']['threads'] = torch.get_num_threads()
@@ -184,6 +190,10 @@ def print_training_summary(bundle: ModelBundle, out: Path) -> None:
               f"{row['val_loss']:.6f} (best epoch {row['best_epoch']}/{row['epochs']}, "
               f"{row.get('stopped', '')}, {row['seconds']} s)")
     print(f"  surrogate validation MAE per blendshape: {t['val_mae']:.4f}")
+    if 'distillation' in t:
+        d = t['distillation']
+        print(f"  distilled: {d['pseudo_samples']} pseudo-samples of an additive teacher "
+              f"(teacher val loss {d['teacher']['val_loss']:.6f}, {d['seconds']} s)")
     if 'inverse_nn' in bundle.metadata:
         inv = bundle.metadata['inverse_nn']
         print(f"  inverse network: val loss {inv['val_loss']:.6f} ({inv['epochs']} epochs)")

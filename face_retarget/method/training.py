@@ -22,6 +22,13 @@ from numpy.typing import NDArray
 from torch import nn
 
 from face_retarget.data.dataset import CollectionData, split_indices
+from face_retarget.face.robot import RobotDescription
+from face_retarget.method.distillation import (
+    DEFAULT_BUMPS,
+    AdditiveTeacher,
+    Distillation,
+    pseudo_samples,
+)
 from face_retarget.method.grids import GRIDS, INVERSE_GRIDS, TrainConfig, describe_grid, grid_configs
 from face_retarget.method.model import ModelBundle, SurrogateMLP
 from face_retarget.method.solver.retargeter import Retargeter
@@ -32,7 +39,7 @@ TRAINER = 'face_retarget.method.training.fit_model'
 Progress = Callable[[str, int, int, float], None]   # (label, epoch, max_epochs, val_loss)
 Net = TypeVar('Net', bound=nn.Module)
 __all__ = ['GRIDS', 'INVERSE_GRIDS', 'MLPBuilder', 'SplitData', 'TrainConfig', 'TrainResult',
-           'build_bundle', 'describe_grid', 'fit_model', 'grid_configs', 'grid_search',
+           'build_bundle', 'describe_grid', 'fit_model', 'grid_configs', 'grid_search', 'teach',
            'train_inverse', 'train_network', 'train_surrogate']
 
 
@@ -228,15 +235,37 @@ class SplitData:
 def train_surrogate(
     split: SplitData, configs: Sequence[TrainConfig], *, seed: int = 0, device: str = 'cpu',
     progress: Progress | None = None, workers: int = 1,
+    extra: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> tuple[TrainResult[SurrogateMLP], list[TrainResult[SurrogateMLP]]]:
-    """Grid-search the surrogate: normalised commands -> calibrated blendshapes."""
+    """Grid-search the surrogate: normalised commands -> calibrated blendshapes.
+
+    `extra` (x, y) rows join the training set only (a teacher's pseudo-samples); validation
+    stays on the real split."""
     c = split.x.shape[1]
+    x_train, y_train = split.x[split.train], split.y[split.train]
+    if extra is not None:
+        x_train, y_train = np.concatenate([x_train, extra[0]]), np.concatenate([y_train, extra[1]])
     return grid_search(
         configs,
         MLPBuilder(c, 52),
-        (split.x[split.train], split.y[split.train], split.x[split.val], split.y[split.val]),
+        (x_train, y_train, split.x[split.val], split.y[split.val]),
         seed=seed, device=device, progress=progress, workers=workers,
     )
+
+
+def teach(split: SplitData, robot: RobotDescription, config: TrainConfig, pseudo: int, *,
+          seed: int = 0, device: str = 'cpu',
+          bump_count: int = DEFAULT_BUMPS) -> tuple[tuple[np.ndarray, np.ndarray], Distillation]:
+    """Train the additive teacher on the real training split (`config`'s MLP, one core) and
+    label `pseudo` skin-safe random commands with it (`method.distillation`)."""
+    start = time.perf_counter()
+    torch.manual_seed(seed)
+    teacher = train_network(
+        AdditiveTeacher(split.x.shape[1], 52, config, bump_count),
+        split.x[split.train], split.y[split.train], split.x[split.val], split.y[split.val],
+        config, seed=seed, device=device)
+    rows = pseudo_samples(teacher.model, robot, pseudo, seed)
+    return rows, Distillation(pseudo, bump_count, teacher.summary(), time.perf_counter() - start)
 
 
 def train_inverse(
@@ -315,17 +344,29 @@ def fit_model(
     solver: SolverSettings | None = None,
     progress: Progress | None = None,
     workers: int = 1,
+    distil: int = 0,
 ) -> ModelBundle:
     """Collection -> model bundle: split with `seed`, grid-search surrogate (and inverse
     baseline) from initial weights and batch order drawn with `init_seed` (default: `seed`, so
     that one seed names a model); `workers` processes train configurations in parallel.
 
+    `distil` > 0: the surrogate also learns from that many skin-safe random commands labelled
+    by an additive teacher (`teach`, the grid's first configuration), for small collections.
+
     Two models on the same split with different `init_seed` show the training noise: how far
     apart two models trained on the *same* readings fall."""
     split = SplitData.from_collection(data, seed)
     weights_seed = seed if init_seed is None else init_seed
+    if distil < 0:
+        raise ValueError(f'distil must be >= 0 pseudo-samples, got {distil}')
+    if not configs:
+        raise ValueError('empty grid')
+    extra, distillation = None, None
+    if distil:
+        extra, distillation = teach(split, data.robot, configs[0], distil, seed=weights_seed,
+                                    device=device)
     best, grid = train_surrogate(split, configs, seed=weights_seed, device=device,
-                                 progress=progress, workers=workers)
+                                 progress=progress, workers=workers, extra=extra)
     inverse = None
     if inverse_configs:
         tagged = None if progress is None else (
@@ -334,6 +375,8 @@ def fit_model(
                                    progress=tagged, workers=workers)
     bundle = build_bundle(data, split, best, grid, inverse, solver or default_solver_settings())
     bundle.metadata['training']['init_seed'] = weights_seed
+    if distillation is not None:
+        bundle.metadata['training']['distillation'] = distillation.summary()
     return bundle
 
 

@@ -44,6 +44,7 @@ from face_retarget.sampling.active import ActiveSampler, ActiveSettings
 from face_retarget.sampling.prior import load_prior
 
 DEFAULT_SIZES = (1000, 2000, 5000, 10000, 20000)
+DEFAULT_CURVE_DISTIL_TO = 20000   # each model: its n samples + 20000 - n pseudo (the paper's 20k)
 SECONDS_PER_SAMPLE_OVERHEAD = 1.0    # without measured robot time: 1 s + settle time a sample
 
 
@@ -66,14 +67,21 @@ class CurveSpec:
     block_seconds: float = DEFAULT_BLOCK_SECONDS
     baselines: bool = True
     solver: SolverSettings | None = None             # recorded in every model (default: the package's)
+    distil_to: int = 0      # pseudo-samples of an additive teacher up to this many in all (0: none)
 
     def check(self) -> None:
         """ValueError for sizes the study cannot run."""
         if not self.sizes or min(self.sizes) < 30:
             raise ValueError('learning-curve sizes must be at least 30 samples')
+        if self.distil_to < 0:
+            raise ValueError(f'distil_to must be >= 0 samples, got {self.distil_to}')
         if 'active' in self.strategies and min(self.sizes) < self.active.first_round:
             raise ValueError(f'learning-curve size {min(self.sizes)} is smaller than the active '
                              f'first round ({self.active.first_round})')
+
+    def pseudo_samples(self, samples: int) -> int:
+        """Teacher-labelled samples a model of `samples` real ones learns from besides them."""
+        return max(0, self.distil_to - samples)
 
 
 @dataclass
@@ -147,6 +155,11 @@ def _rounds_seconds(meta: dict[str, str], n: int) -> float:
     return float(sum(r['train_seconds'] for r in rounds if r['start'] < n))
 
 
+def _pseudo_samples(bundle: ModelBundle) -> int:
+    """How many teacher-labelled samples a model learnt from besides its own (0: none)."""
+    return int((bundle.metadata['training'].get('distillation') or {}).get('pseudo_samples', 0))
+
+
 def _model(spec: CurveSpec, robot: RobotDescription, out: Path, name: str, bag: Path,
            data: CollectionData, n: int, with_baselines: bool,
            say: Say) -> tuple[ModelBundle, CollectionData]:
@@ -154,11 +167,15 @@ def _model(spec: CurveSpec, robot: RobotDescription, out: Path, name: str, bag: 
     model_path = out / f'model_{name}_{n}.pt'
     subset = _prefix(data, n)
     if model_path.exists():
-        return load_model(model_path, robot=robot), subset
+        saved = load_model(model_path, robot=robot)
+        if _pseudo_samples(saved) == spec.pseudo_samples(n):
+            return saved, subset
+        say(f'learning curves: {model_path.name} was trained with {_pseudo_samples(saved)} '
+            f'pseudo-samples, not {spec.pseudo_samples(n)}: training it again')
     say(f'learning curves: training on {n} samples of {name}')
     begin = time.perf_counter()
     bundle = fit_model(subset, spec.configs, spec.baseline_configs if with_baselines else (),
-                       seed=spec.split_seed, solver=spec.solver)
+                       seed=spec.split_seed, solver=spec.solver, distil=spec.pseudo_samples(n))
     bundle.metadata['training']['seconds'] = round(time.perf_counter() - begin, 1)
     bundle.metadata['training']['prefix_of'] = f'{bag} (first {n} samples)'
     save_model(model_path, bundle)

@@ -126,6 +126,14 @@ def curves_markdown(result: CurveResult, plot: Path | None, report_dir: Path) ->
         'interval over time). The active prior is alex_rom_3.csv only; alex_rom_4.csv and the '
         'Live Link packets are never learnt from.',
         '',
+        'Training: ' + ', '.join(c.label() for c in spec.configs) + (
+            f'; a model of n < {spec.distil_to} samples also learns from {spec.distil_to} - n '
+            'skin-safe random commands labelled by an additive teacher (MLP + per-actuator '
+            'Gaussian bumps) trained on the same n samples (`method.distillation`, '
+            '`train --distil`), and is validated on real samples only; '
+            f'{spec.distil_to} samples and more: the paper\'s training.' if spec.distil_to else
+            "; the paper's training (no distillation: `demo --curve-distil-to 0`)."),
+        '',
         f'Active: first round {a.first_round} random, then rounds of {a.round_size}: '
         f'{a.random_share:g} random, {a.prior_share:g} solved for the prior\'s faces, '
         f'{round(max(0.0, 1 - a.random_share - a.prior_share), 6):g} near the worst-predicted validation '

@@ -61,3 +61,27 @@ def test_a_given_solver_lr_is_recorded_as_given_and_a_bad_one_refused(robot, tmp
         main(['train', str(COLLECTION_BAG), '--out', str(tmp_path / 'b.pt'), '--solver-lr', 'fast'])
     assert exit_info.value.code == 2
     assert "--solver-lr: expected a number or 'auto', got 'fast'" in capsys.readouterr().err
+
+
+def test_distil_trains_on_pseudo_samples_and_a_negative_count_is_refused(robot, tmp_path, capsys):
+    from face_retarget.cli import main
+
+    out = tmp_path / 'model.pt'
+    assert main(['train', str(COLLECTION_BAG), '--out', str(out), '--grid', 'tiny',
+                 '--inverse-grid', 'none', '--max-epochs', '5', '--solver-lr', '0.07',
+                 '--distil', '300', '--quiet']) == 0
+    assert 'distilled: 300 pseudo-samples of an additive teacher' in capsys.readouterr().out
+    record = load_model(out, robot=robot).metadata['training']['distillation']
+    assert record['pseudo_samples'] == 300 and record['teacher']['epochs'] <= 5
+    assert main(['train', str(COLLECTION_BAG), '--out', str(tmp_path / 'b.pt'),
+                 '--distil', '-3', '--quiet']) != 0
+    assert '--distil must be 0 or more pseudo-samples, got -3' in capsys.readouterr().err
+    assert not (tmp_path / 'b.pt').exists()
+
+
+def test_demo_refuses_a_negative_curve_distillation_before_it_collects(tmp_path, capsys):
+    from face_retarget.cli import main
+
+    assert main(['demo', '--out', str(tmp_path / 'demo'), '--curve-distil-to', '-1']) != 0
+    assert '--curve-distil-to must be 0 or more samples, got -1' in capsys.readouterr().err
+    assert not (tmp_path / 'demo').exists()

@@ -71,3 +71,28 @@ def test_the_report_states_the_goals_and_draws_one_plot(study):
     assert 'alex_rom_4.csv and the Live Link packets are never learnt from' in text
     data = json.loads(json.dumps(curves_json(result)))
     assert len(data['points']) == 4
+
+
+def test_distilled_curves_retrain_the_saved_models_and_say_so(study):
+    """A study asked for distillation does not reuse models trained without it."""
+    import shutil
+    from dataclasses import replace
+
+    tmp, result = study
+    out = tmp / 'distilled'
+    shutil.copytree(tmp / 'out', out)
+    lines: list[str] = []
+    spec = replace(result.spec, distil_to=110, strategies=('random',))
+    again = run_curves(spec, ROBOT, lambda: make_virtual_face(ROBOT, seed=0),
+                       make_virtual_face(ROBOT, seed=0), out, lines.append)
+    assert any('trained with 0 pseudo-samples, not 50: training it again' in line for line in lines)
+    assert any('model_random_100.pt was trained with 0 pseudo-samples, not 10' in line
+               for line in lines)
+    bundle = load_model(out / 'model_random_60.pt', robot=ROBOT)
+    assert bundle.metadata['training']['distillation']['pseudo_samples'] == 50
+    assert load_model(out / 'model_random_100.pt', robot=ROBOT).metadata['training'][
+        'distillation']['pseudo_samples'] == 10
+    assert 'of n < 110 samples also learns from 110 - n skin-safe' in curves_markdown(again, None, tmp)
+    assert "the paper's training (no distillation" in curves_markdown(result, None, tmp)
+    with pytest.raises(ValueError, match='distil_to must be >= 0'):
+        replace(spec, distil_to=-1).check()

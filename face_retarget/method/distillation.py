@@ -1,0 +1,93 @@
+"""Distillation: a surrogate from few samples, taught by a model with a per-actuator prior.
+
+Beyond the paper (issue 12: the paper's accuracy from fewer samples). Each actuator of a
+face moves the skin mostly on its own, and each one's effect is a nonlinear function of its
+command (a muscle stretches, then saturates). A *teacher* adds that prior to the surrogate:
+
+    y = Hardsigmoid(MLP(x~) + sum_j A_j phi(x~_j)),   phi = K Gaussian bumps on [-1, 1]
+
+so that a 1-D shape per actuator is learnt from every sample in which that actuator moves,
+while the MLP keeps the interactions. The teacher fits few samples better than the MLP alone,
+but its bumps make the surface wavy where gradient descent solves through it. So it is never
+solved through: it labels many more skin-safe random commands (`pseudo_samples`), and the
+plain surrogate is trained on the real samples and these together, validated on real samples
+only. The model file holds only that surrogate; the solver and its kernels are unchanged.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+from numpy.typing import NDArray
+from torch import nn
+
+from face_retarget.face.robot import RobotDescription
+from face_retarget.method.grids import TrainConfig
+from face_retarget.method.model import SurrogateMLP
+
+DEFAULT_BUMPS = 8            # Gaussian bumps per actuator: 8 and 16 fitted 5k samples alike
+PSEUDO_SEED = 0x5EED        # the pseudo commands' generator is (PSEUDO_SEED, training seed)
+
+__all__ = ['DEFAULT_BUMPS', 'AdditiveTeacher', 'Distillation', 'bumps', 'pseudo_samples']
+
+
+def bumps(x: torch.Tensor, count: int) -> torch.Tensor:
+    """(N, C) in [-1, 1] -> (N, C * count): Gaussian bumps of each command, one unit apart
+    (centres evenly on [-1, 1], width their spacing), actuator after actuator."""
+    if count < 2:
+        raise ValueError(f'need at least 2 bumps per actuator, got {count}')
+    centres = torch.linspace(-1.0, 1.0, count, dtype=x.dtype, device=x.device)
+    width = 2.0 / (count - 1)
+    return torch.exp(-(((x[..., None] - centres) / width) ** 2)).flatten(-2)
+
+
+class AdditiveTeacher(nn.Module):
+    """The surrogate's MLP plus a learnt 1-D function of each command, summed in logit space."""
+
+    def __init__(self, num_actuators: int, num_blendshapes: int, config: TrainConfig,
+                 bump_count: int = DEFAULT_BUMPS) -> None:
+        super().__init__()
+        self.bump_count = bump_count
+        self.mlp = SurrogateMLP(num_actuators, num_blendshapes, config.hidden, config.depth,
+                                config.activation)
+        self.additive = nn.Linear(num_actuators * bump_count, num_blendshapes)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """Predicted calibrated blendshapes (N, B) in [0, 1]."""
+        z = self.mlp.logits(x) + self.additive(bumps(x, self.bump_count))
+        return nn.functional.hardsigmoid(z)
+
+
+def pseudo_samples(teacher: nn.Module, robot: RobotDescription, count: int,
+                   seed: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """`count` skin-safe random commands (the collection's own rule, normalised) and the
+    teacher's blendshapes for them: what the student learns from besides the real samples."""
+    if count < 0:
+        raise ValueError(f'pseudo-sample count must be >= 0, got {count}')
+    commands = robot.sample_commands(np.random.default_rng([PSEUDO_SEED, seed]), count)
+    x = robot.normalise(commands)
+    teacher.eval()
+    with torch.no_grad():
+        y = teacher(torch.as_tensor(x, dtype=torch.float32)).double().numpy()
+    return x, y
+
+
+@dataclass
+class Distillation:
+    """How a distilled surrogate was taught (what its model file records)."""
+
+    pseudo: int                     # teacher-labelled commands added to the training set
+    bump_count: int
+    teacher: dict[str, Any]         # the teacher's TrainResult.summary()
+    seconds: float                  # teacher training and labelling
+
+    def summary(self) -> dict[str, Any]:
+        """Plain data for metadata['training']['distillation']."""
+        return {'pseudo_samples': self.pseudo, 'bumps_per_actuator': self.bump_count,
+                'teacher': self.teacher, 'seconds': round(self.seconds, 2),
+                'rule': 'teacher = MLP + per-actuator Gaussian bumps (logit space), trained on '
+                        'the real training split; the surrogate trains on real + teacher-'
+                        'labelled skin-safe random commands, validated on real samples'}

@@ -1,0 +1,96 @@
+"""Distillation (method.distillation): the additive teacher, its pseudo-samples, fit_model(distil)."""
+
+import numpy as np
+import pytest
+import torch
+
+from face_retarget.data.collection import read_robot_default
+from face_retarget.data.dataset import CollectionData
+from face_retarget.face.robot import load_robot
+from face_retarget.face.sim import make_virtual_face
+from face_retarget.method.distillation import AdditiveTeacher, bumps, pseudo_samples
+from face_retarget.method.model import SurrogateMLP, load_model, save_model
+from face_retarget.method.training import SplitData, TrainConfig, fit_model, teach
+
+FAST = TrainConfig(hidden=32, depth=2, lr=3e-3, batch=64, max_epochs=40)
+# Trained until early stopping: a teacher cut short teaches nothing (about 1 s and 8 s here).
+CONVERGED = TrainConfig(hidden=32, depth=2, lr=3e-3, batch=64, max_epochs=600,
+                        plateau_patience=20, early_stop_patience=30)
+
+
+def collection(n, seed=0):
+    robot = load_robot()
+    face = make_virtual_face(robot, seed=seed)
+    commands = robot.sample_commands(np.random.default_rng(seed), n)
+    return CollectionData(commands, face.observe(commands), read_robot_default(face, robot), robot,
+                          ('memory',), seed)
+
+
+def test_bumps_peak_at_their_centres_one_spacing_wide():
+    x = torch.tensor([[-1.0, 0.0, 1.0]])
+    phi = bumps(x, 5).reshape(3, 5)             # actuator after actuator
+    np.testing.assert_allclose(phi[0, 0], 1.0)
+    np.testing.assert_allclose(phi[1, 2], 1.0)
+    np.testing.assert_allclose(phi[2, 4], 1.0)
+    np.testing.assert_allclose(phi[1, 1], np.exp(-1.0), rtol=1e-6)   # one spacing away
+    assert phi.shape == (3, 5) and bumps(torch.zeros(7, 4), 8).shape == (7, 32)
+    with pytest.raises(ValueError, match='at least 2 bumps'):
+        bumps(x, 1)
+
+
+def test_teacher_predicts_in_the_unit_interval_and_its_additive_part_moves_it():
+    torch.manual_seed(0)
+    teacher = AdditiveTeacher(4, 52, FAST, bump_count=6)
+    x = torch.rand(64, 4) * 2 - 1
+    with torch.no_grad():
+        before = teacher(x)
+        teacher.additive.weight.mul_(40.0)
+        after = teacher(x)
+    assert before.shape == (64, 52) and after.min() >= 0 and after.max() <= 1
+    assert (after - before).abs().max() > 0.1
+
+
+def test_pseudo_samples_obey_the_skin_rule_and_ranges_and_follow_the_seed():
+    robot = load_robot()
+    torch.manual_seed(0)
+    teacher = AdditiveTeacher(robot.num_actuators, 52, FAST)
+    x, y = pseudo_samples(teacher, robot, 300, seed=4)
+    assert x.shape == (300, robot.num_actuators) and y.shape == (300, 52)
+    assert x.min() >= -1.0 and x.max() <= 1.0 and y.min() >= 0.0 and y.max() <= 1.0
+    assert not robot.violations(np.rint(robot.denormalise(x))).any()     # never both sides of a pair
+    again, _ = pseudo_samples(teacher, robot, 300, seed=4)
+    other, _ = pseudo_samples(teacher, robot, 300, seed=5)
+    np.testing.assert_array_equal(again, x)
+    assert not np.allclose(other, x)
+    with pytest.raises(ValueError, match='>= 0'):
+        pseudo_samples(teacher, robot, -1, seed=0)
+
+
+def test_a_distilled_surrogate_fits_few_samples_better_and_is_a_plain_model_file(tmp_path):
+    """300 real samples: the teacher's 3000 pseudo-samples lower the *real* validation loss
+    (by 23-31% over three faces and seeds; both trained until early stopping)."""
+    data = collection(300)
+    plain = fit_model(data, [CONVERGED])
+    distilled = fit_model(data, [CONVERGED], distil=3000)
+    val = lambda b: b.metadata['training']['best']['val_loss']   # noqa: E731
+    assert val(distilled) < 0.9 * val(plain)
+    record = distilled.metadata['training']['distillation']
+    assert record['pseudo_samples'] == 3000 and record['teacher']['config']['hidden'] == 32
+    assert 'distillation' not in plain.metadata['training']
+    # the split and the nearest-neighbour set are the real samples alone
+    assert distilled.metadata['training']['split_sizes'] == plain.metadata['training']['split_sizes']
+    assert distilled.extra_state['train_set']['x'].shape[0] == 240
+    save_model(tmp_path / 'm.pt', distilled)
+    loaded = load_model(tmp_path / 'm.pt')
+    assert type(loaded.surrogate) is SurrogateMLP
+    assert loaded.metadata['training']['distillation']['pseudo_samples'] == 3000
+
+
+def test_teach_labels_with_a_teacher_trained_on_the_real_split():
+    data = collection(200)
+    split = SplitData.from_collection(data, seed=0)
+    (x, y), record = teach(split, data.robot, FAST, 50, seed=1)
+    assert x.shape == (50, data.robot.num_actuators) and y.shape == (50, 52)
+    assert record.pseudo == 50 and 1 <= record.teacher['best_epoch'] <= FAST.max_epochs
+    with pytest.raises(ValueError, match='distil must be >= 0'):
+        fit_model(data, [FAST], distil=-5)
