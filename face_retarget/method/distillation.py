@@ -7,8 +7,10 @@ command (a muscle stretches, then saturates). A *teacher* adds that prior to the
     y = Hardsigmoid(MLP(x~) + sum_j A_j phi(x~_j)),   phi = K Gaussian bumps on [-1, 1]
 
 so that a 1-D shape per actuator is learnt from every sample in which that actuator moves,
-while the MLP keeps the interactions. The teacher fits few samples better than the MLP alone,
-but its bumps make the surface wavy where gradient descent solves through it. So it is never
+while the MLP keeps the interactions. The teacher fits few samples better than the MLP alone
+(on 5000 samples of two virtual faces, less than half its validation loss), but commands
+solved through it were worse at 20000 samples (robot BD 0.548 against 0.450 for about the
+same validation loss: its bumps make the surface wavy for gradient descent). So it is never
 solved through: it labels many more skin-safe random commands (`pseudo_samples`), and the
 plain surrogate is trained on the real samples and these together, validated on real samples
 only. The model file holds only that surrogate; the solver and its kernels are unchanged.
@@ -28,7 +30,7 @@ from face_retarget.face.robot import RobotDescription
 from face_retarget.method.grids import TrainConfig
 from face_retarget.method.model import SurrogateMLP
 
-DEFAULT_BUMPS = 8            # Gaussian bumps per actuator: 8 and 16 fitted 5k samples alike
+DEFAULT_BUMPS = 8            # Gaussian bumps per actuator (16 fitted 5k samples no better)
 PSEUDO_SEED = 0x5EED        # the pseudo commands' generator is (PSEUDO_SEED, training seed)
 
 __all__ = ['DEFAULT_BUMPS', 'AdditiveTeacher', 'Distillation', 'bumps', 'pseudo_samples']

@@ -256,8 +256,8 @@ def train_surrogate(
 def teach(split: SplitData, robot: RobotDescription, config: TrainConfig, pseudo: int, *,
           seed: int = 0, device: str = 'cpu',
           bump_count: int = DEFAULT_BUMPS) -> tuple[tuple[np.ndarray, np.ndarray], Distillation]:
-    """Train the additive teacher on the real training split (`config`'s MLP, one core) and
-    label `pseudo` skin-safe random commands with it (`method.distillation`)."""
+    """Train the additive teacher on the real training split (`config`'s MLP and its
+    optimiser) and label `pseudo` skin-safe random commands with it (`method.distillation`)."""
     start = time.perf_counter()
     torch.manual_seed(seed)
     teacher = train_network(
