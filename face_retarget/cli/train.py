@@ -192,8 +192,11 @@ def print_training_summary(bundle: ModelBundle, out: Path) -> None:
     print(f"  surrogate validation MAE per blendshape: {t['val_mae']:.4f}")
     if 'distillation' in t:
         d = t['distillation']
-        print(f"  distilled: {d['pseudo_samples']} pseudo-samples of an additive teacher "
-              f"(teacher val loss {d['teacher']['val_loss']:.6f}, {d['seconds']} s)")
+        student = d['student_val_loss']
+        print(f"  distillation, {d['pseudo_samples']} pseudo-samples of an additive teacher: "
+              f"kept {d['kept']} (val loss teacher {d['teacher']['val_loss']:.6f}, plain "
+              f"{d['plain_val_loss']:.6f}, distilled "
+              f"{'not trained' if student is None else f'{student:.6f}'}; {d['seconds']} s)")
     if 'inverse_nn' in bundle.metadata:
         inv = bundle.metadata['inverse_nn']
         print(f"  inverse network: val loss {inv['val_loss']:.6f} ({inv['epochs']} epochs)")

@@ -31,6 +31,10 @@ from face_retarget.method.grids import TrainConfig
 from face_retarget.method.model import SurrogateMLP
 
 DEFAULT_BUMPS = 8            # Gaussian bumps per actuator (16 fitted 5k samples no better)
+# In training only, the teacher's output keeps a slope of 1% beyond Hardsigmoid's [-3, 3]: the
+# bumps push some logits past it early, where Hardsigmoid has no gradient, and those shapes
+# never came back (other20, 2000 samples: teacher validation loss 2.2e-3 without, 1.7e-4 with).
+TEACHER_LEAK = 0.01
 PSEUDO_SEED = 0x5EED        # the pseudo commands' generator is (PSEUDO_SEED, training seed)
 
 __all__ = ['DEFAULT_BUMPS', 'AdditiveTeacher', 'Distillation', 'bumps', 'pseudo_samples']
@@ -58,9 +62,13 @@ class AdditiveTeacher(nn.Module):
         self.additive = nn.Linear(num_actuators * bump_count, num_blendshapes)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        """Predicted calibrated blendshapes (N, B) in [0, 1]."""
+        """Predicted calibrated blendshapes (N, B): in [0, 1] in eval mode (validation and
+        labelling); in training mode with TEACHER_LEAK's slope outside it."""
         z = self.mlp.logits(x) + self.additive(bumps(x, self.bump_count))
-        return nn.functional.hardsigmoid(z)
+        y = nn.functional.hardsigmoid(z)
+        if self.training:
+            y = y + TEACHER_LEAK * ((z + 3.0) / 6.0 - y)
+        return y
 
 
 def pseudo_samples(teacher: nn.Module, robot: RobotDescription, count: int,
@@ -79,17 +87,32 @@ def pseudo_samples(teacher: nn.Module, robot: RobotDescription, count: int,
 
 @dataclass
 class Distillation:
-    """How a distilled surrogate was taught (what its model file records)."""
+    """How a surrogate was (or was not) taught: what its model file records.
 
-    pseudo: int                     # teacher-labelled commands added to the training set
+    The distilled surrogate is kept only where its validation loss on the real samples is
+    below the surrogate trained on them alone (`plain_val_loss`); otherwise the model is that
+    plain surrogate, and `kept` says why."""
+
+    pseudo: int                     # teacher-labelled commands asked for
     bump_count: int
     teacher: dict[str, Any]         # the teacher's TrainResult.summary()
     seconds: float                  # teacher training and labelling
+    plain_val_loss: float = float('nan')
+    student_val_loss: float | None = None     # None: not trained (the teacher did no better)
+    kept: str = ''
 
     def summary(self) -> dict[str, Any]:
         """Plain data for metadata['training']['distillation']."""
         return {'pseudo_samples': self.pseudo, 'bumps_per_actuator': self.bump_count,
                 'teacher': self.teacher, 'seconds': round(self.seconds, 2),
+                'plain_val_loss': self.plain_val_loss, 'student_val_loss': self.student_val_loss,
+                'kept': self.kept,
                 'rule': 'teacher = MLP + per-actuator Gaussian bumps (logit space), trained on '
                         'the real training split; the surrogate trains on real + teacher-'
-                        'labelled skin-safe random commands, validated on real samples'}
+                        'labelled skin-safe random commands; kept only if its validation loss '
+                        'on real samples is below the surrogate trained on them alone'}
+
+    @property
+    def used(self) -> bool:
+        """Whether the model's surrogate is the distilled one."""
+        return self.kept == 'distilled'

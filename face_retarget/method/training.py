@@ -268,6 +268,28 @@ def teach(split: SplitData, robot: RobotDescription, config: TrainConfig, pseudo
     return rows, Distillation(pseudo, bump_count, teacher.summary(), time.perf_counter() - start)
 
 
+def _distilled(
+    split: SplitData, robot: RobotDescription, configs: Sequence[TrainConfig], pseudo: int,
+    plain: TrainResult[SurrogateMLP], plain_grid: list[TrainResult[SurrogateMLP]], *,
+    seed: int, device: str, progress: Progress | None, workers: int,
+) -> tuple[TrainResult[SurrogateMLP], list[TrainResult[SurrogateMLP]], Distillation]:
+    """The distilled surrogate where it validates better than `plain` on the real samples,
+    else `plain`; a teacher that validates no better than `plain` teaches nothing."""
+    extra, distillation = teach(split, robot, configs[0], pseudo, seed=seed, device=device)
+    distillation.plain_val_loss = plain.val_loss
+    if distillation.teacher['val_loss'] >= plain.val_loss:
+        distillation.kept = 'plain: the teacher validated no better than the plain surrogate'
+        return plain, plain_grid, distillation
+    student, student_grid = train_surrogate(split, configs, seed=seed, device=device,
+                                            progress=progress, workers=workers, extra=extra)
+    distillation.student_val_loss = student.val_loss
+    if student.val_loss >= plain.val_loss:
+        distillation.kept = 'plain: the distilled surrogate validated no better'
+        return plain, plain_grid, distillation
+    distillation.kept = 'distilled'
+    return student, student_grid, distillation
+
+
 def train_inverse(
     split: SplitData, configs: Sequence[TrainConfig], *, seed: int = 0, device: str = 'cpu',
     progress: Progress | None = None, workers: int = 1,
@@ -350,8 +372,9 @@ def fit_model(
     baseline) from initial weights and batch order drawn with `init_seed` (default: `seed`, so
     that one seed names a model); `workers` processes train configurations in parallel.
 
-    `distil` > 0: the surrogate also learns from that many skin-safe random commands labelled
-    by an additive teacher (`teach`, the grid's first configuration), for small collections.
+    `distil` > 0: a second surrogate also learns from that many skin-safe random commands
+    labelled by an additive teacher (`teach`, the grid's first configuration), for small
+    collections; it replaces the first only where it validates better on the real samples.
 
     Two models on the same split with different `init_seed` show the training noise: how far
     apart two models trained on the *same* readings fall."""
@@ -361,12 +384,13 @@ def fit_model(
         raise ValueError(f'distil must be >= 0 pseudo-samples, got {distil}')
     if not configs:
         raise ValueError('empty grid')
-    extra, distillation = None, None
-    if distil:
-        extra, distillation = teach(split, data.robot, configs[0], distil, seed=weights_seed,
-                                    device=device)
     best, grid = train_surrogate(split, configs, seed=weights_seed, device=device,
-                                 progress=progress, workers=workers, extra=extra)
+                                 progress=progress, workers=workers)
+    distillation = None
+    if distil:
+        best, grid, distillation = _distilled(split, data.robot, configs, distil, best, grid,
+                                              seed=weights_seed, device=device,
+                                              progress=progress, workers=workers)
     inverse = None
     if inverse_configs:
         tagged = None if progress is None else (

@@ -70,7 +70,7 @@ def test_distil_trains_on_pseudo_samples_and_a_negative_count_is_refused(robot, 
     assert main(['train', str(COLLECTION_BAG), '--out', str(out), '--grid', 'tiny',
                  '--inverse-grid', 'none', '--max-epochs', '5', '--solver-lr', '0.07',
                  '--distil', '300', '--quiet']) == 0
-    assert 'distilled: 300 pseudo-samples of an additive teacher' in capsys.readouterr().out
+    assert 'distillation, 300 pseudo-samples of an additive teacher: kept ' in capsys.readouterr().out
     record = load_model(out, robot=robot).metadata['training']['distillation']
     assert record['pseudo_samples'] == 300 and record['teacher']['epochs'] <= 5
     assert main(['train', str(COLLECTION_BAG), '--out', str(tmp_path / 'b.pt'),

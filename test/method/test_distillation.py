@@ -40,14 +40,18 @@ def test_bumps_peak_at_their_centres_one_spacing_wide():
 
 def test_teacher_predicts_in_the_unit_interval_and_its_additive_part_moves_it():
     torch.manual_seed(0)
-    teacher = AdditiveTeacher(4, 52, FAST, bump_count=6)
+    teacher = AdditiveTeacher(4, 52, FAST, bump_count=6).eval()
     x = torch.rand(64, 4) * 2 - 1
     with torch.no_grad():
         before = teacher(x)
         teacher.additive.weight.mul_(40.0)
         after = teacher(x)
+        leaky = teacher.train()(x)     # training: a 1% slope beyond [0, 1], so no shape is stuck
     assert before.shape == (64, 52) and after.min() >= 0 and after.max() <= 1
     assert (after - before).abs().max() > 0.1
+    assert leaky.min() < 0 and leaky.max() > 1
+    inside = (after > 0) & (after < 1)
+    torch.testing.assert_close(leaky[inside], after[inside])
 
 
 def test_pseudo_samples_obey_the_skin_rule_and_ranges_and_follow_the_seed():
@@ -76,6 +80,8 @@ def test_a_distilled_surrogate_fits_few_samples_better_and_is_a_plain_model_file
     assert val(distilled) < 0.9 * val(plain)
     record = distilled.metadata['training']['distillation']
     assert record['pseudo_samples'] == 3000 and record['teacher']['config']['hidden'] == 32
+    assert record['kept'] == 'distilled' and record['plain_val_loss'] == pytest.approx(val(plain))
+    assert record['student_val_loss'] == val(distilled)
     assert 'distillation' not in plain.metadata['training']
     # the split and the nearest-neighbour set are the real samples alone
     assert distilled.metadata['training']['split_sizes'] == plain.metadata['training']['split_sizes']
@@ -94,3 +100,38 @@ def test_teach_labels_with_a_teacher_trained_on_the_real_split():
     assert record.pseudo == 50 and 1 <= record.teacher['best_epoch'] <= FAST.max_epochs
     with pytest.raises(ValueError, match='distil must be >= 0'):
         fit_model(data, [FAST], distil=-5)
+
+
+def test_a_distilled_surrogate_that_validates_worse_is_not_kept(monkeypatch):
+    """The gate: labels that teach nothing (all zero) lose to the plain surrogate, which is
+    then the model, weight for weight; a teacher no better than it trains no student."""
+    import face_retarget.method.training as training
+
+    data = collection(200)
+    plain = fit_model(data, [FAST])
+    real_pseudo = training.pseudo_samples
+
+    def zero_labels(teacher, robot, count, seed):
+        x, y = real_pseudo(teacher, robot, count, seed)
+        return x, np.zeros_like(y)
+
+    monkeypatch.setattr(training, 'pseudo_samples', zero_labels)
+    gated = fit_model(data, [FAST], distil=2000)
+    record = gated.metadata['training']['distillation']
+    assert record['kept'] == 'plain: the distilled surrogate validated no better'
+    assert record['student_val_loss'] > record['plain_val_loss']
+    for name, tensor in plain.surrogate.state_dict().items():
+        torch.testing.assert_close(gated.surrogate.state_dict()[name], tensor)
+    monkeypatch.undo()
+
+    real_teach = training.teach
+
+    def poor_teacher(*args, **kwargs):
+        rows, record = real_teach(*args, **kwargs)
+        record.teacher['val_loss'] = 1.0
+        return rows, record
+
+    monkeypatch.setattr(training, 'teach', poor_teacher)
+    record = fit_model(data, [FAST], distil=2000).metadata['training']['distillation']
+    assert record['kept'].startswith('plain: the teacher validated no better')
+    assert record['student_val_loss'] is None
