@@ -96,13 +96,14 @@ class CurvePoint:
     model_train_seconds: float
     robot: dict[str, MeanCI]      # 'bd', 'wbd' on the robot targets
     human: dict[str, MeanCI]      # ... on the held-out human take
+    surrogate: str = 'paper'      # 'paper' (no distillation asked), 'distilled' or 'plain kept'
 
     def to_json(self) -> dict[str, Any]:
         """Plain data for the results JSON."""
         return {'strategy': self.strategy, 'samples': self.samples,
                 'robot_hours': self.robot_hours, 'robot_time_measured': self.robot_time_measured,
                 'rounds_train_seconds': self.rounds_train_seconds,
-                'model_train_seconds': self.model_train_seconds,
+                'model_train_seconds': self.model_train_seconds, 'surrogate': self.surrogate,
                 **{f'robot_{k}': [v.mean, v.ci] for k, v in self.robot.items()},
                 **{f'human_{k}': [v.mean, v.ci] for k, v in self.human.items()}}
 
@@ -153,6 +154,14 @@ def _robot_seconds(meta: dict[str, str], robot: RobotDescription, n: int,
 def _rounds_seconds(meta: dict[str, str], n: int) -> float:
     rounds = json.loads(meta.get('strategy_rounds') or '[]')
     return float(sum(r['train_seconds'] for r in rounds if r['start'] < n))
+
+
+def _surrogate_kind(bundle: ModelBundle) -> str:
+    """Which surrogate a curve model holds: the paper's training, distilled, or plain kept."""
+    record = bundle.metadata['training'].get('distillation')
+    if not record:
+        return 'paper'
+    return 'distilled' if record.get('kept') == 'distilled' else 'plain kept'
 
 
 def _pseudo_samples(bundle: ModelBundle) -> int:
@@ -246,7 +255,8 @@ def run_curves(spec: CurveSpec, robot: RobotDescription,
             points.append(CurvePoint(
                 name, n, robot_seconds / 3600.0, measured, _rounds_seconds(meta, n),
                 float(bundle.metadata['training'].get('seconds', 0.0)),
-                {'bd': ours_r.bd, 'wbd': ours_r.wbd}, {'bd': ours_h.bd, 'wbd': ours_h.wbd}))
+                {'bd': ours_r.bd, 'wbd': ours_r.wbd}, {'bd': ours_h.bd, 'wbd': ours_h.wbd},
+                _surrogate_kind(bundle)))
             say(f'learning curves: {name} {n}: robot BD {ours_r.bd}, wBD {ours_r.wbd}; human BD '
                 f'{ours_h.bd}, wBD {ours_h.wbd}')
             seconds[f'models {name}'] = seconds.get(f'models {name}', 0.0) + (

@@ -58,13 +58,13 @@ def goal_lines(result: CurveResult) -> tuple[list[str], list[dict[str, Any]]]:
 
 def curves_table(result: CurveResult) -> str:
     """One row per model: size, robot time, training, BD and wBD on both target sets."""
-    lines = ['| strategy | samples | robot h | rounds\' training s | model training s '
+    lines = ['| strategy | samples | robot h | rounds\' training s | model training s | surrogate '
              f'| robot BD ↓ | robot wBD ↓ | {result.human_label} BD ↓ | {result.human_label} wBD ↓ |',
-             '| --- | --- | --- | --- | --- | --- | --- | --- | --- |']
+             '| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |']
     for p in sorted(result.points, key=lambda p: (p.strategy, p.samples)):
         hours = f'{p.robot_hours:.2f}' + ('' if p.robot_time_measured else '*')
         lines.append(f'| {p.strategy} | {p.samples} | {hours} | {p.rounds_train_seconds:.0f} '
-                     f'| {p.model_train_seconds:.0f} | {p.robot["bd"]} | {p.robot["wbd"]} '
+                     f'| {p.model_train_seconds:.0f} | {p.surrogate} | {p.robot["bd"]} | {p.robot["wbd"]} '
                      f'| {p.human["bd"]} | {p.human["wbd"]} |')
     return '\n'.join(lines)
 
@@ -130,8 +130,10 @@ def curves_markdown(result: CurveResult, plot: Path | None, report_dir: Path) ->
             f'; a model of n < {spec.distil_to} samples also learns from {spec.distil_to} - n '
             'skin-safe random commands labelled by an additive teacher (MLP + per-actuator '
             'Gaussian bumps) trained on the same n samples (`method.distillation`, '
-            '`train --distil`), and is validated on real samples only; '
-            f'{spec.distil_to} samples and more: the paper\'s training.' if spec.distil_to else
+            '`train --distil`). That surrogate is kept only where its validation loss on the '
+            'real samples is below the one trained on them alone (column surrogate: distilled, '
+            f'or plain kept); {spec.distil_to} samples and more: the paper\'s training.'
+            if spec.distil_to else
             "; the paper's training (no distillation: `demo --curve-distil-to 0`)."),
         '',
         f'Active: first round {a.first_round} random, then rounds of {a.round_size}: '

@@ -94,5 +94,13 @@ def test_distilled_curves_retrain_the_saved_models_and_say_so(study):
         'distillation']['pseudo_samples'] == 10
     assert 'of n < 110 samples also learns from 110 - n skin-safe' in curves_markdown(again, None, tmp)
     assert "the paper's training (no distillation" in curves_markdown(result, None, tmp)
+    # the table says which surrogate each model holds, as its model file records it
+    assert all(p.surrogate == 'paper' for p in result.points)
+    for n in (60, 100):
+        kept = load_model(out / f'model_random_{n}.pt', robot=ROBOT).metadata['training'][
+            'distillation']['kept']
+        assert again.point('random', n).surrogate == (
+            'distilled' if kept == 'distilled' else 'plain kept')
+        assert f'| {again.point("random", n).surrogate} |' in curves_markdown(again, None, tmp)
     with pytest.raises(ValueError, match='distil_to must be >= 0'):
         replace(spec, distil_to=-1).check()
