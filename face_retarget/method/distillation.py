@@ -35,9 +35,10 @@ DEFAULT_BUMPS = 8            # Gaussian bumps per actuator (16 fitted 5k samples
 # bumps push some logits past it early, where Hardsigmoid has no gradient, and those shapes
 # never came back (other20, 2000 samples: teacher validation loss 2.2e-3 without, 1.7e-4 with).
 TEACHER_LEAK = 0.01
+KEPT_DISTILLED = 'distilled'   # Distillation.kept when the model's surrogate is the distilled one
 PSEUDO_SEED = 0x5EED        # the pseudo commands' generator is (PSEUDO_SEED, training seed)
 
-__all__ = ['DEFAULT_BUMPS', 'AdditiveTeacher', 'Distillation', 'bumps', 'pseudo_samples']
+__all__ = ['DEFAULT_BUMPS', 'KEPT_DISTILLED', 'AdditiveTeacher', 'Distillation', 'bumps', 'pseudo_samples']
 
 
 def bumps(x: torch.Tensor, count: int) -> torch.Tensor:
@@ -111,8 +112,3 @@ class Distillation:
                         'the real training split; the surrogate trains on real + teacher-'
                         'labelled skin-safe random commands; kept only if its validation loss '
                         'on real samples is below the surrogate trained on them alone'}
-
-    @property
-    def used(self) -> bool:
-        """Whether the model's surrogate is the distilled one."""
-        return self.kept == 'distilled'

@@ -25,6 +25,7 @@ from face_retarget.data.dataset import CollectionData, split_indices
 from face_retarget.face.robot import RobotDescription
 from face_retarget.method.distillation import (
     DEFAULT_BUMPS,
+    KEPT_DISTILLED,
     AdditiveTeacher,
     Distillation,
     pseudo_samples,
@@ -286,7 +287,7 @@ def _distilled(
     if student.val_loss >= plain.val_loss:
         distillation.kept = 'plain: the distilled surrogate validated no better'
         return plain, plain_grid, distillation
-    distillation.kept = 'distilled'
+    distillation.kept = KEPT_DISTILLED
     return student, student_grid, distillation
 
 
@@ -382,8 +383,6 @@ def fit_model(
     weights_seed = seed if init_seed is None else init_seed
     if distil < 0:
         raise ValueError(f'distil must be >= 0 pseudo-samples, got {distil}')
-    if not configs:
-        raise ValueError('empty grid')
     best, grid = train_surrogate(split, configs, seed=weights_seed, device=device,
                                  progress=progress, workers=workers)
     distillation = None

@@ -36,6 +36,7 @@ from face_retarget.evaluation.methods import BASELINES, build_methods
 from face_retarget.evaluation.metrics import DEFAULT_BLOCK_SECONDS, MeanCI
 from face_retarget.face.backend import FaceBackend, TimedFace, has_observe
 from face_retarget.face.robot import RobotDescription
+from face_retarget.method.distillation import KEPT_DISTILLED
 from face_retarget.method.model import ModelBundle, load_model, save_model
 from face_retarget.method.solver.retargeter import Retargeter
 from face_retarget.method.solver.settings import SolverSettings
@@ -161,10 +162,10 @@ def _surrogate_kind(bundle: ModelBundle) -> str:
     record = bundle.metadata['training'].get('distillation')
     if not record:
         return 'paper'
-    return 'distilled' if record.get('kept') == 'distilled' else 'plain kept'
+    return 'distilled' if record.get('kept') == KEPT_DISTILLED else 'plain kept'
 
 
-def _pseudo_samples(bundle: ModelBundle) -> int:
+def _recorded_pseudo_samples(bundle: ModelBundle) -> int:
     """How many teacher-labelled samples a model learnt from besides its own (0: none)."""
     return int((bundle.metadata['training'].get('distillation') or {}).get('pseudo_samples', 0))
 
@@ -177,9 +178,9 @@ def _model(spec: CurveSpec, robot: RobotDescription, out: Path, name: str, bag: 
     subset = _prefix(data, n)
     if model_path.exists():
         saved = load_model(model_path, robot=robot)
-        if _pseudo_samples(saved) == spec.pseudo_samples(n):
+        if _recorded_pseudo_samples(saved) == spec.pseudo_samples(n):
             return saved, subset
-        say(f'learning curves: {model_path.name} was trained with {_pseudo_samples(saved)} '
+        say(f'learning curves: {model_path.name} was trained with {_recorded_pseudo_samples(saved)} '
             f'pseudo-samples, not {spec.pseudo_samples(n)}: training it again')
     say(f'learning curves: training on {n} samples of {name}')
     begin = time.perf_counter()
