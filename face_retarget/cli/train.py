@@ -13,6 +13,7 @@ from tqdm import tqdm
 
 from face_retarget.cli.common import CliError, Subparsers, register_user_error
 from face_retarget.data.dataset import load_collections
+from face_retarget.method.distillation import DEFAULT_TEACHERS
 from face_retarget.method.model import ModelBundle, ModelFileError, save_model
 from face_retarget.method.solver.settings import (
     INIT_STRATEGIES,
@@ -82,6 +83,9 @@ def add_training_arguments(p: argparse.ArgumentParser) -> None:
                    help='also train the surrogate on N skin-safe random commands labelled by an '
                         'additive teacher (per-actuator prior; for small collections, '
                         'method.distillation); default 0: the paper\'s training')
+    p.add_argument('--teachers', type=int, default=DEFAULT_TEACHERS, metavar='K',
+                   help='distillation (--distil, and the demo\'s learning curves): the mean of K '
+                        f'additive teachers labels the pseudo-samples (default {DEFAULT_TEACHERS})')
     p.add_argument('--solver-init', choices=INIT_STRATEGIES, default=None,
                    help=f"start strategy recorded in the model (default {default_solver_settings()['init']})")
     p.add_argument('--solver-projection', choices=PROJECTIONS, default=None,
@@ -138,6 +142,8 @@ def train_from_args(args: argparse.Namespace, bags: list[str], quiet: bool = Fal
         raise CliError('--max-epochs and --workers must be at least 1')
     if args.distil < 0:
         raise CliError(f'--distil must be 0 or more pseudo-samples, got {args.distil}')
+    if args.teachers < 1:
+        raise CliError(f'--teachers must be at least 1, got {args.teachers}')
     device = resolve_device(args.device)
     data = load_collections(bags)
     if len(data) < 30:
@@ -162,7 +168,7 @@ def train_from_args(args: argparse.Namespace, bags: list[str], quiet: bool = Fal
     start = time.perf_counter()
     bundle = fit_model(data, configs, inverse, seed=args.split_seed, init_seed=args.init_seed,
                        device=device, solver=solver_from_args(args), progress=tracked,
-                       workers=workers, distil=args.distil)
+                       workers=workers, distil=args.distil, teachers=args.teachers)
     bar.close()
     bundle.metadata['training']['seconds'] = round(time.perf_counter() - start, 1)
     bundle.metadata['training']['threads'] = torch.get_num_threads()
@@ -193,7 +199,8 @@ def print_training_summary(bundle: ModelBundle, out: Path) -> None:
     if 'distillation' in t:
         d = t['distillation']
         student = d['student_val_loss']
-        print(f"  distillation, {d['pseudo_samples']} pseudo-samples of an additive teacher: "
+        print(f"  distillation, {d['pseudo_samples']} pseudo-samples of {d.get('teachers', 1)} additive "
+              "teacher(s): "
               f"kept {d['kept']} (val loss teacher {d['teacher']['val_loss']:.6f}, plain "
               f"{d['plain_val_loss']:.6f}, distilled "
               f"{'not trained' if student is None else f'{student:.6f}'}; {d['seconds']} s)")

@@ -14,10 +14,19 @@ same validation loss: its bumps make the surface wavy for gradient descent). So 
 solved through: it labels many more skin-safe random commands (`pseudo_samples`), and the
 plain surrogate is trained on the real samples and these together, validated on real samples
 only. The model file holds only that surrogate; the solver and its kernels are unchanged.
+
+The labels are the mean of several teachers (`TeacherEnsemble`), trained alike on the same
+samples from different initial weights and batch orders: a teacher's errors away from its
+samples are partly its own draw, and they average out. Measured once on 2000 samples of two
+virtual faces, robot BD against the paper's 20000-sample model: one teacher 1.30 / 1.34 of it,
+four 1.21 / 1.25, eight 1.18 / 1.22 (one training seed each; models of different seeds differ
+by up to about 10%, so the validation loss, which fell with every teacher added, is the
+steadier sign). Teachers train one after another: each is small, the cost is K times one.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -37,8 +46,11 @@ DEFAULT_BUMPS = 8            # Gaussian bumps per actuator (16 fitted 5k samples
 TEACHER_LEAK = 0.01
 KEPT_DISTILLED = 'distilled'   # Distillation.kept when the model's surrogate is the distilled one
 PSEUDO_SEED = 0x5EED        # the pseudo commands' generator is (PSEUDO_SEED, training seed)
+DEFAULT_TEACHERS = 4        # teachers whose mean labels the pseudo-samples
+TEACHER_SEED_STRIDE = 7919  # teacher k trains from seed + k * stride (teacher 0: the seed itself)
 
-__all__ = ['DEFAULT_BUMPS', 'KEPT_DISTILLED', 'AdditiveTeacher', 'Distillation', 'bumps', 'pseudo_samples']
+__all__ = ['DEFAULT_BUMPS', 'DEFAULT_TEACHERS', 'KEPT_DISTILLED', 'AdditiveTeacher', 'Distillation',
+           'TeacherEnsemble', 'bumps', 'pseudo_samples', 'teacher_seed']
 
 
 def bumps(x: torch.Tensor, count: int) -> torch.Tensor:
@@ -72,6 +84,25 @@ class AdditiveTeacher(nn.Module):
         return y
 
 
+class TeacherEnsemble(nn.Module):
+    """The mean prediction of several trained teachers: what labels the pseudo-samples."""
+
+    def __init__(self, members: Sequence[nn.Module]) -> None:
+        super().__init__()
+        if not members:
+            raise ValueError('a teacher ensemble needs at least one teacher')
+        self.members = nn.ModuleList(members)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """The members' mean prediction (N, B)."""
+        return torch.stack([m(x) for m in self.members]).mean(dim=0)
+
+
+def teacher_seed(seed: int, k: int) -> int:
+    """The training seed of teacher k of a model trained with `seed`."""
+    return seed + k * TEACHER_SEED_STRIDE
+
+
 def pseudo_samples(teacher: nn.Module, robot: RobotDescription, count: int,
                    seed: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """`count` skin-safe random commands (the collection's own rule, normalised) and the
@@ -96,8 +127,9 @@ class Distillation:
 
     pseudo: int                     # teacher-labelled commands asked for
     bump_count: int
-    teacher: dict[str, Any]         # the teacher's TrainResult.summary()
-    seconds: float                  # teacher training and labelling
+    teachers: int                   # how many teachers' mean labelled them
+    teacher: dict[str, Any]         # the ensemble: its val_loss, config, each member's summary
+    seconds: float                  # teachers' training and labelling
     plain_val_loss: float = float('nan')
     student_val_loss: float | None = None     # None: not trained (the teacher did no better)
     kept: str = ''
@@ -105,10 +137,12 @@ class Distillation:
     def summary(self) -> dict[str, Any]:
         """Plain data for metadata['training']['distillation']."""
         return {'pseudo_samples': self.pseudo, 'bumps_per_actuator': self.bump_count,
+                'teachers': self.teachers,
                 'teacher': self.teacher, 'seconds': round(self.seconds, 2),
                 'plain_val_loss': self.plain_val_loss, 'student_val_loss': self.student_val_loss,
                 'kept': self.kept,
                 'rule': 'teacher = MLP + per-actuator Gaussian bumps (logit space), trained on '
-                        'the real training split; the surrogate trains on real + teacher-'
-                        'labelled skin-safe random commands; kept only if its validation loss '
-                        'on real samples is below the surrogate trained on them alone'}
+                        'the real training split; labels = the mean of the teachers (seeds '
+                        'apart); the surrogate trains on real + teacher-labelled skin-safe '
+                        'random commands; kept only if its validation loss on real samples is '
+                        'below the surrogate trained on them alone'}

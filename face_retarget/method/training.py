@@ -25,10 +25,13 @@ from face_retarget.data.dataset import CollectionData, split_indices
 from face_retarget.face.robot import RobotDescription
 from face_retarget.method.distillation import (
     DEFAULT_BUMPS,
+    DEFAULT_TEACHERS,
     KEPT_DISTILLED,
     AdditiveTeacher,
     Distillation,
+    TeacherEnsemble,
     pseudo_samples,
+    teacher_seed,
 )
 from face_retarget.method.grids import GRIDS, INVERSE_GRIDS, TrainConfig, describe_grid, grid_configs
 from face_retarget.method.model import ModelBundle, SurrogateMLP
@@ -255,28 +258,40 @@ def train_surrogate(
 
 
 def teach(split: SplitData, robot: RobotDescription, config: TrainConfig, pseudo: int, *,
-          seed: int = 0, device: str = 'cpu',
-          bump_count: int = DEFAULT_BUMPS) -> tuple[tuple[np.ndarray, np.ndarray], Distillation]:
-    """Train the additive teacher on the real training split (`config`'s MLP and its
-    optimiser) and label `pseudo` skin-safe random commands with it (`method.distillation`)."""
+          seed: int = 0, device: str = 'cpu', bump_count: int = DEFAULT_BUMPS,
+          teachers: int = DEFAULT_TEACHERS) -> tuple[tuple[np.ndarray, np.ndarray], Distillation]:
+    """Train `teachers` additive teachers on the real training split (`config`'s MLP and its
+    optimiser, seeds `teacher_seed(seed, k)`) and label `pseudo` skin-safe random commands
+    with their mean (`method.distillation`)."""
+    if teachers < 1:
+        raise ValueError(f'need at least one teacher, got {teachers}')
     start = time.perf_counter()
-    torch.manual_seed(seed)
-    teacher = train_network(
-        AdditiveTeacher(split.x.shape[1], 52, config, bump_count),
-        split.x[split.train], split.y[split.train], split.x[split.val], split.y[split.val],
-        config, seed=seed, device=device)
-    rows = pseudo_samples(teacher.model, robot, pseudo, seed)
-    return rows, Distillation(pseudo, bump_count, teacher.summary(), time.perf_counter() - start)
+    members: list[TrainResult[AdditiveTeacher]] = []
+    for k in range(teachers):
+        member_seed = teacher_seed(seed, k)
+        torch.manual_seed(member_seed)
+        members.append(train_network(
+            AdditiveTeacher(split.x.shape[1], 52, config, bump_count),
+            split.x[split.train], split.y[split.train], split.x[split.val], split.y[split.val],
+            config, seed=member_seed, device=device))
+    ensemble = TeacherEnsemble([m.model for m in members])
+    val_loss = _loss(ensemble, torch.as_tensor(split.x[split.val], dtype=torch.float32),
+                     torch.as_tensor(split.y[split.val], dtype=torch.float32))
+    rows = pseudo_samples(ensemble, robot, pseudo, seed)
+    record = {'val_loss': val_loss, 'config': asdict(config),
+              'members': [m.summary() for m in members]}
+    return rows, Distillation(pseudo, bump_count, teachers, record, time.perf_counter() - start)
 
 
 def _distilled(
     split: SplitData, robot: RobotDescription, configs: Sequence[TrainConfig], pseudo: int,
     plain: TrainResult[SurrogateMLP], plain_grid: list[TrainResult[SurrogateMLP]], *,
-    seed: int, device: str, progress: Progress | None, workers: int,
+    seed: int, device: str, progress: Progress | None, workers: int, teachers: int,
 ) -> tuple[TrainResult[SurrogateMLP], list[TrainResult[SurrogateMLP]], Distillation]:
     """The distilled surrogate where it validates better than `plain` on the real samples,
     else `plain`; a teacher that validates no better than `plain` teaches nothing."""
-    extra, distillation = teach(split, robot, configs[0], pseudo, seed=seed, device=device)
+    extra, distillation = teach(split, robot, configs[0], pseudo, seed=seed, device=device,
+                                teachers=teachers)
     distillation.plain_val_loss = plain.val_loss
     if distillation.teacher['val_loss'] >= plain.val_loss:
         distillation.kept = 'plain: the teacher validated no better than the plain surrogate'
@@ -368,14 +383,16 @@ def fit_model(
     progress: Progress | None = None,
     workers: int = 1,
     distil: int = 0,
+    teachers: int = DEFAULT_TEACHERS,
 ) -> ModelBundle:
     """Collection -> model bundle: split with `seed`, grid-search surrogate (and inverse
     baseline) from initial weights and batch order drawn with `init_seed` (default: `seed`, so
     that one seed names a model); `workers` processes train configurations in parallel.
 
     `distil` > 0: a second surrogate also learns from that many skin-safe random commands
-    labelled by an additive teacher (`teach`, the grid's first configuration), for small
-    collections; it replaces the first only where it validates better on the real samples.
+    labelled by the mean of `teachers` additive teachers (`teach`, the grid's first
+    configuration), for small collections; it replaces the first only where it validates
+    better on the real samples.
 
     Two models on the same split with different `init_seed` show the training noise: how far
     apart two models trained on the *same* readings fall."""
@@ -383,13 +400,16 @@ def fit_model(
     weights_seed = seed if init_seed is None else init_seed
     if distil < 0:
         raise ValueError(f'distil must be >= 0 pseudo-samples, got {distil}')
+    if teachers < 1:
+        raise ValueError(f'need at least one teacher, got {teachers}')
     best, grid = train_surrogate(split, configs, seed=weights_seed, device=device,
                                  progress=progress, workers=workers)
     distillation = None
     if distil:
         best, grid, distillation = _distilled(split, data.robot, configs, distil, best, grid,
                                               seed=weights_seed, device=device,
-                                              progress=progress, workers=workers)
+                                              progress=progress, workers=workers,
+                                              teachers=teachers)
     inverse = None
     if inverse_configs:
         tagged = None if progress is None else (

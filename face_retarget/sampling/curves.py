@@ -36,7 +36,7 @@ from face_retarget.evaluation.methods import BASELINES, build_methods
 from face_retarget.evaluation.metrics import DEFAULT_BLOCK_SECONDS, MeanCI
 from face_retarget.face.backend import FaceBackend, TimedFace, has_observe
 from face_retarget.face.robot import RobotDescription
-from face_retarget.method.distillation import KEPT_DISTILLED
+from face_retarget.method.distillation import DEFAULT_TEACHERS, KEPT_DISTILLED
 from face_retarget.method.model import ModelBundle, load_model, save_model
 from face_retarget.method.solver.retargeter import Retargeter
 from face_retarget.method.solver.settings import SolverSettings
@@ -69,6 +69,7 @@ class CurveSpec:
     baselines: bool = True
     solver: SolverSettings | None = None             # recorded in every model (default: the package's)
     distil_to: int = 0      # pseudo-samples of an additive teacher up to this many in all (0: none)
+    teachers: int = DEFAULT_TEACHERS    # whose mean labels them
 
     def check(self) -> None:
         """ValueError for sizes the study cannot run."""
@@ -76,6 +77,8 @@ class CurveSpec:
             raise ValueError('learning-curve sizes must be at least 30 samples')
         if self.distil_to < 0:
             raise ValueError(f'distil_to must be >= 0 samples, got {self.distil_to}')
+        if self.teachers < 1:
+            raise ValueError(f'teachers must be at least 1, got {self.teachers}')
         if 'active' in self.strategies and min(self.sizes) < self.active.first_round:
             raise ValueError(f'learning-curve size {min(self.sizes)} is smaller than the active '
                              f'first round ({self.active.first_round})')
@@ -165,9 +168,17 @@ def _surrogate_kind(bundle: ModelBundle) -> str:
     return 'distilled' if record.get('kept') == KEPT_DISTILLED else 'plain kept'
 
 
-def _recorded_pseudo_samples(bundle: ModelBundle) -> int:
-    """How many teacher-labelled samples a model learnt from besides its own (0: none)."""
-    return int((bundle.metadata['training'].get('distillation') or {}).get('pseudo_samples', 0))
+def _recorded_teaching(bundle: ModelBundle) -> tuple[int, int]:
+    """How many teacher-labelled samples a model learnt from besides its own, and from how
+    many teachers ((0, 0): none; files from before ensembles had one teacher)."""
+    record = bundle.metadata['training'].get('distillation') or {}
+    pseudo = int(record.get('pseudo_samples', 0))
+    return pseudo, (int(record.get('teachers', 1)) if pseudo else 0)
+
+
+def _teaching_label(teaching: tuple[int, int]) -> str:
+    pseudo, teachers = teaching
+    return f'{pseudo} pseudo-samples of {teachers} teacher(s)' if pseudo else 'no pseudo-samples'
 
 
 def _model(spec: CurveSpec, robot: RobotDescription, out: Path, name: str, bag: Path,
@@ -176,16 +187,19 @@ def _model(spec: CurveSpec, robot: RobotDescription, out: Path, name: str, bag: 
     """The model of the first n samples (trained, or the one an earlier run saved)."""
     model_path = out / f'model_{name}_{n}.pt'
     subset = _prefix(data, n)
+    wanted = spec.pseudo_samples(n), spec.teachers if spec.pseudo_samples(n) else 0
     if model_path.exists():
         saved = load_model(model_path, robot=robot)
-        if _recorded_pseudo_samples(saved) == spec.pseudo_samples(n):
+        recorded = _recorded_teaching(saved)
+        if recorded == wanted:
             return saved, subset
-        say(f'learning curves: {model_path.name} was trained with {_recorded_pseudo_samples(saved)} '
-            f'pseudo-samples, not {spec.pseudo_samples(n)}: training it again')
+        say(f'learning curves: {model_path.name} was trained with {_teaching_label(recorded)}, '
+            f'not {_teaching_label(wanted)}: training it again')
     say(f'learning curves: training on {n} samples of {name}')
     begin = time.perf_counter()
     bundle = fit_model(subset, spec.configs, spec.baseline_configs if with_baselines else (),
-                       seed=spec.split_seed, solver=spec.solver, distil=spec.pseudo_samples(n))
+                       seed=spec.split_seed, solver=spec.solver, distil=spec.pseudo_samples(n),
+                       teachers=spec.teachers)
     bundle.metadata['training']['seconds'] = round(time.perf_counter() - begin, 1)
     bundle.metadata['training']['prefix_of'] = f'{bag} (first {n} samples)'
     save_model(model_path, bundle)

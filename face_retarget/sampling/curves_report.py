@@ -128,10 +128,12 @@ def curves_markdown(result: CurveResult, plot: Path | None, report_dir: Path) ->
         '',
         'Training: ' + ', '.join(c.label() for c in spec.configs) + (
             f'; a model of n < {spec.distil_to} samples also learns from {spec.distil_to} - n '
-            'skin-safe random commands labelled by an additive teacher (MLP + per-actuator '
-            'Gaussian bumps) trained on the same n samples (`method.distillation`, '
-            '`train --distil`). That surrogate is kept only where its validation loss on the '
-            'real samples is below the one trained on them alone (column surrogate: distilled, '
+            'skin-safe random commands labelled by the mean of '
+            f'{spec.teachers} additive teacher{"s" if spec.teachers > 1 else ""} (MLP + '
+            'per-actuator Gaussian bumps) trained on the same n samples from different '
+            'initial weights (`method.distillation`, `train --distil --teachers`). That '
+            'surrogate is kept only where its validation loss on the real samples is below '
+            'the one trained on them alone (column surrogate: distilled, '
             f'or plain kept); {spec.distil_to} samples and more: the paper\'s training.'
             if spec.distil_to else
             "; the paper's training (no distillation: `demo --curve-distil-to 0`)."),

@@ -69,14 +69,17 @@ def test_distil_trains_on_pseudo_samples_and_a_negative_count_is_refused(robot, 
     out = tmp_path / 'model.pt'
     assert main(['train', str(COLLECTION_BAG), '--out', str(out), '--grid', 'tiny',
                  '--inverse-grid', 'none', '--max-epochs', '5', '--solver-lr', '0.07',
-                 '--distil', '300', '--quiet']) == 0
-    assert 'distillation, 300 pseudo-samples of an additive teacher: kept ' in capsys.readouterr().out
+                 '--distil', '300', '--teachers', '2', '--quiet']) == 0
+    assert 'distillation, 300 pseudo-samples of 2 additive teacher(s): kept ' in capsys.readouterr().out
     record = load_model(out, robot=robot).metadata['training']['distillation']
-    assert record['pseudo_samples'] == 300 and record['teacher']['epochs'] <= 5
-    assert main(['train', str(COLLECTION_BAG), '--out', str(tmp_path / 'b.pt'),
-                 '--distil', '-3', '--quiet']) != 0
-    assert '--distil must be 0 or more pseudo-samples, got -3' in capsys.readouterr().err
-    assert not (tmp_path / 'b.pt').exists()
+    assert record['pseudo_samples'] == 300 and record['teachers'] == 2
+    assert [m['epochs'] <= 5 for m in record['teacher']['members']] == [True, True]
+    for bad, message in ((['--distil', '-3'], '--distil must be 0 or more pseudo-samples, got -3'),
+                         (['--distil', '300', '--teachers', '0'], '--teachers must be at least 1, got 0')):
+        assert main(['train', str(COLLECTION_BAG), '--out', str(tmp_path / 'b.pt'), *bad,
+                     '--quiet']) != 0
+        assert message in capsys.readouterr().err
+        assert not (tmp_path / 'b.pt').exists()
 
 
 def test_demo_refuses_a_negative_curve_distillation_before_it_collects(tmp_path, capsys):

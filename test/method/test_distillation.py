@@ -8,7 +8,14 @@ from face_retarget.data.collection import read_robot_default
 from face_retarget.data.dataset import CollectionData
 from face_retarget.face.robot import load_robot
 from face_retarget.face.sim import make_virtual_face
-from face_retarget.method.distillation import AdditiveTeacher, bumps, pseudo_samples
+from face_retarget.method.distillation import (
+    DEFAULT_TEACHERS,
+    AdditiveTeacher,
+    TeacherEnsemble,
+    bumps,
+    pseudo_samples,
+    teacher_seed,
+)
 from face_retarget.method.model import SurrogateMLP, load_model, save_model
 from face_retarget.method.training import SplitData, TrainConfig, fit_model, teach
 
@@ -92,14 +99,50 @@ def test_a_distilled_surrogate_fits_few_samples_better_and_is_a_plain_model_file
     assert loaded.metadata['training']['distillation']['pseudo_samples'] == 3000
 
 
-def test_teach_labels_with_a_teacher_trained_on_the_real_split():
+def test_teach_labels_with_teachers_trained_on_the_real_split():
     data = collection(200)
     split = SplitData.from_collection(data, seed=0)
     (x, y), record = teach(split, data.robot, FAST, 50, seed=1)
     assert x.shape == (50, data.robot.num_actuators) and y.shape == (50, 52)
-    assert record.pseudo == 50 and 1 <= record.teacher['best_epoch'] <= FAST.max_epochs
+    assert record.pseudo == 50 and record.teachers == DEFAULT_TEACHERS
+    members = record.teacher['members']
+    assert len(members) == DEFAULT_TEACHERS
+    assert all(1 <= m['best_epoch'] <= FAST.max_epochs for m in members)
     with pytest.raises(ValueError, match='distil must be >= 0'):
         fit_model(data, [FAST], distil=-5)
+    with pytest.raises(ValueError, match='at least one teacher'):
+        fit_model(data, [FAST], distil=50, teachers=0)
+
+
+def test_the_ensemble_labels_with_its_members_mean():
+    torch.manual_seed(0)
+    members = [AdditiveTeacher(4, 52, FAST, bump_count=4) for _ in range(3)]
+    for m in members:
+        with torch.no_grad():
+            m.additive.weight.normal_()
+    x = torch.rand(16, 4) * 2 - 1
+    with torch.no_grad():
+        mean = torch.stack([m.eval()(x) for m in members]).mean(dim=0)
+        torch.testing.assert_close(TeacherEnsemble(members).eval()(x), mean)
+    assert len({teacher_seed(5, k) for k in range(4)}) == 4 and teacher_seed(5, 0) == 5
+    with pytest.raises(ValueError, match='at least one teacher'):
+        TeacherEnsemble([])
+
+
+def test_teachers_from_different_seeds_validate_better_together_than_alone():
+    """300 real samples: the mean of four teachers validates below the best of them (by 18-24%
+    over three faces and seeds, all trained until early stopping), and teacher 0 is the one
+    teacher that `teachers=1` trains."""
+    data = collection(300)
+    split = SplitData.from_collection(data, seed=0)
+    (_, together), four = teach(split, data.robot, CONVERGED, 100, seed=0, teachers=4)
+    (_, alone), one = teach(split, data.robot, CONVERGED, 100, seed=0, teachers=1)
+    best_member = min(m['val_loss'] for m in four.teacher['members'])
+    assert four.teacher['val_loss'] < 0.9 * best_member
+    same = lambda m: {k: v for k, v in m.items() if k != 'seconds'}   # noqa: E731
+    assert same(one.teacher['members'][0]) == same(four.teacher['members'][0])
+    assert one.teacher['val_loss'] == pytest.approx(one.teacher['members'][0]['val_loss'], rel=1e-5)
+    assert not np.allclose(together, alone)
 
 
 def test_a_distilled_surrogate_that_validates_worse_is_not_kept(monkeypatch):

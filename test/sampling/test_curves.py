@@ -82,14 +82,16 @@ def test_distilled_curves_retrain_the_saved_models_and_say_so(study):
     out = tmp / 'distilled'
     shutil.copytree(tmp / 'out', out)
     lines: list[str] = []
-    spec = replace(result.spec, distil_to=110, strategies=('random',))
+    spec = replace(result.spec, distil_to=110, strategies=('random',), teachers=2)
     again = run_curves(spec, ROBOT, lambda: make_virtual_face(ROBOT, seed=0),
                        make_virtual_face(ROBOT, seed=0), out, lines.append)
-    assert any('trained with 0 pseudo-samples, not 50: training it again' in line for line in lines)
-    assert any('model_random_100.pt was trained with 0 pseudo-samples, not 10' in line
-               for line in lines)
+    assert any('trained with no pseudo-samples, not 50 pseudo-samples of 2 teacher(s): training '
+               'it again' in line for line in lines)
+    assert any('model_random_100.pt was trained with no pseudo-samples, not 10 pseudo-samples'
+               in line for line in lines)
     bundle = load_model(out / 'model_random_60.pt', robot=ROBOT)
     assert bundle.metadata['training']['distillation']['pseudo_samples'] == 50
+    assert bundle.metadata['training']['distillation']['teachers'] == 2
     assert load_model(out / 'model_random_100.pt', robot=ROBOT).metadata['training'][
         'distillation']['pseudo_samples'] == 10
     assert 'of n < 110 samples also learns from 110 - n skin-safe' in curves_markdown(again, None, tmp)
@@ -102,5 +104,17 @@ def test_distilled_curves_retrain_the_saved_models_and_say_so(study):
         assert again.point('random', n).surrogate == (
             'distilled' if kept == 'distilled' else 'plain kept')
         assert f'| {again.point("random", n).surrogate} |' in curves_markdown(again, None, tmp)
+    assert 'labelled by the mean of 2 additive teachers' in curves_markdown(again, None, tmp)
+    # ... nor models taught by another number of teachers
+    lines.clear()
+    run_curves(replace(spec, teachers=1), ROBOT,
+               lambda: make_virtual_face(ROBOT, seed=0), make_virtual_face(ROBOT, seed=0), out,
+               lines.append)
+    assert any('model_random_60.pt was trained with 50 pseudo-samples of 2 teacher(s), not 50 '
+               'pseudo-samples of 1 teacher(s)' in line for line in lines)
+    assert load_model(out / 'model_random_60.pt', robot=ROBOT).metadata['training'][
+        'distillation']['teachers'] == 1
     with pytest.raises(ValueError, match='distil_to must be >= 0'):
         replace(spec, distil_to=-1).check()
+    with pytest.raises(ValueError, match='teachers must be at least 1'):
+        replace(spec, teachers=0).check()
