@@ -163,6 +163,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
                          baseline_configs=grid_configs(args.curve_grid, inverse=True),
                          human_samples=args.human_samples, block_seconds=args.block_seconds,
                          distil_to=args.curve_distil_to, teachers=args.teachers,
+                         workers=args.workers,
                          active=ActiveSettings(threads=threads))   # --threads: see set_threads
         say = (lambda line: None) if args.quiet else (lambda line: print(line, file=sys.stderr))
         curves = run_curves(spec, robot, lambda: face_from_args(args, robot), eval_backend,

@@ -21,7 +21,8 @@ samples are partly its own draw, and they average out. Measured once on 2000 sam
 virtual faces, robot BD against the paper's 20000-sample model: one teacher 1.30 / 1.34 of it,
 four 1.21 / 1.25, eight 1.18 / 1.22 (one training seed each; models of different seeds differ
 by up to about 10%, so the validation loss, which fell with every teacher added, is the
-steadier sign). Teachers train one after another: each is small, the cost is K times one.
+steadier sign). Teachers train in parallel processes where the caller gives workers (`train --workers`);
+the cost is K teachers' training over that many cores.
 """
 
 from __future__ import annotations
@@ -50,7 +51,7 @@ DEFAULT_TEACHERS = 4        # teachers whose mean labels the pseudo-samples
 TEACHER_SEED_STRIDE = 7919  # teacher k trains from seed + k * stride (teacher 0: the seed itself)
 
 __all__ = ['DEFAULT_BUMPS', 'DEFAULT_TEACHERS', 'KEPT_DISTILLED', 'AdditiveTeacher', 'Distillation',
-           'TeacherEnsemble', 'bumps', 'pseudo_samples', 'teacher_seed']
+           'TeacherBuilder', 'TeacherEnsemble', 'bumps', 'pseudo_samples', 'teacher_seed']
 
 
 def bumps(x: torch.Tensor, count: int) -> torch.Tensor:
@@ -96,6 +97,20 @@ class TeacherEnsemble(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """The members' mean prediction (N, B)."""
         return torch.stack([m(x) for m in self.members]).mean(dim=0)
+
+
+@dataclass(frozen=True)
+class TeacherBuilder:
+    """A picklable `config -> AdditiveTeacher(inputs, outputs, config, bump_count)`, for
+    worker processes."""
+
+    inputs: int
+    outputs: int
+    bump_count: int = DEFAULT_BUMPS
+
+    def __call__(self, config: TrainConfig) -> AdditiveTeacher:
+        """A fresh teacher of the config's MLP architecture."""
+        return AdditiveTeacher(self.inputs, self.outputs, config, self.bump_count)
 
 
 def teacher_seed(seed: int, k: int) -> int:

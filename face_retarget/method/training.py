@@ -27,8 +27,8 @@ from face_retarget.method.distillation import (
     DEFAULT_BUMPS,
     DEFAULT_TEACHERS,
     KEPT_DISTILLED,
-    AdditiveTeacher,
     Distillation,
+    TeacherBuilder,
     TeacherEnsemble,
     pseudo_samples,
     teacher_seed,
@@ -44,7 +44,7 @@ Progress = Callable[[str, int, int, float], None]   # (label, epoch, max_epochs,
 Net = TypeVar('Net', bound=nn.Module)
 __all__ = ['GRIDS', 'INVERSE_GRIDS', 'MLPBuilder', 'SplitData', 'TrainConfig', 'TrainResult',
            'build_bundle', 'describe_grid', 'fit_model', 'grid_configs', 'grid_search', 'teach',
-           'train_inverse', 'train_network', 'train_surrogate']
+           'train_inverse', 'train_jobs', 'train_network', 'train_surrogate']
 
 
 @dataclass
@@ -162,15 +162,59 @@ class MLPBuilder:
                             config.activation)
 
 
-def _train_in_worker(build: MLPBuilder, config: TrainConfig,
+# Builders that can travel to a worker process (frozen dataclasses, no closures).
+Builder = MLPBuilder | TeacherBuilder
+
+
+def _train_in_worker(build: Builder, config: TrainConfig,
                      data: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
                      seed: int, device: str) -> tuple[dict[str, torch.Tensor], TrainResult[nn.Module]]:
-    torch.set_num_threads(1)    # one core per configuration: the workers are the parallelism
+    torch.set_num_threads(1)    # one core per job: the workers are the parallelism
     torch.manual_seed(seed)
     result: TrainResult[nn.Module] = train_network(build(config), *data, config, seed=seed,
                                                    device=device)
     # the weights travel as a state dict; the parent rebuilds the network around them
     return result.model.state_dict(), dataclasses.replace(result, model=nn.Identity())
+
+
+def train_jobs(
+    build: Callable[[TrainConfig], Net],
+    jobs: Sequence[tuple[TrainConfig, int]],
+    data: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+    *,
+    device: str = 'cpu',
+    progress: Progress | None = None,
+    workers: int = 1,
+) -> list[TrainResult[Net]]:
+    """Train one network per (config, seed) job on `data`, in job order.
+
+    With `workers` > 1 (and a picklable `build`: MLPBuilder, TeacherBuilder) the jobs train in
+    that many processes at once, one torch thread each; `progress` then hears of each job once,
+    when it is done. The results are the same as one at a time."""
+    results: list[TrainResult[Net]] = []
+    make = build        # typed as the caller's network, whatever isinstance narrows below
+    if workers > 1 and len(jobs) > 1 and isinstance(build, (MLPBuilder, TeacherBuilder)):
+        import multiprocessing
+
+        context = multiprocessing.get_context('spawn')   # no forked torch state
+        with ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=context) as pool:
+            futures = [pool.submit(_train_in_worker, build, c, data, s, device) for c, s in jobs]
+            for (config, _), future in zip(jobs, futures):
+                state, done = future.result()
+                model = make(config)
+                model.load_state_dict(state)
+                model.eval()
+                results.append(TrainResult(model, done.config, done.val_loss, done.best_epoch,
+                                           done.epochs, done.seconds, done.history))
+                if progress:
+                    progress(config.label(), config.max_epochs, config.max_epochs,
+                             results[-1].val_loss)
+        return results
+    for config, seed in jobs:
+        torch.manual_seed(seed)   # same initial weights for the same architecture and seed
+        results.append(train_network(build(config), *data, config, seed=seed, device=device,
+                                     progress=progress))
+    return results
 
 
 def grid_search(
@@ -185,35 +229,11 @@ def grid_search(
 ) -> tuple[TrainResult[Net], list[TrainResult[Net]]]:
     """Train every config (same seed); the best is the lowest validation loss.
 
-    With `workers` > 1 (and a picklable `build`, such as MLPBuilder) the configurations train
-    in that many processes at once, one torch thread each; `progress` then hears of each
-    configuration once, when it is done. The results are the same as one at a time.
-    """
+    `workers` > 1 trains the configurations in parallel processes (`train_jobs`)."""
     if not configs:
         raise ValueError('empty grid')
-    results: list[TrainResult[Net]] = []
-    make = build        # typed as the caller's network, whatever isinstance narrows below
-    if workers > 1 and len(configs) > 1 and isinstance(build, MLPBuilder):
-        import multiprocessing
-
-        context = multiprocessing.get_context('spawn')   # no forked torch state
-        with ProcessPoolExecutor(max_workers=min(workers, len(configs)), mp_context=context) as pool:
-            futures = [pool.submit(_train_in_worker, build, c, data, seed, device) for c in configs]
-            for config, future in zip(configs, futures):
-                state, done = future.result()
-                model = make(config)
-                model.load_state_dict(state)
-                model.eval()
-                results.append(TrainResult(model, done.config, done.val_loss, done.best_epoch,
-                                           done.epochs, done.seconds, done.history))
-                result = results[-1]
-                if progress:
-                    progress(config.label(), config.max_epochs, config.max_epochs, result.val_loss)
-        return min(results, key=lambda r: r.val_loss), results
-    for config in configs:
-        torch.manual_seed(seed)   # same initial weights for the same architecture
-        results.append(train_network(build(config), *data, config, seed=seed, device=device,
-                                     progress=progress))
+    results = train_jobs(build, [(c, seed) for c in configs], data, device=device,
+                         progress=progress, workers=workers)
     return min(results, key=lambda r: r.val_loss), results
 
 
@@ -259,21 +279,19 @@ def train_surrogate(
 
 def teach(split: SplitData, robot: RobotDescription, config: TrainConfig, pseudo: int, *,
           seed: int = 0, device: str = 'cpu', bump_count: int = DEFAULT_BUMPS,
-          teachers: int = DEFAULT_TEACHERS) -> tuple[tuple[np.ndarray, np.ndarray], Distillation]:
+          teachers: int = DEFAULT_TEACHERS,
+          workers: int = 1) -> tuple[tuple[np.ndarray, np.ndarray], Distillation]:
     """Train `teachers` additive teachers on the real training split (`config`'s MLP and its
-    optimiser, seeds `teacher_seed(seed, k)`) and label `pseudo` skin-safe random commands
-    with their mean (`method.distillation`)."""
+    optimiser, seeds `teacher_seed(seed, k)`, `workers` at a time) and label `pseudo`
+    skin-safe random commands with their mean (`method.distillation`)."""
     if teachers < 1:
         raise ValueError(f'need at least one teacher, got {teachers}')
     start = time.perf_counter()
-    members: list[TrainResult[AdditiveTeacher]] = []
-    for k in range(teachers):
-        member_seed = teacher_seed(seed, k)
-        torch.manual_seed(member_seed)
-        members.append(train_network(
-            AdditiveTeacher(split.x.shape[1], 52, config, bump_count),
-            split.x[split.train], split.y[split.train], split.x[split.val], split.y[split.val],
-            config, seed=member_seed, device=device))
+    members = train_jobs(
+        TeacherBuilder(split.x.shape[1], 52, bump_count),
+        [(config, teacher_seed(seed, k)) for k in range(teachers)],
+        (split.x[split.train], split.y[split.train], split.x[split.val], split.y[split.val]),
+        device=device, workers=workers)
     ensemble = TeacherEnsemble([m.model for m in members])
     val_loss = _loss(ensemble, torch.as_tensor(split.x[split.val], dtype=torch.float32),
                      torch.as_tensor(split.y[split.val], dtype=torch.float32))
@@ -291,7 +309,7 @@ def _distilled(
     """The distilled surrogate where it validates better than `plain` on the real samples,
     else `plain`; a teacher that validates no better than `plain` teaches nothing."""
     extra, distillation = teach(split, robot, configs[0], pseudo, seed=seed, device=device,
-                                teachers=teachers)
+                                teachers=teachers, workers=workers)
     distillation.plain_val_loss = plain.val_loss
     if distillation.teacher['val_loss'] >= plain.val_loss:
         distillation.kept = 'plain: the teacher validated no better than the plain surrogate'

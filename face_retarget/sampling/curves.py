@@ -70,6 +70,7 @@ class CurveSpec:
     solver: SolverSettings | None = None             # recorded in every model (default: the package's)
     distil_to: int = 0      # pseudo-samples of an additive teacher up to this many in all (0: none)
     teachers: int = DEFAULT_TEACHERS    # whose mean labels them
+    workers: int = 1        # processes that train a model's configurations and teachers at once
 
     def check(self) -> None:
         """ValueError for sizes the study cannot run."""
@@ -77,8 +78,9 @@ class CurveSpec:
             raise ValueError('learning-curve sizes must be at least 30 samples')
         if self.distil_to < 0:
             raise ValueError(f'distil_to must be >= 0 samples, got {self.distil_to}')
-        if self.teachers < 1:
-            raise ValueError(f'teachers must be at least 1, got {self.teachers}')
+        if self.teachers < 1 or self.workers < 1:
+            raise ValueError(f'teachers and workers must be at least 1, got {self.teachers} '
+                             f'and {self.workers}')
         if 'active' in self.strategies and min(self.sizes) < self.active.first_round:
             raise ValueError(f'learning-curve size {min(self.sizes)} is smaller than the active '
                              f'first round ({self.active.first_round})')
@@ -199,7 +201,7 @@ def _model(spec: CurveSpec, robot: RobotDescription, out: Path, name: str, bag: 
     begin = time.perf_counter()
     bundle = fit_model(subset, spec.configs, spec.baseline_configs if with_baselines else (),
                        seed=spec.split_seed, solver=spec.solver, distil=spec.pseudo_samples(n),
-                       teachers=spec.teachers)
+                       teachers=spec.teachers, workers=spec.workers)
     bundle.metadata['training']['seconds'] = round(time.perf_counter() - begin, 1)
     bundle.metadata['training']['prefix_of'] = f'{bag} (first {n} samples)'
     save_model(model_path, bundle)

@@ -1,5 +1,7 @@
 """Distillation (method.distillation): the additive teacher, its pseudo-samples, fit_model(distil)."""
 
+import pickle
+
 import numpy as np
 import pytest
 import torch
@@ -11,6 +13,7 @@ from face_retarget.face.sim import make_virtual_face
 from face_retarget.method.distillation import (
     DEFAULT_TEACHERS,
     AdditiveTeacher,
+    TeacherBuilder,
     TeacherEnsemble,
     bumps,
     pseudo_samples,
@@ -143,6 +146,21 @@ def test_teachers_from_different_seeds_validate_better_together_than_alone():
     assert same(one.teacher['members'][0]) == same(four.teacher['members'][0])
     assert one.teacher['val_loss'] == pytest.approx(one.teacher['members'][0]['val_loss'], rel=1e-5)
     assert not np.allclose(together, alone)
+
+
+def test_teachers_in_worker_processes_label_as_one_after_another():
+    """`workers=2`: the teachers train in two spawned processes (TeacherBuilder travels, the
+    weights come back) and the labels are those of training them in turn."""
+    data = collection(200)
+    split = SplitData.from_collection(data, seed=0)
+    (x_seq, y_seq), in_turn = teach(split, data.robot, FAST, 60, seed=3, teachers=2)
+    (x_par, y_par), parallel = teach(split, data.robot, FAST, 60, seed=3, teachers=2, workers=2)
+    np.testing.assert_array_equal(x_par, x_seq)
+    np.testing.assert_allclose(y_par, y_seq, atol=1e-6)
+    assert [m['val_loss'] for m in parallel.teacher['members']] == pytest.approx(
+        [m['val_loss'] for m in in_turn.teacher['members']], rel=1e-5)
+    builder = TeacherBuilder(4, 52, 6)
+    assert pickle.loads(pickle.dumps(builder)) == builder and builder(FAST).bump_count == 6
 
 
 def test_a_distilled_surrogate_that_validates_worse_is_not_kept(monkeypatch):
