@@ -78,9 +78,10 @@ class CurveSpec:
             raise ValueError('learning-curve sizes must be at least 30 samples')
         if self.distil_to < 0:
             raise ValueError(f'distil_to must be >= 0 samples, got {self.distil_to}')
-        if self.teachers < 1 or self.workers < 1:
-            raise ValueError(f'teachers and workers must be at least 1, got {self.teachers} '
-                             f'and {self.workers}')
+        if self.teachers < 1:
+            raise ValueError(f'teachers must be at least 1, got {self.teachers}')
+        if self.workers < 1:
+            raise ValueError(f'workers must be at least 1, got {self.workers}')
         if 'active' in self.strategies and min(self.sizes) < self.active.first_round:
             raise ValueError(f'learning-curve size {min(self.sizes)} is smaller than the active '
                              f'first round ({self.active.first_round})')

@@ -118,3 +118,5 @@ def test_distilled_curves_retrain_the_saved_models_and_say_so(study):
         replace(spec, distil_to=-1).check()
     with pytest.raises(ValueError, match='teachers must be at least 1'):
         replace(spec, teachers=0).check()
+    with pytest.raises(ValueError, match='workers must be at least 1'):
+        replace(spec, workers=0).check()
