@@ -21,8 +21,8 @@ samples are partly its own draw, and they average out. Measured once on 2000 sam
 virtual faces, robot BD against the paper's 20000-sample model: one teacher 1.30 / 1.34 of it,
 four 1.21 / 1.25, eight 1.18 / 1.22 (one training seed each; models of different seeds differ
 by up to about 10%, so the validation loss, which fell with every teacher added, is the
-steadier sign). Teachers train in parallel processes where the caller gives workers (`train --workers`);
-the cost is K teachers' training over that many cores.
+steadier sign). Teachers train in parallel processes where the caller gives workers
+(`train --workers`): the cost is K teachers' training over that many cores.
 """
 
 from __future__ import annotations

@@ -193,7 +193,7 @@ def train_jobs(
     when it is done. The results are the same as one at a time."""
     results: list[TrainResult[Net]] = []
     make = build        # typed as the caller's network, whatever isinstance narrows below
-    if workers > 1 and len(jobs) > 1 and isinstance(build, (MLPBuilder, TeacherBuilder)):
+    if workers > 1 and len(jobs) > 1 and isinstance(build, Builder):
         import multiprocessing
 
         context = multiprocessing.get_context('spawn')   # no forked torch state
@@ -284,9 +284,7 @@ def teach(split: SplitData, robot: RobotDescription, config: TrainConfig, pseudo
     """Train `teachers` additive teachers on the real training split (`config`'s MLP and its
     optimiser, seeds `teacher_seed(seed, k)`, `workers` at a time) and label `pseudo`
     skin-safe random commands with their mean (`method.distillation`)."""
-    if teachers < 1:
-        raise ValueError(f'need at least one teacher, got {teachers}')
-    start = time.perf_counter()
+    start = time.perf_counter()     # no teachers: TeacherEnsemble refuses, before any training
     members = train_jobs(
         TeacherBuilder(split.x.shape[1], 52, bump_count),
         [(config, teacher_seed(seed, k)) for k in range(teachers)],

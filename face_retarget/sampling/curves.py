@@ -171,12 +171,16 @@ def _surrogate_kind(bundle: ModelBundle) -> str:
     return 'distilled' if record.get('kept') == KEPT_DISTILLED else 'plain kept'
 
 
+def _teaching(pseudo: int, teachers: int) -> tuple[int, int]:
+    """(pseudo-samples, teachers) as compared: without pseudo-samples no teacher counts."""
+    return pseudo, (teachers if pseudo else 0)
+
+
 def _recorded_teaching(bundle: ModelBundle) -> tuple[int, int]:
     """How many teacher-labelled samples a model learnt from besides its own, and from how
     many teachers ((0, 0): none; files from before ensembles had one teacher)."""
     record = bundle.metadata['training'].get('distillation') or {}
-    pseudo = int(record.get('pseudo_samples', 0))
-    return pseudo, (int(record.get('teachers', 1)) if pseudo else 0)
+    return _teaching(int(record.get('pseudo_samples', 0)), int(record.get('teachers', 1)))
 
 
 def _teaching_label(teaching: tuple[int, int]) -> str:
@@ -190,7 +194,7 @@ def _model(spec: CurveSpec, robot: RobotDescription, out: Path, name: str, bag: 
     """The model of the first n samples (trained, or the one an earlier run saved)."""
     model_path = out / f'model_{name}_{n}.pt'
     subset = _prefix(data, n)
-    wanted = spec.pseudo_samples(n), spec.teachers if spec.pseudo_samples(n) else 0
+    wanted = _teaching(spec.pseudo_samples(n), spec.teachers)
     if model_path.exists():
         saved = load_model(model_path, robot=robot)
         recorded = _recorded_teaching(saved)
