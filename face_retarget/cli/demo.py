@@ -30,6 +30,7 @@ from face_retarget.cli.evaluate import (
 from face_retarget.cli.train import (
     add_common_arguments,
     add_training_arguments,
+    check_training_arguments,
     print_training_summary,
     set_threads,
     train_from_args,
@@ -72,6 +73,7 @@ PAPER_TEXT = SHARED / 'paper' / 'retargeting-paper.txt'
 def cmd_demo(args: argparse.Namespace) -> int:
     """`demo`: collect, train and evaluate on the virtual face; write EVALUATION.md."""
     check_evaluation_arguments(args)
+    check_training_arguments(args)
     if args.settle_seeds < 1:
         raise CliError(f'--settle-seeds must be at least 1, got {args.settle_seeds}')
     if args.curve_distil_to < 0:
@@ -163,6 +165,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
                          baseline_configs=grid_configs(args.curve_grid, inverse=True),
                          human_samples=args.human_samples, block_seconds=args.block_seconds,
                          distil_to=args.curve_distil_to, teachers=args.teachers,
+                         distil_rounds=args.distil_rounds,
                          workers=args.workers,
                          active=ActiveSettings(threads=threads))   # --threads: see set_threads
         say = (lambda line: None) if args.quiet else (lambda line: print(line, file=sys.stderr))

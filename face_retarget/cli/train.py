@@ -13,7 +13,7 @@ from tqdm import tqdm
 
 from face_retarget.cli.common import CliError, Subparsers, register_user_error
 from face_retarget.data.dataset import load_collections
-from face_retarget.method.distillation import DEFAULT_TEACHERS
+from face_retarget.method.distillation import DEFAULT_DISTIL_ROUNDS, DEFAULT_TEACHERS
 from face_retarget.method.model import ModelBundle, ModelFileError, save_model
 from face_retarget.method.solver.settings import (
     INIT_STRATEGIES,
@@ -86,6 +86,10 @@ def add_training_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument('--teachers', type=int, default=DEFAULT_TEACHERS, metavar='K',
                    help='distillation (--distil, and the demo\'s learning curves): the mean of K '
                         f'additive teachers labels the pseudo-samples (default {DEFAULT_TEACHERS})')
+    p.add_argument('--distil-rounds', type=int, default=DEFAULT_DISTIL_ROUNDS, metavar='R',
+                   help='distillation: up to R born-again rounds after the first student (the '
+                        'kept student relabels the pseudo-samples for a fresh one, kept while '
+                        f'the validation loss falls; default {DEFAULT_DISTIL_ROUNDS}, 0: none)')
     p.add_argument('--solver-init', choices=INIT_STRATEGIES, default=None,
                    help=f"start strategy recorded in the model (default {default_solver_settings()['init']})")
     p.add_argument('--solver-projection', choices=PROJECTIONS, default=None,
@@ -136,14 +140,21 @@ def training_grids(args: argparse.Namespace) -> tuple[list[TrainConfig], list[Tr
     return grid_configs(args.grid, base), inverse
 
 
-def train_from_args(args: argparse.Namespace, bags: list[str], quiet: bool = False) -> ModelBundle:
-    """Shared by `train` and `demo`: load bags, grid-search, return the bundle."""
+def check_training_arguments(args: argparse.Namespace) -> None:
+    """CliError for training options no training can use (`demo` asks before it collects)."""
     if args.max_epochs < 1 or args.workers < 1:
         raise CliError('--max-epochs and --workers must be at least 1')
     if args.distil < 0:
         raise CliError(f'--distil must be 0 or more pseudo-samples, got {args.distil}')
     if args.teachers < 1:
         raise CliError(f'--teachers must be at least 1, got {args.teachers}')
+    if args.distil_rounds < 0:
+        raise CliError(f'--distil-rounds must be 0 or more, got {args.distil_rounds}')
+
+
+def train_from_args(args: argparse.Namespace, bags: list[str], quiet: bool = False) -> ModelBundle:
+    """Shared by `train` and `demo`: load bags, grid-search, return the bundle."""
+    check_training_arguments(args)
     device = resolve_device(args.device)
     data = load_collections(bags)
     if len(data) < 30:
@@ -168,7 +179,8 @@ def train_from_args(args: argparse.Namespace, bags: list[str], quiet: bool = Fal
     start = time.perf_counter()
     bundle = fit_model(data, configs, inverse, seed=args.split_seed, init_seed=args.init_seed,
                        device=device, solver=solver_from_args(args), progress=tracked,
-                       workers=workers, distil=args.distil, teachers=args.teachers)
+                       workers=workers, distil=args.distil, teachers=args.teachers,
+                       distil_rounds=args.distil_rounds)
     bar.close()
     bundle.metadata['training']['seconds'] = round(time.perf_counter() - start, 1)
     bundle.metadata['training']['threads'] = torch.get_num_threads()
@@ -204,6 +216,10 @@ def print_training_summary(bundle: ModelBundle, out: Path) -> None:
               f"kept {d['kept']} (val loss teacher {d['teacher']['val_loss']:.6f}, plain "
               f"{d['plain_val_loss']:.6f}, distilled "
               f"{'not trained' if student is None else f'{student:.6f}'}; {d['seconds']} s)")
+        if d.get('round_val_losses'):
+            losses = ', '.join(f'{v:.6f}' for v in d['round_val_losses'])
+            print(f"  born-again rounds: {d['rounds_kept']} of {d['rounds']} kept (val loss "
+                  f"{losses})")
     if 'inverse_nn' in bundle.metadata:
         inv = bundle.metadata['inverse_nn']
         print(f"  inverse network: val loss {inv['val_loss']:.6f} ({inv['epochs']} epochs)")

@@ -23,12 +23,22 @@ four 1.21 / 1.25, eight 1.18 / 1.22 (one training seed each; models of different
 by up to about 10%, so the validation loss, which fell with every teacher added, is the
 steadier sign). Teachers train in parallel processes where the caller gives workers
 (`train --workers`): the cost is K teachers' training over that many cores.
+
+Then born-again rounds (`train --distil-rounds R`): the kept student relabels the same
+pseudo commands, and a fresh student (seed `student_seed(seed, r)`) trains on the real
+samples and those labels. Its labels are smoother than the teachers' bumps, and it has
+already learnt what the real samples say about the interactions. A round's student is kept
+only while the validation loss on the real samples falls, so the rounds stop at the first
+that does not help. Measured once on 2000 samples (one seed): validation loss 1.25e-4 ->
+1.15e-4 -> 1.09e-4 over two rounds on the default face, 1.28e-4 -> 1.24e-4 -> 1.18e-4 on a
+second face; robot BD 1.20 -> 1.16 and 1.29 -> 1.17 of the 20000-sample model's. Each round
+costs one more student's training.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -48,10 +58,12 @@ TEACHER_LEAK = 0.01
 KEPT_DISTILLED = 'distilled'   # Distillation.kept when the model's surrogate is the distilled one
 PSEUDO_SEED = 0x5EED        # the pseudo commands' generator is (PSEUDO_SEED, training seed)
 DEFAULT_TEACHERS = 4        # teachers whose mean labels the pseudo-samples
+DEFAULT_DISTIL_ROUNDS = 2   # born-again rounds after the first student, while validation falls
 TEACHER_SEED_STRIDE = 7919  # teacher k trains from seed + k * stride (teacher 0: the seed itself)
 
-__all__ = ['DEFAULT_BUMPS', 'DEFAULT_TEACHERS', 'KEPT_DISTILLED', 'AdditiveTeacher', 'Distillation',
-           'TeacherBuilder', 'TeacherEnsemble', 'bumps', 'pseudo_samples', 'teacher_seed']
+__all__ = ['DEFAULT_BUMPS', 'DEFAULT_DISTIL_ROUNDS', 'DEFAULT_TEACHERS', 'KEPT_DISTILLED',
+           'AdditiveTeacher', 'Distillation', 'TeacherBuilder', 'TeacherEnsemble', 'bumps', 'label',
+           'pseudo_samples', 'student_seed', 'teacher_seed']
 
 
 def bumps(x: torch.Tensor, count: int) -> torch.Tensor:
@@ -118,6 +130,20 @@ def teacher_seed(seed: int, k: int) -> int:
     return seed + k * TEACHER_SEED_STRIDE
 
 
+def student_seed(seed: int, round_: int) -> int:
+    """The training seed of the born-again student of `round_` (0: the first student, which
+    trains from `seed` itself) of a model trained with `seed`."""
+    return seed + round_
+
+
+def label(model: nn.Module, x: NDArray[np.float64]) -> NDArray[np.float64]:
+    """A trained model's blendshapes (N, 52) for normalised commands `x` (N, C), in eval mode."""
+    model.eval()
+    with torch.no_grad():
+        y: NDArray[np.float64] = model(torch.as_tensor(x, dtype=torch.float32)).double().numpy()
+    return y
+
+
 def pseudo_samples(teacher: nn.Module, robot: RobotDescription, count: int,
                    seed: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """`count` skin-safe random commands (the collection's own rule, normalised) and the
@@ -126,10 +152,7 @@ def pseudo_samples(teacher: nn.Module, robot: RobotDescription, count: int,
         raise ValueError(f'pseudo-sample count must be >= 0, got {count}')
     commands = robot.sample_commands(np.random.default_rng([PSEUDO_SEED, seed]), count)
     x = robot.normalise(commands)
-    teacher.eval()
-    with torch.no_grad():
-        y = teacher(torch.as_tensor(x, dtype=torch.float32)).double().numpy()
-    return x, y
+    return x, label(teacher, x)
 
 
 @dataclass
@@ -138,7 +161,9 @@ class Distillation:
 
     The distilled surrogate is kept only where its validation loss on the real samples is
     below the surrogate trained on them alone (`plain_val_loss`); otherwise the model is that
-    plain surrogate, and `kept` says why."""
+    plain surrogate, and `kept` says why. Of the born-again rounds asked for (`rounds`),
+    `round_val_losses` holds each trained student's validation loss and `rounds_kept` how many
+    were kept (each only while the loss fell)."""
 
     pseudo: int                     # teacher-labelled commands asked for
     bump_count: int
@@ -148,6 +173,9 @@ class Distillation:
     plain_val_loss: float = float('nan')
     student_val_loss: float | None = None     # None: not trained (the teacher did no better)
     kept: str = ''
+    rounds: int = 0
+    round_val_losses: list[float] = field(default_factory=list)
+    rounds_kept: int = 0
 
     def summary(self) -> dict[str, Any]:
         """Plain data for metadata['training']['distillation']."""
@@ -155,9 +183,12 @@ class Distillation:
                 'teachers': self.teachers,
                 'teacher': self.teacher, 'seconds': round(self.seconds, 2),
                 'plain_val_loss': self.plain_val_loss, 'student_val_loss': self.student_val_loss,
-                'kept': self.kept,
+                'kept': self.kept, 'rounds': self.rounds,
+                'round_val_losses': self.round_val_losses, 'rounds_kept': self.rounds_kept,
                 'rule': 'teacher = MLP + per-actuator Gaussian bumps (logit space), trained on '
                         'the real training split; labels = the mean of the teachers (seeds '
                         'apart); the surrogate trains on real + teacher-labelled skin-safe '
                         'random commands; kept only if its validation loss on real samples is '
-                        'below the surrogate trained on them alone'}
+                        'below the surrogate trained on them alone; then each born-again round '
+                        'relabels the same commands with the kept student and trains a fresh '
+                        'one, kept only while that validation loss falls'}

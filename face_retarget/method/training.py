@@ -25,12 +25,15 @@ from face_retarget.data.dataset import CollectionData, split_indices
 from face_retarget.face.robot import RobotDescription
 from face_retarget.method.distillation import (
     DEFAULT_BUMPS,
+    DEFAULT_DISTIL_ROUNDS,
     DEFAULT_TEACHERS,
     KEPT_DISTILLED,
     Distillation,
     TeacherBuilder,
     TeacherEnsemble,
+    label,
     pseudo_samples,
+    student_seed,
     teacher_seed,
 )
 from face_retarget.method.grids import GRIDS, INVERSE_GRIDS, TrainConfig, describe_grid, grid_configs
@@ -303,12 +306,15 @@ def _distilled(
     split: SplitData, robot: RobotDescription, configs: Sequence[TrainConfig], pseudo: int,
     plain: TrainResult[SurrogateMLP], plain_grid: list[TrainResult[SurrogateMLP]], *,
     seed: int, device: str, progress: Progress | None, workers: int, teachers: int,
+    rounds: int,
 ) -> tuple[TrainResult[SurrogateMLP], list[TrainResult[SurrogateMLP]], Distillation]:
     """The distilled surrogate where it validates better than `plain` on the real samples,
-    else `plain`; a teacher that validates no better than `plain` teaches nothing."""
+    else `plain`; a teacher that validates no better than `plain` teaches nothing. Then up to
+    `rounds` born-again students, each kept only while the validation loss falls."""
     extra, distillation = teach(split, robot, configs[0], pseudo, seed=seed, device=device,
                                 teachers=teachers, workers=workers)
     distillation.plain_val_loss = plain.val_loss
+    distillation.rounds = rounds
     if distillation.teacher['val_loss'] >= plain.val_loss:
         distillation.kept = 'plain: the teacher validated no better than the plain surrogate'
         return plain, plain_grid, distillation
@@ -319,6 +325,18 @@ def _distilled(
         distillation.kept = 'plain: the distilled surrogate validated no better'
         return plain, plain_grid, distillation
     distillation.kept = KEPT_DISTILLED
+    start = time.perf_counter()
+    for round_ in range(1, rounds + 1):
+        relabelled = (extra[0], label(student.model, extra[0]))   # the same commands
+        again, again_grid = train_surrogate(split, configs, seed=student_seed(seed, round_),
+                                            device=device, progress=progress, workers=workers,
+                                            extra=relabelled)
+        distillation.round_val_losses.append(again.val_loss)
+        if again.val_loss >= student.val_loss:
+            break
+        student, student_grid = again, again_grid
+        distillation.rounds_kept = round_
+    distillation.seconds += time.perf_counter() - start
     return student, student_grid, distillation
 
 
@@ -400,6 +418,7 @@ def fit_model(
     workers: int = 1,
     distil: int = 0,
     teachers: int = DEFAULT_TEACHERS,
+    distil_rounds: int = DEFAULT_DISTIL_ROUNDS,
 ) -> ModelBundle:
     """Collection -> model bundle: split with `seed`, grid-search surrogate (and inverse
     baseline) from initial weights and batch order drawn with `init_seed` (default: `seed`, so
@@ -408,7 +427,8 @@ def fit_model(
     `distil` > 0: a second surrogate also learns from that many skin-safe random commands
     labelled by the mean of `teachers` additive teachers (`teach`, the grid's first
     configuration), for small collections; it replaces the first only where it validates
-    better on the real samples.
+    better on the real samples. Up to `distil_rounds` born-again students follow, each
+    learning the kept one's labels of the same commands, kept while validation falls.
 
     Two models on the same split with different `init_seed` show the training noise: how far
     apart two models trained on the *same* readings fall."""
@@ -418,6 +438,8 @@ def fit_model(
         raise ValueError(f'distil must be >= 0 pseudo-samples, got {distil}')
     if teachers < 1:
         raise ValueError(f'need at least one teacher, got {teachers}')
+    if distil_rounds < 0:
+        raise ValueError(f'distil_rounds must be >= 0, got {distil_rounds}')
     best, grid = train_surrogate(split, configs, seed=weights_seed, device=device,
                                  progress=progress, workers=workers)
     distillation = None
@@ -425,7 +447,7 @@ def fit_model(
         best, grid, distillation = _distilled(split, data.robot, configs, distil, best, grid,
                                               seed=weights_seed, device=device,
                                               progress=progress, workers=workers,
-                                              teachers=teachers)
+                                              teachers=teachers, rounds=distil_rounds)
     inverse = None
     if inverse_configs:
         tagged = None if progress is None else (

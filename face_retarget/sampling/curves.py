@@ -36,7 +36,7 @@ from face_retarget.evaluation.methods import BASELINES, build_methods
 from face_retarget.evaluation.metrics import DEFAULT_BLOCK_SECONDS, MeanCI
 from face_retarget.face.backend import FaceBackend, TimedFace, has_observe
 from face_retarget.face.robot import RobotDescription
-from face_retarget.method.distillation import DEFAULT_TEACHERS, KEPT_DISTILLED
+from face_retarget.method.distillation import DEFAULT_DISTIL_ROUNDS, DEFAULT_TEACHERS, KEPT_DISTILLED
 from face_retarget.method.model import ModelBundle, load_model, save_model
 from face_retarget.method.solver.retargeter import Retargeter
 from face_retarget.method.solver.settings import SolverSettings
@@ -70,6 +70,7 @@ class CurveSpec:
     solver: SolverSettings | None = None             # recorded in every model (default: the package's)
     distil_to: int = 0      # pseudo-samples of an additive teacher up to this many in all (0: none)
     teachers: int = DEFAULT_TEACHERS    # whose mean labels them
+    distil_rounds: int = DEFAULT_DISTIL_ROUNDS   # born-again rounds after the first student
     workers: int = 1        # processes that train a model's configurations and teachers at once
 
     def check(self) -> None:
@@ -80,6 +81,8 @@ class CurveSpec:
             raise ValueError(f'distil_to must be >= 0 samples, got {self.distil_to}')
         if self.teachers < 1:
             raise ValueError(f'teachers must be at least 1, got {self.teachers}')
+        if self.distil_rounds < 0:
+            raise ValueError(f'distil_rounds must be >= 0, got {self.distil_rounds}')
         if self.workers < 1:
             raise ValueError(f'workers must be at least 1, got {self.workers}')
         if 'active' in self.strategies and min(self.sizes) < self.active.first_round:
@@ -103,7 +106,7 @@ class CurvePoint:
     model_train_seconds: float
     robot: dict[str, MeanCI]      # 'bd', 'wbd' on the robot targets
     human: dict[str, MeanCI]      # ... on the held-out human take
-    surrogate: str = 'paper'      # 'paper' (no distillation asked), 'distilled' or 'plain kept'
+    surrogate: str = 'paper'      # 'paper' (no distillation asked), 'distilled[, k rounds]', 'plain kept'
 
     def to_json(self) -> dict[str, Any]:
         """Plain data for the results JSON."""
@@ -164,28 +167,36 @@ def _rounds_seconds(meta: dict[str, str], n: int) -> float:
 
 
 def _surrogate_kind(bundle: ModelBundle) -> str:
-    """Which surrogate a curve model holds: the paper's training, distilled, or plain kept."""
+    """Which surrogate a curve model holds: the paper's training, distilled (with how many
+    born-again rounds kept), or plain kept."""
     record = bundle.metadata['training'].get('distillation')
     if not record:
         return 'paper'
-    return 'distilled' if record.get('kept') == KEPT_DISTILLED else 'plain kept'
+    if record.get('kept') != KEPT_DISTILLED:
+        return 'plain kept'
+    rounds = int(record.get('rounds_kept', 0))
+    return f'distilled, {rounds} round{"s" if rounds > 1 else ""}' if rounds else 'distilled'
 
 
-def _teaching(pseudo: int, teachers: int) -> tuple[int, int]:
-    """(pseudo-samples, teachers) as compared: without pseudo-samples no teacher counts."""
-    return pseudo, (teachers if pseudo else 0)
+def _teaching(pseudo: int, teachers: int, rounds: int) -> tuple[int, int, int]:
+    """(pseudo-samples, teachers, born-again rounds) as compared: without pseudo-samples no
+    teacher or round counts."""
+    return (pseudo, teachers, rounds) if pseudo else (0, 0, 0)
 
 
-def _recorded_teaching(bundle: ModelBundle) -> tuple[int, int]:
-    """How many teacher-labelled samples a model learnt from besides its own, and from how
-    many teachers ((0, 0): none; files from before ensembles had one teacher)."""
+def _recorded_teaching(bundle: ModelBundle) -> tuple[int, int, int]:
+    """How many teacher-labelled samples a model learnt from besides its own, from how many
+    teachers, with how many born-again rounds asked ((0, 0, 0): none; files from before
+    ensembles had one teacher, and from before rounds none)."""
     record = bundle.metadata['training'].get('distillation') or {}
-    return _teaching(int(record.get('pseudo_samples', 0)), int(record.get('teachers', 1)))
+    return _teaching(int(record.get('pseudo_samples', 0)), int(record.get('teachers', 1)),
+                     int(record.get('rounds', 0)))
 
 
-def _teaching_label(teaching: tuple[int, int]) -> str:
-    pseudo, teachers = teaching
-    return f'{pseudo} pseudo-samples of {teachers} teacher(s)' if pseudo else 'no pseudo-samples'
+def _teaching_label(teaching: tuple[int, int, int]) -> str:
+    pseudo, teachers, rounds = teaching
+    return (f'{pseudo} pseudo-samples of {teachers} teacher(s) and {rounds} born-again round(s)'
+            if pseudo else 'no pseudo-samples')
 
 
 def _model(spec: CurveSpec, robot: RobotDescription, out: Path, name: str, bag: Path,
@@ -194,7 +205,7 @@ def _model(spec: CurveSpec, robot: RobotDescription, out: Path, name: str, bag: 
     """The model of the first n samples (trained, or the one an earlier run saved)."""
     model_path = out / f'model_{name}_{n}.pt'
     subset = _prefix(data, n)
-    wanted = _teaching(spec.pseudo_samples(n), spec.teachers)
+    wanted = _teaching(spec.pseudo_samples(n), spec.teachers, spec.distil_rounds)
     if model_path.exists():
         saved = load_model(model_path, robot=robot)
         recorded = _recorded_teaching(saved)
@@ -206,7 +217,8 @@ def _model(spec: CurveSpec, robot: RobotDescription, out: Path, name: str, bag: 
     begin = time.perf_counter()
     bundle = fit_model(subset, spec.configs, spec.baseline_configs if with_baselines else (),
                        seed=spec.split_seed, solver=spec.solver, distil=spec.pseudo_samples(n),
-                       teachers=spec.teachers, workers=spec.workers)
+                       teachers=spec.teachers, distil_rounds=spec.distil_rounds,
+                       workers=spec.workers)
     bundle.metadata['training']['seconds'] = round(time.perf_counter() - begin, 1)
     bundle.metadata['training']['prefix_of'] = f'{bag} (first {n} samples)'
     save_model(model_path, bundle)

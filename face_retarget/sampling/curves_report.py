@@ -134,7 +134,10 @@ def curves_markdown(result: CurveResult, plot: Path | None, report_dir: Path) ->
             'initial weights (`method.distillation`, `train --distil --teachers`). That '
             'surrogate is kept only where its validation loss on the real samples is below '
             'the one trained on them alone (column surrogate: distilled, '
-            f'or plain kept); {spec.distil_to} samples and more: the paper\'s training.'
+            f'or plain kept). Then up to {spec.distil_rounds} born-again round(s): the kept '
+            'surrogate relabels the same commands for a fresh one, kept while that validation '
+            'loss falls (`train --distil-rounds`; the column counts the rounds kept). '
+            f'{spec.distil_to} samples and more: the paper\'s training.'
             if spec.distil_to else
             "; the paper's training (no distillation: `demo --curve-distil-to 0`)."),
         '',

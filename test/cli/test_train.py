@@ -72,10 +72,12 @@ def test_distil_trains_on_pseudo_samples_and_a_negative_count_is_refused(robot, 
                  '--distil', '300', '--teachers', '2', '--quiet']) == 0
     assert 'distillation, 300 pseudo-samples of 2 additive teacher(s): kept ' in capsys.readouterr().out
     record = load_model(out, robot=robot).metadata['training']['distillation']
-    assert record['pseudo_samples'] == 300 and record['teachers'] == 2
+    assert record['pseudo_samples'] == 300 and record['teachers'] == 2 and record['rounds'] == 2
     assert [m['epochs'] <= 5 for m in record['teacher']['members']] == [True, True]
     for bad, message in ((['--distil', '-3'], '--distil must be 0 or more pseudo-samples, got -3'),
-                         (['--distil', '300', '--teachers', '0'], '--teachers must be at least 1, got 0')):
+                         (['--distil', '300', '--teachers', '0'], '--teachers must be at least 1, got 0'),
+                         (['--distil', '300', '--distil-rounds', '-1'],
+                          '--distil-rounds must be 0 or more, got -1')):
         assert main(['train', str(COLLECTION_BAG), '--out', str(tmp_path / 'b.pt'), *bad,
                      '--quiet']) != 0
         assert message in capsys.readouterr().err
@@ -88,3 +90,9 @@ def test_demo_refuses_a_negative_curve_distillation_before_it_collects(tmp_path,
     assert main(['demo', '--out', str(tmp_path / 'demo'), '--curve-distil-to', '-1']) != 0
     assert '--curve-distil-to must be 0 or more samples, got -1' in capsys.readouterr().err
     assert not (tmp_path / 'demo').exists()
+    # the curves' training options too, before hours of settle study
+    for bad, message in ((['--teachers', '0'], '--teachers must be at least 1, got 0'),
+                         (['--distil-rounds', '-2'], '--distil-rounds must be 0 or more, got -2')):
+        assert main(['demo', '--out', str(tmp_path / 'demo'), *bad]) != 0
+        assert message in capsys.readouterr().err
+        assert not (tmp_path / 'demo').exists()

@@ -1,5 +1,6 @@
 """Distillation (method.distillation): the additive teacher, its pseudo-samples, fit_model(distil)."""
 
+import itertools
 import pickle
 
 import numpy as np
@@ -17,6 +18,7 @@ from face_retarget.method.distillation import (
     TeacherEnsemble,
     bumps,
     pseudo_samples,
+    student_seed,
     teacher_seed,
 )
 from face_retarget.method.model import SurrogateMLP, load_model, save_model
@@ -85,13 +87,14 @@ def test_a_distilled_surrogate_fits_few_samples_better_and_is_a_plain_model_file
     (by 23-31% over three faces and seeds; both trained until early stopping)."""
     data = collection(300)
     plain = fit_model(data, [CONVERGED])
-    distilled = fit_model(data, [CONVERGED], distil=3000)
+    distilled = fit_model(data, [CONVERGED], distil=3000, distil_rounds=0)
     val = lambda b: b.metadata['training']['best']['val_loss']   # noqa: E731
     assert val(distilled) < 0.9 * val(plain)
     record = distilled.metadata['training']['distillation']
     assert record['pseudo_samples'] == 3000 and record['teacher']['config']['hidden'] == 32
     assert record['kept'] == 'distilled' and record['plain_val_loss'] == pytest.approx(val(plain))
     assert record['student_val_loss'] == val(distilled)
+    assert record['rounds'] == 0 and record['round_val_losses'] == [] and record['rounds_kept'] == 0
     assert 'distillation' not in plain.metadata['training']
     # the split and the nearest-neighbour set are the real samples alone
     assert distilled.metadata['training']['split_sizes'] == plain.metadata['training']['split_sizes']
@@ -100,6 +103,30 @@ def test_a_distilled_surrogate_fits_few_samples_better_and_is_a_plain_model_file
     loaded = load_model(tmp_path / 'm.pt')
     assert type(loaded.surrogate) is SurrogateMLP
     assert loaded.metadata['training']['distillation']['pseudo_samples'] == 3000
+
+
+def test_born_again_rounds_are_kept_only_while_the_real_validation_loss_falls():
+    """Each round's student learns the kept student's labels of the same commands, from its
+    own seed; the model holds the last student whose real validation loss fell."""
+    data = collection(300)
+    first = fit_model(data, [CONVERGED], distil=3000, distil_rounds=0)
+    rounds = fit_model(data, [CONVERGED], distil=3000, distil_rounds=3)
+    record = rounds.metadata['training']['distillation']
+    # the same teachers and first student, then the rounds
+    assert record['student_val_loss'] == first.metadata['training']['best']['val_loss']
+    assert record['rounds'] == 3
+    losses = [record['student_val_loss'], *record['round_val_losses']]
+    kept = record['rounds_kept']
+    assert 1 <= len(record['round_val_losses']) <= 3
+    assert all(b < a for a, b in itertools.pairwise(losses[:kept + 1]))    # each kept one fell
+    if len(record['round_val_losses']) > kept:      # stopped early: the next did not fall
+        assert losses[kept + 1] >= losses[kept] and len(losses) == kept + 2
+    assert rounds.metadata['training']['best']['val_loss'] == losses[kept]
+    if kept:
+        assert not torch.equal(rounds.surrogate.input.weight, first.surrogate.input.weight)
+    assert student_seed(7, 0) == 7 and len({student_seed(7, r) for r in range(4)}) == 4
+    with pytest.raises(ValueError, match='distil_rounds must be >= 0'):
+        fit_model(data, [FAST], distil=50, distil_rounds=-1)
 
 
 def test_teach_labels_with_teachers_trained_on_the_real_split():

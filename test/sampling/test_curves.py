@@ -82,11 +82,11 @@ def test_distilled_curves_retrain_the_saved_models_and_say_so(study):
     out = tmp / 'distilled'
     shutil.copytree(tmp / 'out', out)
     lines: list[str] = []
-    spec = replace(result.spec, distil_to=110, strategies=('random',), teachers=2)
+    spec = replace(result.spec, distil_to=110, strategies=('random',), teachers=2, distil_rounds=1)
     again = run_curves(spec, ROBOT, lambda: make_virtual_face(ROBOT, seed=0),
                        make_virtual_face(ROBOT, seed=0), out, lines.append)
-    assert any('trained with no pseudo-samples, not 50 pseudo-samples of 2 teacher(s): training '
-               'it again' in line for line in lines)
+    assert any('trained with no pseudo-samples, not 50 pseudo-samples of 2 teacher(s) and 1 '
+               'born-again round(s): training it again' in line for line in lines)
     assert any('model_random_100.pt was trained with no pseudo-samples, not 10 pseudo-samples'
                in line for line in lines)
     bundle = load_model(out / 'model_random_60.pt', robot=ROBOT)
@@ -101,8 +101,11 @@ def test_distilled_curves_retrain_the_saved_models_and_say_so(study):
     for n in (60, 100):
         kept = load_model(out / f'model_random_{n}.pt', robot=ROBOT).metadata['training'][
             'distillation']['kept']
+        rounds = load_model(out / f'model_random_{n}.pt', robot=ROBOT).metadata['training'][
+            'distillation']['rounds_kept']
         assert again.point('random', n).surrogate == (
-            'distilled' if kept == 'distilled' else 'plain kept')
+            ('distilled, 1 round' if rounds else 'distilled') if kept == 'distilled'
+            else 'plain kept')
         assert f'| {again.point("random", n).surrogate} |' in curves_markdown(again, None, tmp)
     assert 'labelled by the mean of 2 additive teachers' in curves_markdown(again, None, tmp)
     # ... nor models taught by another number of teachers
@@ -110,13 +113,27 @@ def test_distilled_curves_retrain_the_saved_models_and_say_so(study):
     run_curves(replace(spec, teachers=1), ROBOT,
                lambda: make_virtual_face(ROBOT, seed=0), make_virtual_face(ROBOT, seed=0), out,
                lines.append)
-    assert any('model_random_60.pt was trained with 50 pseudo-samples of 2 teacher(s), not 50 '
-               'pseudo-samples of 1 teacher(s)' in line for line in lines)
+    assert any('model_random_60.pt was trained with 50 pseudo-samples of 2 teacher(s) and 1 '
+               'born-again round(s), not 50 pseudo-samples of 1 teacher(s) and 1 born-again '
+               'round(s)' in line for line in lines)
     assert load_model(out / 'model_random_60.pt', robot=ROBOT).metadata['training'][
         'distillation']['teachers'] == 1
+    # ... nor models taught with another number of born-again rounds
+    lines.clear()
+    run_curves(replace(spec, teachers=1, distil_rounds=0), ROBOT,
+               lambda: make_virtual_face(ROBOT, seed=0), make_virtual_face(ROBOT, seed=0), out,
+               lines.append)
+    assert any('model_random_60.pt was trained with 50 pseudo-samples of 1 teacher(s) and 1 '
+               'born-again round(s), not 50 pseudo-samples of 1 teacher(s) and 0 born-again '
+               'round(s)' in line for line in lines)
+    record = load_model(out / 'model_random_60.pt', robot=ROBOT).metadata['training'][
+        'distillation']
+    assert record['rounds'] == 0 and record['round_val_losses'] == []
     with pytest.raises(ValueError, match='distil_to must be >= 0'):
         replace(spec, distil_to=-1).check()
     with pytest.raises(ValueError, match='teachers must be at least 1'):
         replace(spec, teachers=0).check()
     with pytest.raises(ValueError, match='workers must be at least 1'):
         replace(spec, workers=0).check()
+    with pytest.raises(ValueError, match='distil_rounds must be >= 0'):
+        replace(spec, distil_rounds=-1).check()
