@@ -219,7 +219,7 @@ def print_training_summary(bundle: ModelBundle, out: Path) -> None:
         if d.get('round_val_losses'):
             losses = ', '.join(f'{v:.6f}' for v in d['round_val_losses'])
             print(f"  born-again rounds: {d['rounds_kept']} of {d['rounds']} kept (val loss "
-                  f"{losses})")
+                  f"{losses}; {d.get('rounds_seconds', '?')} s)")
     if 'inverse_nn' in bundle.metadata:
         inv = bundle.metadata['inverse_nn']
         print(f"  inverse network: val loss {inv['val_loss']:.6f} ({inv['epochs']} epochs)")

@@ -176,6 +176,7 @@ class Distillation:
     rounds: int = 0
     round_val_losses: list[float] = field(default_factory=list)
     rounds_kept: int = 0
+    rounds_seconds: float = 0.0     # the born-again students' training and labelling
 
     def summary(self) -> dict[str, Any]:
         """Plain data for metadata['training']['distillation']."""
@@ -185,6 +186,7 @@ class Distillation:
                 'plain_val_loss': self.plain_val_loss, 'student_val_loss': self.student_val_loss,
                 'kept': self.kept, 'rounds': self.rounds,
                 'round_val_losses': self.round_val_losses, 'rounds_kept': self.rounds_kept,
+                'rounds_seconds': round(self.rounds_seconds, 2),
                 'rule': 'teacher = MLP + per-actuator Gaussian bumps (logit space), trained on '
                         'the real training split; labels = the mean of the teachers (seeds '
                         'apart); the surrogate trains on real + teacher-labelled skin-safe '

@@ -336,7 +336,7 @@ def _distilled(
             break
         student, student_grid = again, again_grid
         distillation.rounds_kept = round_
-    distillation.seconds += time.perf_counter() - start
+    distillation.rounds_seconds = time.perf_counter() - start
     return student, student_grid, distillation
 
 

@@ -114,7 +114,7 @@ def test_born_again_rounds_are_kept_only_while_the_real_validation_loss_falls():
     record = rounds.metadata['training']['distillation']
     # the same teachers and first student, then the rounds
     assert record['student_val_loss'] == first.metadata['training']['best']['val_loss']
-    assert record['rounds'] == 3
+    assert record['rounds'] == 3 and record['rounds_seconds'] > 0
     losses = [record['student_val_loss'], *record['round_val_losses']]
     kept = record['rounds_kept']
     assert 1 <= len(record['round_val_losses']) <= 3
