@@ -27,9 +27,9 @@ steadier sign). Teachers train in parallel processes where the caller gives work
 Then born-again rounds (`train --distil-rounds R`): the kept student relabels the same
 pseudo commands, and a fresh student (seed `student_seed(seed, r)`) trains on the real
 samples and those labels (why it may help, not measured: the student's labels carry no
-bumps, and it has already learnt what the real samples say about the interactions). A round's student is kept
-only while the validation loss on the real samples falls, so the rounds stop at the first
-that does not help. Measured on the default face with three training seeds (split and
+bumps, and it has already learnt what the real samples say about the interactions). A
+round's student is kept only while the validation loss on the real samples falls, so the
+rounds stop at the first that does not help. Measured on the default face with three training seeds (split and
 initial weights 0, 1, 2; two rounds, both kept every time): robot BD at 2000 samples 0.536
 -> 0.522 of a mean (better for every seed), at 5000 0.475 -> 0.466 (two of three); human BD
 1.437 -> 1.443 and 1.380 -> 1.382, no change beyond the scoring noise. The validation loss
