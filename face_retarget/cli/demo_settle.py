@@ -24,6 +24,12 @@ than the goal's 2% on a human take (2.5% on alex_rom_3 with two seeds). So each 
 gets `--settle-seeds` models (default 4), one per initial-weights seed on the same split: the
 goal is judged on the ratio of the seed-averaged BDs, and the first two settled models' own
 ratio shows the training noise beside it.
+
+Robot time is judged against the paper's fixed wait (1 s, then a frame), which is what the
+issue's goal names. A robot whose description waits less (other20: 0.5 s) also gets its share
+of that own wait, reported beside it and not judged: that share depends only on the cap the
+description sets, not on the settling (the default face, given a 0.5 s `settle_time`, would
+settle exactly as it does and read twice its share).
 """
 
 from __future__ import annotations
@@ -51,7 +57,7 @@ from face_retarget.face.robot import RobotDescription
 from face_retarget.method.model import save_model
 from face_retarget.method.solver.retargeter import load_retargeter
 
-GOAL_TIME_FRACTION = 0.25      # issue 11: robot time at most 1/4 of the fixed wait
+GOAL_TIME_FRACTION = 0.25      # issue 11: robot time at most 1/4 of the paper's fixed wait
 GOAL_BD_RATIO = 1.02           # ... and BD within 2% of a model trained on settled readings
 # 10 s of a 60 Hz camera: its noise is sqrt(60) below that of a collection's 10-frame default
 REFERENCE_READS = 600
@@ -172,21 +178,35 @@ def fixed_wait_seconds(settle_time: float, samples: int) -> float:
     return samples * (settle_time + 1.0 / 60.0)
 
 
+def time_fractions(settle_time: float, samples: int, robot_seconds: float
+                   ) -> tuple[float, float]:
+    """(share of the paper's fixed 1 s wait, the goal's; share of the robot's own fixed wait)."""
+    return (robot_seconds / fixed_wait_seconds(PAPER_SETTLE_TIME, samples),
+            robot_seconds / fixed_wait_seconds(settle_time, samples))
+
+
 def wait_sentence(settle_time: float, samples: int, robot_seconds: float,
                   mode: str = 'auto') -> str:
-    """What the fixed wait would cost and `mode`'s share of it. The goal is judged against the
-    robot's own wait (its settle_time); a robot whose wait is not the paper's 1 s gets the
-    paper's share too, since that is what the issue's goal names."""
-    fixed = fixed_wait_seconds(settle_time, samples)
-    own = (f'{fixed:.0f} s ({fixed / 3600:.2f} h): {mode} uses **{robot_seconds / fixed:.3f}** '
-           f'of it (goal: at most {GOAL_TIME_FRACTION:g})')
-    if settle_time == PAPER_SETTLE_TIME:
-        return f"The paper's fixed wait ({settle_time:g} s, then one frame) would take {own}."
+    """What the paper's fixed wait would cost and `mode`'s share of it, the goal's measure; a
+    robot whose own wait (its settle_time) is not the paper's 1 s gets that share too."""
+    paper_share, own_share = time_fractions(settle_time, samples, robot_seconds)
     paper = fixed_wait_seconds(PAPER_SETTLE_TIME, samples)
-    return (f"The fixed wait, this robot's settle_time ({settle_time:g} s, then one frame), "
-            f'would take {own}. The goal is judged against this wait. The paper waits '
-            f'{PAPER_SETTLE_TIME:g} s ({paper:.0f} s here): {mode} uses '
-            f'{robot_seconds / paper:.3f} of that.')
+    sentence = (f"The paper's fixed wait ({PAPER_SETTLE_TIME:g} s, then one frame) would take "
+                f'{paper:.0f} s ({paper / 3600:.2f} h): {mode} uses **{paper_share:.3f}** of it '
+                f'(goal: at most {GOAL_TIME_FRACTION:g}).')
+    if settle_time == PAPER_SETTLE_TIME:
+        return sentence
+    own = fixed_wait_seconds(settle_time, samples)
+    return (f"{sentence} This robot's own fixed wait, its settle_time ({settle_time:g} s, then "
+            f'one frame), would take {own:.0f} s: {mode} uses {own_share:.3f} of that '
+            '(reported, not judged: it measures the cap the description sets).')
+
+
+def own_share_note(settle_time: float, own_fraction: float) -> str:
+    """The goal line's aside for a robot whose own wait is not the paper's ('' when it is)."""
+    if settle_time == PAPER_SETTLE_TIME:
+        return ''
+    return f"; {own_fraction:.3f} of this robot's own {settle_time:g} s wait"
 
 
 def _report(meta: dict[str, str], robot: RobotDescription,
@@ -195,8 +215,8 @@ def _report(meta: dict[str, str], robot: RobotDescription,
             ) -> tuple[str, dict[str, Any]]:
     results = calibrated['reference']
     robot_seconds = float(meta['robot_seconds'])
-    fixed_seconds = fixed_wait_seconds(robot.settle_time, samples)
-    fraction = robot_seconds / fixed_seconds
+    fixed_seconds = fixed_wait_seconds(PAPER_SETTLE_TIME, samples)
+    fraction, own_fraction = time_fractions(robot.settle_time, samples, robot_seconds)
     k = len(seeds)
     seed_text = ', '.join(str(s) for s in seeds)
     noisy = k > 1
@@ -229,9 +249,7 @@ def _report(meta: dict[str, str], robot: RobotDescription,
         '| --- | --- | --- | --- |' + (' --- |' if noisy else ''),
     ]
     data: dict[str, Any] = {'robot_seconds': robot_seconds, 'fixed_seconds': fixed_seconds,
-                            'time_fraction': fraction,
-                            'paper_time_fraction':
-                                robot_seconds / fixed_wait_seconds(PAPER_SETTLE_TIME, samples),
+                            'time_fraction': fraction, 'own_time_fraction': own_fraction,
                             'init_seeds': seeds,
                             'reference_reads': REFERENCE_READS, 'reference_gap_l1': gap,
                             'rows': []}
@@ -266,11 +284,11 @@ def _report(meta: dict[str, str], robot: RobotDescription,
                   '| targets | initial weights seed | BD, settled readings | BD, auto readings '
                   '| auto / settled [paired 95% interval] |',
                   '| --- | --- | --- | --- | --- |', *per_seed]
-    lines += ['', f'Goal (robot time <= {GOAL_TIME_FRACTION:g} of the fixed wait, BD within '
-                  f'{(GOAL_BD_RATIO - 1) * 100:.0f}%, judged on the {k}-seed mean): '
+    lines += ['', f"Goal (robot time <= {GOAL_TIME_FRACTION:g} of the paper's fixed wait, BD "
+                  f'within {(GOAL_BD_RATIO - 1) * 100:.0f}%, judged on the {k}-seed mean): '
                   f'**{"met" if met else "NOT met"}** '
-                  f'(time {fraction:.3f}, worst BD ratio {worst}: {worst.verdict(GOAL_BD_RATIO)}'
-                  ').']
+                  f'(time {fraction:.3f}{own_share_note(robot.settle_time, own_fraction)}, '
+                  f'worst BD ratio {worst}: {worst.verdict(GOAL_BD_RATIO)}).']
     data['met'] = met
     predict_lines, data['predict'] = _predict_section(predict_meta, robot, results, seeds,
                                                       samples)
@@ -283,7 +301,7 @@ def _predict_section(meta: dict[str, str], robot: RobotDescription,
                      samples: int) -> tuple[list[str], dict[str, Any]]:
     """settle predict against the same settled models (reference default): time and BD."""
     robot_seconds = float(meta['robot_seconds'])
-    fraction = robot_seconds / fixed_wait_seconds(robot.settle_time, samples)
+    fraction, own_fraction = time_fractions(robot.settle_time, samples, robot_seconds)
     lines = [
         '**Beyond the paper: `--settle predict`** (opt-in). The same commands, each recorded '
         'as soon as a first-order tail fitted to the newest frames explains them and leaves '
@@ -304,7 +322,7 @@ def _predict_section(meta: dict[str, str], robot: RobotDescription,
         '| --- | --- | --- | --- |',
     ]
     data: dict[str, Any] = {'robot_seconds': robot_seconds, 'time_fraction': fraction,
-                            'rows': []}
+                            'own_time_fraction': own_fraction, 'rows': []}
     ratios = []
     for i in range(len(results['settled'][0])):
         ratio, row, _, entry = _targets_row([runs[i] for runs in results['settled']],
@@ -316,5 +334,6 @@ def _predict_section(meta: dict[str, str], robot: RobotDescription,
     worst = max(ratios, key=lambda r: r.ratio)
     data['met'] = met = fraction <= GOAL_TIME_FRACTION and worst.ratio <= GOAL_BD_RATIO
     lines += ['', f'The same goal for predict: **{"met" if met else "NOT met"}** (time '
-                  f'{fraction:.3f}, worst BD ratio {worst}: {worst.verdict(GOAL_BD_RATIO)}).']
+                  f'{fraction:.3f}{own_share_note(robot.settle_time, own_fraction)}, worst BD '
+                  f'ratio {worst}: {worst.verdict(GOAL_BD_RATIO)}).']
     return lines, data
