@@ -36,8 +36,10 @@ test: $(STAMP) lint browser
 unit: $(STAMP)
 	$(VENV)/bin/pytest -q -n $(PYTEST_WORKERS) -m 'not graph and not process and not data' test
 
+# Learning-curve models per point, each from its own training seed: the goals judge their mean.
+CURVE_SEEDS ?= 2
 demo: $(STAMP)
-	$(VENV)/bin/face-retarget demo --out $(RUNS)/demo
+	$(VENV)/bin/face-retarget demo --out $(RUNS)/demo --curve-seeds $(CURVE_SEEDS)
 	@echo 'Live faces in a browser: start the graph (docs/NODES.md) with face_view, e.g.'
 	@echo '  $(VENV)/bin/face_view --ros-args -r __ns:=/face -p model:=$(RUNS)/demo/model.pt'
 	@echo 'then open http://127.0.0.1:8080/'

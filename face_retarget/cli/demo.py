@@ -56,6 +56,7 @@ from face_retarget.sampling.active import ActiveSettings
 from face_retarget.sampling.curves import (
     DEFAULT_CURVE_DISTIL_TO,
     DEFAULT_SIZES,
+    DEFAULT_TRAINING_SEEDS,
     CurveSpec,
     run_curves,
 )
@@ -78,6 +79,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
         raise CliError(f'--settle-seeds must be at least 1, got {args.settle_seeds}')
     if args.curve_distil_to < 0:
         raise CliError(f'--curve-distil-to must be 0 or more samples, got {args.curve_distil_to}')
+    if args.curve_seeds < 1:
+        raise CliError(f'--curve-seeds must be at least 1, got {args.curve_seeds}')
     threads = set_threads(args.threads)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -165,7 +168,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
                          baseline_configs=grid_configs(args.curve_grid, inverse=True),
                          human_samples=args.human_samples, block_seconds=args.block_seconds,
                          distil_to=args.curve_distil_to, teachers=args.teachers,
-                         distil_rounds=args.distil_rounds,
+                         distil_rounds=args.distil_rounds, training_seeds=args.curve_seeds,
                          workers=args.workers,
                          active=ActiveSettings(threads=threads))   # --threads: see set_threads
         say = (lambda line: None) if args.quiet else (lambda line: print(line, file=sys.stderr))
@@ -298,6 +301,10 @@ def register(subparsers: Subparsers) -> None:
                    help='a learning-curve model of n < N samples also learns from N - n '
                         'pseudo-samples of an additive teacher (default '
                         f'{DEFAULT_CURVE_DISTIL_TO}; 0: the paper\'s training for all)')
+    p.add_argument('--curve-seeds', type=int, default=DEFAULT_TRAINING_SEEDS, metavar='K',
+                   help='learning-curve models per point, each split and initialised from its '
+                        'own training seed; points and goals are their mean (default '
+                        f'{DEFAULT_TRAINING_SEEDS}; each seed costs the curves\' training again)')
     add_training_arguments(p)
     add_evaluation_arguments(p)
     add_common_arguments(p)

@@ -9,6 +9,12 @@ its own seed that no model trained on (`evaluation.closed_loop.targets_split`, a
 `evaluate --targets` does), and a human take held out from everything (alex_rom_4), with the
 take's block-bootstrap intervals. The paper's baselines are scored once, trained on the
 largest random collection.
+
+Two models trained on the same samples differ (the split into training and validation, the
+initial weights): at 5000 samples by about +-5% in robot BD across three seeds, more than a
+goal's margin. So a point may hold `training_seeds` models, each split and initialised from its
+own seed (`seeds()`); its BD is then the mean over them target by target, and the goals compare
+those means with paired intervals. Every seed's model meets the same targets.
 """
 
 from __future__ import annotations
@@ -20,6 +26,8 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from face_retarget.data.bagio import bag_custom_data
 from face_retarget.data.collection import CommandSampler, RandomSampler, collect
 from face_retarget.data.dataset import CollectionData, load_collection_bag
@@ -27,13 +35,14 @@ from face_retarget.data.livelink import read_livelink_csv
 from face_retarget.evaluation.closed_loop import (
     DEFAULT_HUMAN_SAMPLES,
     EvaluationResult,
+    MethodResult,
     evaluate_methods,
     human_take,
     take_interval,
     targets_split,
 )
 from face_retarget.evaluation.methods import BASELINES, build_methods
-from face_retarget.evaluation.metrics import DEFAULT_BLOCK_SECONDS, MeanCI
+from face_retarget.evaluation.metrics import DEFAULT_BLOCK_SECONDS, IntervalRule, MeanCI
 from face_retarget.face.backend import FaceBackend, TimedFace, has_observe
 from face_retarget.face.robot import RobotDescription
 from face_retarget.method.distillation import DEFAULT_DISTIL_ROUNDS, DEFAULT_TEACHERS, KEPT_DISTILLED
@@ -47,6 +56,10 @@ from face_retarget.sampling.prior import load_prior
 DEFAULT_SIZES = (1000, 2000, 5000, 10000, 20000)
 DEFAULT_CURVE_DISTIL_TO = 20000   # each model: its n samples + 20000 - n pseudo (the paper's 20k)
 SECONDS_PER_SAMPLE_OVERHEAD = 1.0    # without measured robot time: 1 s + settle time a sample
+# Training seed k of a point is split_seed + k * stride: far from the teachers' (seed + k * 7919)
+# and the born-again students' (seed + round) seeds of the other models of the same point.
+TRAINING_SEED_STRIDE = 1000
+DEFAULT_TRAINING_SEEDS = 1
 
 
 @dataclass
@@ -72,6 +85,12 @@ class CurveSpec:
     teachers: int = DEFAULT_TEACHERS    # whose mean labels them
     distil_rounds: int = DEFAULT_DISTIL_ROUNDS   # born-again rounds after the first student
     workers: int = 1        # processes that train a model's configurations and teachers at once
+    training_seeds: int = DEFAULT_TRAINING_SEEDS    # models per point, each from its own seed
+
+    def seeds(self) -> list[int]:
+        """The training seeds of every point, `split_seed` first (its model files keep the
+        plain names, so a study of one seed reads the same files)."""
+        return [self.split_seed + k * TRAINING_SEED_STRIDE for k in range(self.training_seeds)]
 
     def check(self) -> None:
         """ValueError for sizes the study cannot run."""
@@ -85,6 +104,8 @@ class CurveSpec:
             raise ValueError(f'distil_rounds must be >= 0, got {self.distil_rounds}')
         if self.workers < 1:
             raise ValueError(f'workers must be at least 1, got {self.workers}')
+        if self.training_seeds < 1:
+            raise ValueError(f'training_seeds must be at least 1, got {self.training_seeds}')
         if 'active' in self.strategies and min(self.sizes) < self.active.first_round:
             raise ValueError(f'learning-curve size {min(self.sizes)} is smaller than the active '
                              f'first round ({self.active.first_round})')
@@ -107,6 +128,10 @@ class CurvePoint:
     robot: dict[str, MeanCI]      # 'bd', 'wbd' on the robot targets
     human: dict[str, MeanCI]      # ... on the held-out human take
     surrogate: str = 'paper'      # 'paper' (no distillation asked), 'distilled[, k rounds]', 'plain kept'
+    seeds: tuple[int, ...] = ()   # the training seeds of its models
+    seed_bd: dict[str, tuple[float, ...]] = field(default_factory=dict)  # 'robot', 'human': each model's BD
+    # 'robot', 'human': BD per target, the mean over the seeds' models (for paired ratios)
+    bd_per_target: dict[str, np.ndarray] = field(default_factory=dict)
 
     def to_json(self) -> dict[str, Any]:
         """Plain data for the results JSON."""
@@ -114,8 +139,21 @@ class CurvePoint:
                 'robot_hours': self.robot_hours, 'robot_time_measured': self.robot_time_measured,
                 'rounds_train_seconds': self.rounds_train_seconds,
                 'model_train_seconds': self.model_train_seconds, 'surrogate': self.surrogate,
+                'training_seeds': list(self.seeds),
                 **{f'robot_{k}': [v.mean, v.ci] for k, v in self.robot.items()},
-                **{f'human_{k}': [v.mean, v.ci] for k, v in self.human.items()}}
+                **{f'human_{k}': [v.mean, v.ci] for k, v in self.human.items()},
+                **{f'{k}_bd_per_seed': list(v) for k, v in self.seed_bd.items()}}
+
+
+def seed_mean(results: Sequence[MethodResult], rule: IntervalRule
+              ) -> tuple[dict[str, MeanCI], np.ndarray]:
+    """BD and wBD of several models on the same targets: per target the mean over the models,
+    then its interval under `rule`; and that BD per target."""
+    if not results:
+        raise ValueError('no models to average')
+    bd = np.mean([r.bd_per_target for r in results], axis=0)
+    wbd = np.mean([r.wbd_per_target for r in results], axis=0)
+    return {'bd': rule.interval(bd), 'wbd': rule.interval(wbd)}, bd
 
 
 @dataclass
@@ -129,6 +167,7 @@ class CurveResult:
     targets_label: str
     human_label: str
     seconds: dict[str, float]
+    rules: dict[str, IntervalRule] = field(default_factory=dict)   # 'robot', 'human' targets' intervals
 
     def point(self, strategy: str, samples: int) -> CurvePoint | None:
         """The point of that strategy and size, if it was run."""
@@ -178,6 +217,15 @@ def _surrogate_kind(bundle: ModelBundle) -> str:
     return f'distilled, {rounds} round{"s" if rounds > 1 else ""}' if rounds else 'distilled'
 
 
+def _surrogate_kinds(kinds: Sequence[str]) -> str:
+    """The surrogate column of a point: its models' kind, or each kind with its count when
+    the seeds' models differ."""
+    counts = {kind: kinds.count(kind) for kind in dict.fromkeys(kinds)}
+    if len(counts) == 1:
+        return kinds[0]
+    return '; '.join(f'{kind} x{count}' for kind, count in counts.items())
+
+
 def _teaching(pseudo: int, teachers: int, rounds: int) -> tuple[int, int, int]:
     """(pseudo-samples, teachers, born-again rounds) as compared: without pseudo-samples no
     teacher or round counts."""
@@ -199,24 +247,31 @@ def _teaching_label(teaching: tuple[int, int, int]) -> str:
             if pseudo else 'no pseudo-samples')
 
 
+def model_file(spec: CurveSpec, name: str, n: int, seed: int) -> str:
+    """The file of strategy `name`'s model of n samples and training seed `seed`."""
+    return f'model_{name}_{n}.pt' if seed == spec.split_seed else f'model_{name}_{n}_seed{seed}.pt'
+
+
 def _model(spec: CurveSpec, robot: RobotDescription, out: Path, name: str, bag: Path,
-           data: CollectionData, n: int, with_baselines: bool,
+           data: CollectionData, n: int, seed: int, with_baselines: bool,
            say: Say) -> tuple[ModelBundle, CollectionData]:
     """The model of the first n samples (trained, or the one an earlier run saved)."""
-    model_path = out / f'model_{name}_{n}.pt'
+    model_path = out / model_file(spec, name, n, seed)
     subset = _prefix(data, n)
     wanted = _teaching(spec.pseudo_samples(n), spec.teachers, spec.distil_rounds)
     if model_path.exists():
         saved = load_model(model_path, robot=robot)
         recorded = _recorded_teaching(saved)
-        if recorded == wanted:
+        recorded_seed = saved.metadata['training'].get('split_seed')
+        if recorded == wanted and recorded_seed == seed:
             return saved, subset
-        say(f'learning curves: {model_path.name} was trained with {_teaching_label(recorded)}, '
-            f'not {_teaching_label(wanted)}: training it again')
-    say(f'learning curves: training on {n} samples of {name}')
+        why = (f'training seed {recorded_seed}, not {seed}' if recorded == wanted else
+               f'{_teaching_label(recorded)}, not {_teaching_label(wanted)}')
+        say(f'learning curves: {model_path.name} was trained with {why}: training it again')
+    say(f'learning curves: training on {n} samples of {name} (training seed {seed})')
     begin = time.perf_counter()
     bundle = fit_model(subset, spec.configs, spec.baseline_configs if with_baselines else (),
-                       seed=spec.split_seed, solver=spec.solver, distil=spec.pseudo_samples(n),
+                       seed=seed, solver=spec.solver, distil=spec.pseudo_samples(n),
                        teachers=spec.teachers, distil_rounds=spec.distil_rounds,
                        workers=spec.workers)
     bundle.metadata['training']['seconds'] = round(time.perf_counter() - begin, 1)
@@ -263,38 +318,55 @@ def run_curves(spec: CurveSpec, robot: RobotDescription,
         used_settle = result.settle
         seconds[f'collect {name}'] = time.perf_counter() - start
         collected[name] = (bag, bag_custom_data(bag), load_collection_bag(bag))
+    rules = {'robot': IntervalRule(), 'human': interval}
     # Smallest sizes first, strategies side by side: the goals' points come early.
     for n in sizes:
         for name, (bag, meta, data) in collected.items():
             start = time.perf_counter()
-            with_baselines = spec.baselines and name == 'random' and n == max(sizes)
-            bundle, subset = _model(spec, robot, out, name, bag, data, n, with_baselines, say)
-            split = targets_split(Retargeter(bundle), subset, targets, split_seed=spec.split_seed)
-            names = ['surrogate_adam']
-            if with_baselines:
-                names = [m for m in BASELINES if m != 'inverse_nn'
-                         or 'inverse_nn' in bundle.extra_state] + names
-            methods = build_methods(split.context, names)
-            on_robot = evaluate_methods(methods, split.test_targets, scoring_face, robot,
-                                        split.robot_default, split.weights,
-                                        label=f'robot targets ({targets_bag.name})')
-            on_human = evaluate_methods(methods, human, scoring_face, robot, split.robot_default,
-                                        split.weights, label=f'human take {spec.human.name}',
-                                        interval=interval)
-            if with_baselines:
-                baselines = [on_robot, on_human]
-            ours_r, ours_h = on_robot.methods['surrogate_adam'], on_human.methods['surrogate_adam']
+            scored: dict[str, list[MethodResult]] = {'robot': [], 'human': []}
+            kinds, train_seconds = [], []
+            for k, seed in enumerate(spec.seeds()):
+                with_baselines = (spec.baselines and name == 'random' and n == max(sizes)
+                                  and k == 0)
+                bundle, subset = _model(spec, robot, out, name, bag, data, n, seed,
+                                        with_baselines, say)
+                # the targets' split is the study's, whatever the model's training seed
+                split = targets_split(Retargeter(bundle), subset, targets,
+                                      split_seed=spec.split_seed)
+                names = ['surrogate_adam']
+                if with_baselines:
+                    names = [m for m in BASELINES if m != 'inverse_nn'
+                             or 'inverse_nn' in bundle.extra_state] + names
+                methods = build_methods(split.context, names)
+                on_robot = evaluate_methods(methods, split.test_targets, scoring_face, robot,
+                                            split.robot_default, split.weights,
+                                            label=f'robot targets ({targets_bag.name})')
+                on_human = evaluate_methods(methods, human, scoring_face, robot,
+                                            split.robot_default, split.weights,
+                                            label=f'human take {spec.human.name}',
+                                            interval=interval)
+                if with_baselines:
+                    baselines = [on_robot, on_human]
+                scored['robot'].append(on_robot.methods['surrogate_adam'])
+                scored['human'].append(on_human.methods['surrogate_adam'])
+                kinds.append(_surrogate_kind(bundle))
+                train_seconds.append(float(bundle.metadata['training'].get('seconds', 0.0)))
+                n_targets = split.test_targets.shape[0]
+            (ours_r, per_r), (ours_h, per_h) = (seed_mean(scored[w], rules[w])
+                                                for w in ('robot', 'human'))
             robot_seconds, measured = _robot_seconds(meta, robot, n, len(data))
-            n_targets = split.test_targets.shape[0]
             points.append(CurvePoint(
                 name, n, robot_seconds / 3600.0, measured, _rounds_seconds(meta, n),
-                float(bundle.metadata['training'].get('seconds', 0.0)),
-                {'bd': ours_r.bd, 'wbd': ours_r.wbd}, {'bd': ours_h.bd, 'wbd': ours_h.wbd},
-                _surrogate_kind(bundle)))
-            say(f'learning curves: {name} {n}: robot BD {ours_r.bd}, wBD {ours_r.wbd}; human BD '
-                f'{ours_h.bd}, wBD {ours_h.wbd}')
+                float(np.mean(train_seconds)), ours_r, ours_h, _surrogate_kinds(kinds),
+                tuple(spec.seeds()),
+                {w: tuple(r.bd.mean for r in results) for w, results in scored.items()},
+                {'robot': per_r, 'human': per_h}))
+            of = f' (mean of {len(kinds)} training seeds)' if len(kinds) > 1 else ''
+            say(f'learning curves: {name} {n}{of}: robot BD {ours_r["bd"]}, wBD '
+                f'{ours_r["wbd"]}; human BD {ours_h["bd"]}, wBD {ours_h["wbd"]}')
             seconds[f'models {name}'] = seconds.get(f'models {name}', 0.0) + (
                 time.perf_counter() - start)
     return CurveResult(spec, points, baselines, used_settle,
                        f'{n_targets} held-out targets of a random collection of '
-                       f'{len(targets)} (seed {spec.targets_seed})', spec.human.name, seconds)
+                       f'{len(targets)} (seed {spec.targets_seed})', spec.human.name, seconds,
+                       rules)

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+from face_retarget.evaluation.metrics import IntervalError, RatioCI
 from face_retarget.sampling.curves import CurvePoint, CurveResult
 
 GOALS = ((5000, 1.0, 1.05), (2000, 1.15, 1.15))   # (samples, human BD ratio, robot BD ratio)
@@ -16,8 +17,30 @@ def _reference(result: CurveResult) -> CurvePoint | None:
     return max(randoms, key=lambda p: p.samples) if randoms else None
 
 
+def _ratio(result: CurveResult, point: CurvePoint, ref: CurvePoint, which: str
+           ) -> tuple[float, RatioCI | None]:
+    """point's BD over the reference's on `which` targets, and its paired interval where both
+    points keep their BD per target (None otherwise)."""
+    ratio = getattr(point, which)['bd'].mean / getattr(ref, which)['bd'].mean
+    rule = result.rules.get(which)
+    if rule is None or which not in point.bd_per_target or which not in ref.bd_per_target:
+        return ratio, None
+    try:
+        return ratio, rule.ratio_interval(point.bd_per_target[which], ref.bd_per_target[which])
+    except IntervalError:
+        return ratio, None
+
+
+def _ratio_text(ratio: float, interval: RatioCI | None, goal: float) -> str:
+    if interval is None:
+        return f'{ratio:.3f} x'
+    return f'{ratio:.3f} x [{interval.low:.3f}, {interval.high:.3f}; {interval.verdict(goal)}]'
+
+
 def goal_lines(result: CurveResult) -> tuple[list[str], list[dict[str, Any]]]:
-    """The issue's goals for every strategy, computed from the points."""
+    """The issue's goals for every strategy, computed from the points (on the mean over the
+    training seeds where a point holds several; verdicts on the ratio of means, paired
+    intervals beside them)."""
     ref = _reference(result)
     if ref is None:
         return ['No random curve: the goals compare with it.'], []
@@ -27,15 +50,18 @@ def goal_lines(result: CurveResult) -> tuple[list[str], list[dict[str, Any]]]:
             point = result.point(strategy, samples)
             if point is None or point is ref:
                 continue
-            h = point.human['bd'].mean / ref.human['bd'].mean
-            r = point.robot['bd'].mean / ref.robot['bd'].mean
+            h, h_ci = _ratio(result, point, ref, 'human')
+            r, r_ci = _ratio(result, point, ref, 'robot')
             met = h <= human_goal and r <= robot_goal
             rows.append({'strategy': strategy, 'samples': samples, 'human_ratio': h,
-                         'robot_ratio': r, 'met': met})
+                         'robot_ratio': r, 'met': met,
+                         'human_ratio_interval': h_ci.to_json() if h_ci else None,
+                         'robot_ratio_interval': r_ci.to_json() if r_ci else None})
             lines.append(
                 f'- {strategy}, {samples} samples: human BD {point.human["bd"].mean:.3f} = '
-                f'{h:.3f} x random-{ref.samples}\'s (goal <= {human_goal:g}), robot BD '
-                f'{point.robot["bd"].mean:.3f} = {r:.3f} x (goal <= {robot_goal:g}): '
+                f'{_ratio_text(h, h_ci, human_goal)} random-{ref.samples}\'s (goal <= '
+                f'{human_goal:g}), robot BD {point.robot["bd"].mean:.3f} = '
+                f'{_ratio_text(r, r_ci, robot_goal)} (goal <= {robot_goal:g}): '
                 f'**{"met" if met else "NOT met"}**')
     smallest = min(result.spec.sizes)
     if result.baselines:
@@ -57,15 +83,22 @@ def goal_lines(result: CurveResult) -> tuple[list[str], list[dict[str, Any]]]:
 
 
 def curves_table(result: CurveResult) -> str:
-    """One row per model: size, robot time, training, BD and wBD on both target sets."""
+    """One row per point: size, robot time, training, BD and wBD on both target sets; with
+    several training seeds, each seed's model's BD too."""
+    seeded = any(len(p.seeds) > 1 for p in result.points)
+    extra = ' robot BD per seed | human BD per seed |' if seeded else ''
     lines = ['| strategy | samples | robot h | rounds\' training s | model training s | surrogate '
-             f'| robot BD ↓ | robot wBD ↓ | {result.human_label} BD ↓ | {result.human_label} wBD ↓ |',
-             '| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |']
+             f'| robot BD ↓ | robot wBD ↓ | {result.human_label} BD ↓ | {result.human_label} wBD ↓ |'
+             + extra,
+             '| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |'
+             + (' --- | --- |' if seeded else '')]
     for p in sorted(result.points, key=lambda p: (p.strategy, p.samples)):
         hours = f'{p.robot_hours:.2f}' + ('' if p.robot_time_measured else '*')
+        each = ''.join(f' {", ".join(f"{v:.3f}" for v in p.seed_bd.get(w, ()))} |'
+                       for w in ('robot', 'human')) if seeded else ''
         lines.append(f'| {p.strategy} | {p.samples} | {hours} | {p.rounds_train_seconds:.0f} '
                      f'| {p.model_train_seconds:.0f} | {p.surrogate} | {p.robot["bd"]} | {p.robot["wbd"]} '
-                     f'| {p.human["bd"]} | {p.human["wbd"]} |')
+                     f'| {p.human["bd"]} | {p.human["wbd"]} |' + each)
     return '\n'.join(lines)
 
 
@@ -109,6 +142,21 @@ def plot_curves(result: CurveResult, path: Path) -> Path:
     return path
 
 
+def _seeds_sentence(result: CurveResult) -> str:
+    seeds = result.spec.seeds()
+    if len(seeds) == 1:
+        return (f'One model per point (training seed {seeds[0]}). Models trained on the same '
+                'samples from other seeds differ by more than a goal\'s margin (at 5000 samples '
+                'about +-5% in robot BD); `demo --curve-seeds K` averages K of them.')
+    return (f'{len(seeds)} models per point, each with its own training seed ('
+            f'{", ".join(map(str, seeds))}: its split of the n samples into training and '
+            'validation, and its initial weights), all scored on the same targets. A point\'s '
+            'BD is their mean target by target, with the interval of that mean; each model\'s '
+            'own BD is in the last columns. The goals compare these means; their intervals are '
+            'paired bootstraps of the ratio over the same targets (a take\'s in blocks over '
+            'time), which cover the targets, not the training: the per-seed columns show that.')
+
+
 def curves_markdown(result: CurveResult, plot: Path | None, report_dir: Path) -> str:
     """The EVALUATION.md section."""
     import os
@@ -125,6 +173,8 @@ def curves_markdown(result: CurveResult, plot: Path | None, report_dir: Path) ->
         f'and the human take {result.human_label}, held out from everything (block-bootstrap '
         'interval over time). The active prior is alex_rom_3.csv only; alex_rom_4.csv and the '
         'Live Link packets are never learnt from.',
+        '',
+        _seeds_sentence(result),
         '',
         'Training: ' + ', '.join(c.label() for c in spec.configs) + (
             f'; a model of n < {spec.distil_to} samples also learns from {spec.distil_to} - n '

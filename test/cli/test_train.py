@@ -92,7 +92,8 @@ def test_demo_refuses_a_negative_curve_distillation_before_it_collects(tmp_path,
     assert not (tmp_path / 'demo').exists()
     # the curves' training options too, before hours of settle study
     for bad, message in ((['--teachers', '0'], '--teachers must be at least 1, got 0'),
-                         (['--distil-rounds', '-2'], '--distil-rounds must be 0 or more, got -2')):
+                         (['--distil-rounds', '-2'], '--distil-rounds must be 0 or more, got -2'),
+                         (['--curve-seeds', '0'], '--curve-seeds must be at least 1, got 0')):
         assert main(['demo', '--out', str(tmp_path / 'demo'), *bad]) != 0
         assert message in capsys.readouterr().err
         assert not (tmp_path / 'demo').exists()

@@ -7,13 +7,26 @@ import pytest
 from support.takes import write_take
 
 from face_retarget.data.dataset import load_collection_bag
+from face_retarget.evaluation.metrics import IntervalRule, MeanCI
 from face_retarget.face.robot import load_robot
 from face_retarget.face.sim import make_virtual_face
 from face_retarget.method.model import load_model
 from face_retarget.method.training import TrainConfig
 from face_retarget.sampling.active import ActiveSettings
-from face_retarget.sampling.curves import CurveSpec, run_curves
-from face_retarget.sampling.curves_report import curves_json, curves_markdown, plot_curves
+from face_retarget.sampling.curves import (
+    TRAINING_SEED_STRIDE,
+    CurvePoint,
+    CurveResult,
+    CurveSpec,
+    run_curves,
+)
+from face_retarget.sampling.curves_report import (
+    curves_json,
+    curves_markdown,
+    curves_table,
+    goal_lines,
+    plot_curves,
+)
 
 ROBOT = load_robot()
 TINY = (TrainConfig(hidden=16, depth=1, max_epochs=3),)
@@ -137,3 +150,88 @@ def test_distilled_curves_retrain_the_saved_models_and_say_so(study):
         replace(spec, workers=0).check()
     with pytest.raises(ValueError, match='distil_rounds must be >= 0'):
         replace(spec, distil_rounds=-1).check()
+
+
+def test_a_point_of_several_training_seeds_is_their_mean_on_the_same_targets(study):
+    """Seed 0's models are read again (their files keep their names); the next seed's are
+    trained from a seed of their own and averaged with them, target by target."""
+    import shutil
+    from dataclasses import replace
+
+    tmp, result = study
+    out = tmp / 'seeds'
+    shutil.copytree(tmp / 'out', out)
+    second = TRAINING_SEED_STRIDE
+    # a file under the second seed's name holding a model of another seed is not reused
+    shutil.copy(out / 'model_random_60.pt', out / f'model_random_60_seed{second}.pt')
+    lines: list[str] = []
+    spec = replace(result.spec, strategies=('random',), training_seeds=2)
+    assert spec.seeds() == [0, second]
+    again = run_curves(spec, ROBOT, lambda: make_virtual_face(ROBOT, seed=0),
+                       make_virtual_face(ROBOT, seed=0), out, lines.append)
+    assert not any('(training seed 0)' in line for line in lines)       # seed 0: reused
+    assert any(f'model_random_60_seed{second}.pt was trained with training seed 0, not '
+               f'{second}: training it again' in line for line in lines)
+    for n in (60, 100):
+        bundle = load_model(out / f'model_random_{n}_seed{second}.pt', robot=ROBOT)
+        assert bundle.metadata['training']['split_seed'] == second
+        point, single = again.point('random', n), result.point('random', n)
+        assert point.seeds == (0, second)
+        # seed 0's model scores as it did alone; the point is the mean of both models
+        assert point.seed_bd['robot'][0] == pytest.approx(single.robot['bd'].mean)
+        assert point.seed_bd['human'][0] == pytest.approx(single.human['bd'].mean)
+        assert point.seed_bd['robot'][1] != point.seed_bd['robot'][0]
+        for which in ('robot', 'human'):
+            assert getattr(point, which)['bd'].mean == pytest.approx(
+                np.mean(point.seed_bd[which]))
+            assert point.bd_per_target[which].shape == single.bd_per_target[which].shape
+    table = curves_table(again)
+    assert 'robot BD per seed | human BD per seed |' in table
+    p = again.point('random', 100)
+    assert f'| {p.seed_bd["robot"][0]:.3f}, {p.seed_bd["robot"][1]:.3f} |' in table
+    assert '2 models per point, each with its own training seed (0, 1000' in curves_markdown(
+        again, None, tmp)
+    assert 'One model per point (training seed 0)' in curves_markdown(result, None, tmp)
+    data = json.loads(json.dumps(curves_json(again)))
+    assert data['points'][0]['training_seeds'] == [0, second]
+    assert len(data['points'][0]['robot_bd_per_seed']) == 2
+    with pytest.raises(ValueError, match='training_seeds must be at least 1'):
+        replace(spec, training_seeds=0).check()
+
+
+def _point(strategy: str, samples: int, robot_bd: np.ndarray, human_bd: np.ndarray) -> CurvePoint:
+    rule = IntervalRule()
+    return CurvePoint(strategy, samples, 0.0, False, 0.0, 0.0,
+                      {'bd': rule.interval(robot_bd), 'wbd': MeanCI(0.0, 0.0, 1)},
+                      {'bd': rule.interval(human_bd), 'wbd': MeanCI(0.0, 0.0, 1)},
+                      seeds=(0, 1000), bd_per_target={'robot': robot_bd, 'human': human_bd})
+
+
+def test_goals_are_judged_on_the_ratio_of_means_with_a_paired_interval_beside_it():
+    rng = np.random.default_rng(0)
+    ref_robot, ref_human = rng.uniform(0.3, 0.6, 400), rng.uniform(1.0, 2.0, 400)
+    points = [
+        _point('random', 20000, ref_robot, ref_human),
+        # 5000: 4% worse on the robot targets, target by target (so a tight paired interval)
+        _point('random', 5000, ref_robot * 1.04, ref_human * 0.98),
+        # 2000: 20% worse on the robot targets
+        _point('random', 2000, ref_robot * 1.2, ref_human),
+    ]
+    result = CurveResult(CurveSpec(strategies=('random',), baselines=False), points, [],
+                         'observe', 'targets', 'take', {},
+                         {'robot': IntervalRule(), 'human': IntervalRule()})
+    lines, rows = goal_lines(result)
+    five, two = rows
+    assert five['robot_ratio'] == pytest.approx(1.04) and five['met']
+    assert five['robot_ratio_interval']['low'] == pytest.approx(1.04)    # the same on every resample
+    assert two['robot_ratio'] == pytest.approx(1.2) and not two['met']
+    assert 'robot BD 0.' in lines[0] and '1.040 x [1.040, 1.040; the whole interval is at or ' \
+        'below 1.05] (goal <= 1.05): **met**' in lines[0]
+    assert 'the whole interval is above 1.15] (goal <= 1.15): **NOT met**' in lines[1]
+    # points without targets' values (an older study's JSON, say): the ratio alone
+    bare = CurveResult(result.spec, [CurvePoint(p.strategy, p.samples, 0.0, False, 0.0, 0.0,
+                                                p.robot, p.human) for p in points],
+                       [], 'observe', 'targets', 'take', {})
+    bare_lines, bare_rows = goal_lines(bare)
+    assert bare_rows[0]['robot_ratio_interval'] is None
+    assert '= 1.040 x (goal <= 1.05)' in bare_lines[0]
