@@ -152,9 +152,10 @@ def _seeds_sentence(result: CurveResult) -> str:
             f'{", ".join(map(str, seeds))}: its split of the n samples into training and '
             'validation, and its initial weights), all scored on the same targets. A point\'s '
             'BD is their mean target by target, with the interval of that mean; each model\'s '
-            'own BD is in the last columns. The goals compare these means; their intervals are '
-            'paired bootstraps of the ratio over the same targets (a take\'s in blocks over '
-            'time), which cover the targets, not the training: the per-seed columns show that.')
+            'own BD is in the last columns, its training time the mean per model. The goals '
+            'compare these means; their intervals are paired bootstraps of the ratio over '
+            'the same targets (a take\'s in blocks over time), which cover the targets, not '
+            'the training: the per-seed columns show that.')
 
 
 def curves_markdown(result: CurveResult, plot: Path | None, report_dir: Path) -> str:
