@@ -29,7 +29,8 @@ Robot time is judged against the paper's fixed wait (1 s, then a frame), which i
 issue's goal names. A robot whose description waits less (other20: 0.5 s) also gets its share
 of that own wait, reported beside it and not judged: that share depends only on the cap the
 description sets, not on the settling (the default face, given a 0.5 s `settle_time`, would
-settle exactly as it does and read twice its share).
+settle almost as it does, since only its calibration samples and the few that reach the cap
+are read for the whole wait, and read about twice its share).
 """
 
 from __future__ import annotations
