@@ -51,7 +51,7 @@ from face_retarget.data.bagio import bag_custom_data
 from face_retarget.data.collection import collect, read_robot_default
 from face_retarget.data.dataset import load_collections
 from face_retarget.data.settle import CALIBRATION_SAMPLES, DEFAULT_FRAMES, PREDICT_LEFT_Z
-from face_retarget.evaluation.closed_loop import EvaluationResult, targets_split
+from face_retarget.evaluation.closed_loop import EvaluationResult, model_mean, targets_split
 from face_retarget.evaluation.metrics import RatioCI
 from face_retarget.face.backend import is_timed
 from face_retarget.face.robot import RobotDescription
@@ -134,11 +134,6 @@ def _train_surrogate(args: argparse.Namespace, bag: Path, path: Path, init_seed:
         args.inverse_grid, args.init_seed = saved
 
 
-def _per_target(runs: list[EvaluationResult]) -> np.ndarray:
-    """surrogate_adam's BD per target, averaged over the models (seeds) of `runs`."""
-    return np.mean([r.methods['surrogate_adam'].bd_per_target for r in runs], axis=0)
-
-
 def _targets_row(settled_runs: list[EvaluationResult], other_runs: list[EvaluationResult],
                  seeds: list[int], kind: str = 'auto', noise_column: bool = True
                  ) -> tuple[RatioCI, str, list[str], dict[str, Any]]:
@@ -148,12 +143,15 @@ def _targets_row(settled_runs: list[EvaluationResult], other_runs: list[Evaluati
     the JSON entry."""
     first = settled_runs[0]
     rule = first.interval
-    settled, other = _per_target(settled_runs), _per_target(other_runs)
+    # surrogate_adam's BD per target, averaged over the seeds' models
+    (settled_ci, settled), (other_ci, other) = (
+        model_mean([r.methods['surrogate_adam'] for r in runs], rule)
+        for runs in (settled_runs, other_runs))
     # the same targets for every model, so the ratio is judged paired (a hard stretch of a
     # take is hard for all and cancels)
     ratio = rule.ratio_interval(other, settled)
     label = first.label.split(': ', 1)[-1]
-    row = f'| {label} | {rule.interval(settled)} | {rule.interval(other)} | {ratio} |'
+    row = f'| {label} | {settled_ci["bd"]} | {other_ci["bd"]} | {ratio} |'
     entry: dict[str, Any] = {
         'targets': label, 'bd_settled': float(settled.mean()), f'bd_{kind}': float(other.mean()),
         'ratio': ratio.ratio, 'ratio_interval': ratio.to_json(), 'per_seed': []}

@@ -20,6 +20,7 @@ from face_retarget.evaluation.closed_loop import (
     evaluate_methods,
     human_targets,
     measure,
+    model_mean,
     model_split,
     targets_split,
 )
@@ -63,7 +64,7 @@ __all__ = [
     'RatioCI', 'RobotSplit',
     'Tracking', 'best_solver', 'blendshape_distance', 'build_methods', 'closed_loop',
     'compare_solvers', 'default_methods', 'evaluate_methods', 'human_targets', 'jitter',
-    'machine_info', 'machine_markdown', 'mean_ci', 'measure', 'model_split', 'motion_to_mimic',
+    'machine_info', 'machine_markdown', 'mean_ci', 'measure', 'model_mean', 'model_split', 'motion_to_mimic',
     'register_method', 'score_stream', 'simulate_live_path', 'steps_sweep', 'targets_split',
     'tracking', 'wbd_weights',
     'weighted_blendshape_distance',

@@ -170,6 +170,17 @@ class MethodResult:
                 'wbd_per_target': [round(float(v), 6) for v in self.wbd_per_target]}
 
 
+
+def model_mean(results: Sequence[MethodResult], rule: IntervalRule
+               ) -> tuple[dict[str, MeanCI], np.ndarray]:
+    """Several models' results on the same targets (seeds of one method): BD and wBD per
+    target averaged over the models, with their intervals under `rule`, and that BD per target."""
+    if not results:
+        raise ValueError('no models to average')
+    bd = np.mean([r.bd_per_target for r in results], axis=0)
+    wbd = np.mean([r.wbd_per_target for r in results], axis=0)
+    return {'bd': rule.interval(bd), 'wbd': rule.interval(wbd)}, bd
+
 @dataclass
 class EvaluationResult:
     """Every method's result on one set of targets (a robot test split or a human take)."""

@@ -38,6 +38,7 @@ from face_retarget.evaluation.closed_loop import (
     MethodResult,
     evaluate_methods,
     human_take,
+    model_mean,
     take_interval,
     targets_split,
 )
@@ -143,17 +144,6 @@ class CurvePoint:
                 **{f'robot_{k}': [v.mean, v.ci] for k, v in self.robot.items()},
                 **{f'human_{k}': [v.mean, v.ci] for k, v in self.human.items()},
                 **{f'{k}_bd_per_seed': list(v) for k, v in self.seed_bd.items()}}
-
-
-def seed_mean(results: Sequence[MethodResult], rule: IntervalRule
-              ) -> tuple[dict[str, MeanCI], np.ndarray]:
-    """BD and wBD of several models on the same targets: per target the mean over the models,
-    then its interval under `rule`; and that BD per target."""
-    if not results:
-        raise ValueError('no models to average')
-    bd = np.mean([r.bd_per_target for r in results], axis=0)
-    wbd = np.mean([r.wbd_per_target for r in results], axis=0)
-    return {'bd': rule.interval(bd), 'wbd': rule.interval(wbd)}, bd
 
 
 @dataclass
@@ -352,8 +342,8 @@ def run_curves(spec: CurveSpec, robot: RobotDescription,
                 kinds.append(_surrogate_kind(bundle))
                 train_seconds.append(float(bundle.metadata['training'].get('seconds', 0.0)))
                 n_targets = split.test_targets.shape[0]
-            (ours_r, per_r), (ours_h, per_h) = (seed_mean(scored[w], rules[w])
-                                                for w in ('robot', 'human'))
+            (ours_r, per_r), (ours_h, per_h) = (model_mean(scored[w], rules[w])
+                                                 for w in ('robot', 'human'))
             robot_seconds, measured = _robot_seconds(meta, robot, n, len(data))
             points.append(CurvePoint(
                 name, n, robot_seconds / 3600.0, measured, _rounds_seconds(meta, n),
