@@ -146,8 +146,8 @@ def _seeds_sentence(result: CurveResult) -> str:
     seeds = result.spec.seeds()
     if len(seeds) == 1:
         return (f'One model per point (training seed {seeds[0]}). Models trained on the same '
-                'samples from other seeds differ by more than a goal\'s margin (at 5000 samples '
-                'about +-5% in robot BD); `demo --curve-seeds K` averages K of them.')
+                'samples from other seeds differ, so a verdict here rests on one draw; '
+                '`demo --curve-seeds K` averages K of them.')
     return (f'{len(seeds)} models per point, each with its own training seed ('
             f'{", ".join(map(str, seeds))}: its split of the n samples into training and '
             'validation, and its initial weights), all scored on the same targets. A point\'s '
