@@ -3,6 +3,9 @@
 Each strategy collects once, up to the largest size; the model of size n is trained on the
 first n samples, which is the collection a run of n samples would have made (random draws
 sample i from generator (seed, i); active's rounds do not depend on the total asked for).
+Active's first round is random's draws: where the readings repeat too, its points inside that
+round are random's, not trained and scored again. A model records a digest of the samples it
+was trained on and is trained again when its collection changed.
 Every model is trained the same way (the same grid, no inverse network) and scored with
 `surrogate_adam` on the same settled targets: the held-out split of one random collection of
 its own seed that no model trained on (`evaluation.closed_loop.targets_split`, as
@@ -19,6 +22,8 @@ those means with paired intervals. Every seed's model meets the same targets.
 
 from __future__ import annotations
 
+import copy
+import hashlib
 import json
 import time
 from collections.abc import Callable, Sequence
@@ -107,9 +112,9 @@ class CurveSpec:
             raise ValueError(f'workers must be at least 1, got {self.workers}')
         if self.training_seeds < 1:
             raise ValueError(f'training_seeds must be at least 1, got {self.training_seeds}')
-        if 'active' in self.strategies and min(self.sizes) < self.active.first_round:
-            raise ValueError(f'learning-curve size {min(self.sizes)} is smaller than the active '
-                             f'first round ({self.active.first_round})')
+        if 'active' in self.strategies and max(self.sizes) < self.active.first_round:
+            raise ValueError(f'learning-curve sizes up to {max(self.sizes)} never leave the '
+                             f'active first round ({self.active.first_round} random samples)')
 
     def pseudo_samples(self, samples: int) -> int:
         """Teacher-labelled samples a model of `samples` real ones learns from besides them."""
@@ -237,6 +242,40 @@ def _teaching_label(teaching: tuple[int, int, int]) -> str:
             if pseudo else 'no pseudo-samples')
 
 
+FIRST_ROUND_OF_RANDOM = "random's model (active's first round)"
+
+
+def _first_round_point(name: str, n: int, spec: CurveSpec, data: CollectionData,
+                       collected: dict[str, tuple[Path, dict[str, str], CollectionData]],
+                       points: Sequence[CurvePoint]) -> CurvePoint | None:
+    """Random's point of n samples, when active's first n are exactly random's samples.
+
+    Active's first round is the random rule's draws; on a face whose readings repeat (settled
+    readings, the same face seed) its first n samples are then random's, commands and readings
+    alike, and so would every model trained on them be. Scoring them again would only add the
+    scoring face's camera noise as a difference. A real robot's readings never repeat, so there
+    each strategy keeps its own models.
+    """
+    if name != 'active' or n > spec.active.first_round or 'random' not in collected:
+        return None
+    random_point = next((p for p in points if p.strategy == 'random' and p.samples == n), None)
+    other = collected['random'][2]
+    if (random_point is None or len(other) < n
+            or not np.array_equal(data.commands[:n], other.commands[:n])
+            or not np.array_equal(data.observed[:n], other.observed[:n])):
+        return None
+    return random_point
+
+
+def samples_digest(data: CollectionData) -> str:
+    """A short digest of a collection's commands and readings: what a curve model records
+    it was trained on, so that a model file outliving its collection is not reused."""
+    digest = hashlib.sha256()
+    for array in (data.commands, data.observed):
+        digest.update(np.ascontiguousarray(array, dtype=np.float64).tobytes())
+    return digest.hexdigest()[:16]
+
+
 def model_file(spec: CurveSpec, name: str, n: int, seed: int) -> str:
     """The file of strategy `name`'s model of n samples and training seed `seed`."""
     return f'model_{name}_{n}.pt' if seed == spec.split_seed else f'model_{name}_{n}_seed{seed}.pt'
@@ -249,14 +288,18 @@ def _model(spec: CurveSpec, robot: RobotDescription, out: Path, name: str, bag: 
     model_path = out / model_file(spec, name, n, seed)
     subset = _prefix(data, n)
     wanted = _teaching(spec.pseudo_samples(n), spec.teachers, spec.distil_rounds)
+    digest = samples_digest(subset)
     if model_path.exists():
         saved = load_model(model_path, robot=robot)
         recorded = _recorded_teaching(saved)
         recorded_seed = saved.metadata['training'].get('split_seed')
-        if recorded == wanted and recorded_seed == seed:
+        # files from before the digest was recorded cannot tell: they are taken as they are
+        recorded_digest = saved.metadata['training'].get('samples_digest', digest)
+        if recorded == wanted and recorded_seed == seed and recorded_digest == digest:
             return saved, subset
-        why = (f'training seed {recorded_seed}, not {seed}' if recorded == wanted else
-               f'{_teaching_label(recorded)}, not {_teaching_label(wanted)}')
+        why = (f'{_teaching_label(recorded)}, not {_teaching_label(wanted)}' if recorded != wanted
+               else f'training seed {recorded_seed}, not {seed}' if recorded_seed != seed
+               else f'other samples (digest {recorded_digest}, not {digest}: {bag} changed)')
         say(f'learning curves: {model_path.name} was trained with {why}: training it again')
     say(f'learning curves: training on {n} samples of {name} (training seed {seed})')
     begin = time.perf_counter()
@@ -266,8 +309,25 @@ def _model(spec: CurveSpec, robot: RobotDescription, out: Path, name: str, bag: 
                        workers=spec.workers)
     bundle.metadata['training']['seconds'] = round(time.perf_counter() - begin, 1)
     bundle.metadata['training']['prefix_of'] = f'{bag} (first {n} samples)'
+    bundle.metadata['training']['samples_digest'] = digest
     save_model(model_path, bundle)
     return bundle, subset
+
+
+def _scoring_copy(face: FaceBackend, pristine: FaceBackend | None) -> FaceBackend:
+    """A copy of `pristine` (or of `face`, without one) to score one model on.
+
+    A virtual face draws its camera noise in the order it is read, so a model's BD would
+    depend on how many models were scored before it, and a saved model would read
+    differently in a larger study. Each model reading a copy of the same face meets the same
+    noise (common random numbers: the comparisons between models are paired in the noise
+    too). A face that cannot be copied (a real robot's link) is read as it is.
+    """
+    source = face if pristine is None else pristine
+    try:
+        return copy.deepcopy(source)
+    except (TypeError, copy.Error):
+        return face
 
 
 def run_curves(spec: CurveSpec, robot: RobotDescription,
@@ -275,12 +335,14 @@ def run_curves(spec: CurveSpec, robot: RobotDescription,
                out: Path, say: Say = lambda line: None) -> CurveResult:
     """Collect (or resume) each strategy's bag, train a model per size, score them all.
 
-    `face()` makes the face to collect from; `scoring_face` reads the models' commands.
+    `face()` makes the face to collect from; `scoring_face` reads the models' commands, each
+    model from a copy of it as it stood at the start (see `_scoring_copy`).
     Bags and models in `out` are reused, so a stopped study goes on where it was.
     """
     spec.check()
     if spec.human is None:
         raise ValueError('the learning curves need a held-out human take')
+    pristine = _scoring_copy(scoring_face, None)
     out.mkdir(parents=True, exist_ok=True)
     sizes = sorted(set(spec.sizes))
     seconds: dict[str, float] = {}
@@ -313,6 +375,16 @@ def run_curves(spec: CurveSpec, robot: RobotDescription,
     for n in sizes:
         for name, (bag, meta, data) in collected.items():
             start = time.perf_counter()
+            same = _first_round_point(name, n, spec, data, collected, points)
+            if same is not None:
+                robot_seconds, measured = _robot_seconds(meta, robot, n, len(data))
+                points.append(replace(same, strategy=name, robot_hours=robot_seconds / 3600.0,
+                                      robot_time_measured=measured,
+                                      rounds_train_seconds=_rounds_seconds(meta, n),
+                                      surrogate=FIRST_ROUND_OF_RANDOM))
+                say(f'learning curves: {name} {n}: its first round, the same samples as random '
+                    f"{n}: random's models and scores")
+                continue
             scored: dict[str, list[MethodResult]] = {'robot': [], 'human': []}
             kinds, train_seconds = [], []
             for k, seed in enumerate(spec.seeds()):
@@ -328,10 +400,11 @@ def run_curves(spec: CurveSpec, robot: RobotDescription,
                     names = [m for m in BASELINES if m != 'inverse_nn'
                              or 'inverse_nn' in bundle.extra_state] + names
                 methods = build_methods(split.context, names)
-                on_robot = evaluate_methods(methods, split.test_targets, scoring_face, robot,
+                scorer = _scoring_copy(scoring_face, pristine)
+                on_robot = evaluate_methods(methods, split.test_targets, scorer, robot,
                                             split.robot_default, split.weights,
                                             label=f'robot targets ({targets_bag.name})')
-                on_human = evaluate_methods(methods, human, scoring_face, robot,
+                on_human = evaluate_methods(methods, human, scorer, robot,
                                             split.robot_default, split.weights,
                                             label=f'human take {spec.human.name}',
                                             interval=interval)

@@ -6,7 +6,7 @@ from pathlib import Path
 from typing import Any
 
 from face_retarget.evaluation.metrics import IntervalError, RatioCI
-from face_retarget.sampling.curves import CurvePoint, CurveResult
+from face_retarget.sampling.curves import FIRST_ROUND_OF_RANDOM, CurvePoint, CurveResult
 
 GOALS = ((5000, 1.0, 1.05), (2000, 1.15, 1.15))   # (samples, human BD ratio, robot BD ratio)
 
@@ -196,7 +196,12 @@ def curves_markdown(result: CurveResult, plot: Path | None, report_dir: Path) ->
         f'{a.random_share:g} random, {a.prior_share:g} solved for the prior\'s faces, '
         f'{round(max(0.0, 1 - a.random_share - a.prior_share), 6):g} near the worst-predicted validation '
         f'samples, noise {a.noise:g} (normalised); each '
-        f'round trains {a.epochs} epochs warm-started on {a.threads} thread(s). Robot hours: '
+        f'round trains {a.epochs} epochs warm-started on {a.threads} thread(s). '
+        + (f'Its first {a.first_round} samples are random\'s own, readings included, so its '
+           f'points up to {a.first_round} are random\'s models and scores (column surrogate), '
+           'not trained again. ' if any(p.surrogate == FIRST_ROUND_OF_RANDOM
+                                        for p in result.points) else '')
+        + 'Robot hours: '
         + ('the bag\'s measured robot_seconds.' if measured else
            'no robot time measured with these readings, so 1 s + the settle time per sample '
            '(marked *).') + ' Rounds\' training is extra time between rounds (the robot waits).',

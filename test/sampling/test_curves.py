@@ -1,6 +1,8 @@
 """The learning-curve study at toy sizes: every model on the same targets, prefixes, report."""
 
 import json
+import shutil
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -14,11 +16,13 @@ from face_retarget.method.model import load_model
 from face_retarget.method.training import TrainConfig
 from face_retarget.sampling.active import ActiveSettings
 from face_retarget.sampling.curves import (
+    FIRST_ROUND_OF_RANDOM,
     TRAINING_SEED_STRIDE,
     CurvePoint,
     CurveResult,
     CurveSpec,
     run_curves,
+    samples_digest,
 )
 from face_retarget.sampling.curves_report import (
     curves_json,
@@ -63,6 +67,42 @@ def test_every_strategy_and_size_is_scored_on_the_same_targets(study):
     assert not np.array_equal(active.commands[60:], random.commands[60:])
     assert result.point('active', 100).rounds_train_seconds > 0
     assert result.point('active', 60).rounds_train_seconds == 0
+
+
+def test_points_inside_the_active_first_round_are_randoms_models(study):
+    """The same samples, readings included, make the same models: active's first-round point
+    is random's (not trained and scored again); past the first round it has its own."""
+    tmp, result = study
+    first, random = result.point('active', 60), result.point('random', 60)
+    assert first.surrogate == FIRST_ROUND_OF_RANDOM and first.strategy == 'active'
+    assert first.robot['bd'] == random.robot['bd'] and first.human['bd'] == random.human['bd']
+    np.testing.assert_array_equal(first.bd_per_target['robot'], random.bd_per_target['robot'])
+    assert not (tmp / 'out' / 'model_active_60.pt').exists()
+    assert (tmp / 'out' / 'model_active_100.pt').exists()
+    assert result.point('active', 100).surrogate != FIRST_ROUND_OF_RANDOM
+    assert "its points up to 60 are random's models and scores" in curves_markdown(
+        result, None, tmp)
+    with pytest.raises(ValueError, match='sizes up to 50 never leave the active first round'):
+        replace(result.spec, sizes=(40, 50)).check()
+
+
+def test_a_model_file_of_other_samples_is_trained_again(study):
+    """A model records a digest of its samples: a file left from another collection (here
+    random's model under active's name) is not reused."""
+    tmp, result = study
+    out = tmp / 'stale'
+    shutil.copytree(tmp / 'out', out)
+    shutil.copy(out / 'model_random_100.pt', out / 'model_active_100.pt')
+    lines: list[str] = []
+    run_curves(result.spec, ROBOT, lambda: make_virtual_face(ROBOT, seed=0),
+               make_virtual_face(ROBOT, seed=0), out, lines.append)
+    retrained = [line for line in lines if 'model_active_100.pt was trained with other samples' in line]
+    assert len(retrained) == 1 and f'{out / "active"} changed' in retrained[0]
+    assert not any('model_random_100.pt was trained' in line for line in lines)   # reused
+    active = load_collection_bag(out / 'active')
+    assert load_model(out / 'model_active_100.pt', robot=ROBOT).metadata['training'][
+        'samples_digest'] == samples_digest(
+        replace(active, commands=active.commands[:100], observed=active.observed[:100]))
 
 
 def test_models_are_trained_on_prefixes_and_baselines_on_the_largest_random(study):
@@ -110,7 +150,7 @@ def test_distilled_curves_retrain_the_saved_models_and_say_so(study):
     assert 'of n < 110 samples also learns from 110 - n skin-safe' in curves_markdown(again, None, tmp)
     assert "the paper's training (no distillation" in curves_markdown(result, None, tmp)
     # the table says which surrogate each model holds, as its model file records it
-    assert all(p.surrogate == 'paper' for p in result.points)
+    assert all(p.surrogate == 'paper' for p in result.points if p.strategy == 'random')
     for n in (60, 100):
         kept = load_model(out / f'model_random_{n}.pt', robot=ROBOT).metadata['training'][
             'distillation']['kept']
