@@ -61,7 +61,14 @@ STATE_FILE = 'active_state.pt'
 class ActiveSettings:
     """How an active collection chooses its rounds (stored in the bag; a resume must match)."""
 
-    first_round: int = 1000       # random samples before the first surrogate
+    # Random samples before the first surrogate. 2000: a surrogate of 1000 samples solves the
+    # prior's faces too poorly for its commands to pay. With 1000, active's 2000-sample models
+    # were worse than random's on the robot targets on both faces tried (1.166x and 1.260x of
+    # random-20000's BD, random 1.121x and 1.148x); with 2000, its 5000-sample model read robot
+    # and human BD 0.482 / 1.326 (1000: 0.479 / 1.348) on the default face and 0.363 / 2.955
+    # (0.365 / 2.974) on other20 (the learning-curve study's training and targets, seed 0,
+    # 2026-12-25).
+    first_round: int = 2000
     round_size: int = 1000        # samples per later round
     random_share: float = 0.6     # of each round: the paper's random rule (coverage)
     prior_share: float = 0.4      # ... solved for prior targets (random's, without a prior)
