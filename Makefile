@@ -46,15 +46,15 @@ demo: $(STAMP)
 
 # The demo on faces nothing was tuned on (EVALUATION.md links them): a random Nikola face and
 # a 20-actuator robot. Each is a full demo (UNSEEN_SAMPLES samples); run it before `make demo`
-# so that EVALUATION.md links the fresh reports.
+# so that EVALUATION.md links the fresh reports. Curves: CURVE_SEEDS training seeds, as make demo.
 UNSEEN_SAMPLES ?= 20000
 unseen: $(STAMP)
 	$(VENV)/bin/face-retarget demo --robot evaluation/unseen/nikola_random_face.yaml --face-seed 7 \
 	  --out $(RUNS)/unseen_nikola_random_face --samples $(UNSEEN_SAMPLES) \
-	  --report evaluation/unseen/nikola_random_face.md --plots evaluation/unseen/plots_nikola_random_face --quiet
+	  --curve-seeds $(CURVE_SEEDS) --report evaluation/unseen/nikola_random_face.md --plots evaluation/unseen/plots_nikola_random_face --quiet
 	$(VENV)/bin/face-retarget demo --robot evaluation/unseen/other20.yaml --face-seed 3 \
 	  --out $(RUNS)/unseen_other20 --samples $(UNSEEN_SAMPLES) \
-	  --report evaluation/unseen/other20.md --plots evaluation/unseen/plots_other20 --quiet
+	  --curve-seeds $(CURVE_SEEDS) --report evaluation/unseen/other20.md --plots evaluation/unseen/plots_other20 --quiet
 
 # Needs the model `make demo` trained; writes BENCHMARKS.md.
 bench: $(STAMP)
