@@ -314,18 +314,17 @@ def _model(spec: CurveSpec, robot: RobotDescription, out: Path, name: str, bag: 
     return bundle, subset
 
 
-def _scoring_copy(face: FaceBackend, pristine: FaceBackend | None) -> FaceBackend:
-    """A copy of `pristine` (or of `face`, without one) to score one model on.
+def _scoring_copy(face: FaceBackend) -> FaceBackend:
+    """A copy of `face` to score one model on (the face itself when it cannot be copied).
 
     A virtual face draws its camera noise in the order it is read, so a model's BD would
     depend on how many models were scored before it, and a saved model would read
-    differently in a larger study. Each model reading a copy of the same face meets the same
-    noise (common random numbers: the comparisons between models are paired in the noise
-    too). A face that cannot be copied (a real robot's link) is read as it is.
+    differently in a larger study. Each model reading a copy of the same untouched face meets
+    the same noise (common random numbers: the comparisons between models are paired in the
+    noise too). A face that cannot be copied (a real robot's link) is read as it is.
     """
-    source = face if pristine is None else pristine
     try:
-        return copy.deepcopy(source)
+        return copy.deepcopy(face)
     except (TypeError, copy.Error):
         return face
 
@@ -342,7 +341,7 @@ def run_curves(spec: CurveSpec, robot: RobotDescription,
     spec.check()
     if spec.human is None:
         raise ValueError('the learning curves need a held-out human take')
-    pristine = _scoring_copy(scoring_face, None)
+    pristine = _scoring_copy(scoring_face)   # never read itself
     out.mkdir(parents=True, exist_ok=True)
     sizes = sorted(set(spec.sizes))
     seconds: dict[str, float] = {}
@@ -400,7 +399,7 @@ def run_curves(spec: CurveSpec, robot: RobotDescription,
                     names = [m for m in BASELINES if m != 'inverse_nn'
                              or 'inverse_nn' in bundle.extra_state] + names
                 methods = build_methods(split.context, names)
-                scorer = _scoring_copy(scoring_face, pristine)
+                scorer = _scoring_copy(pristine)
                 on_robot = evaluate_methods(methods, split.test_targets, scorer, robot,
                                             split.robot_default, split.weights,
                                             label=f'robot targets ({targets_bag.name})')
