@@ -153,7 +153,11 @@ def load_model_and_data(args: argparse.Namespace) -> tuple[Retargeter, RobotSpli
     if getattr(args, 'targets', None):
         return retargeter, targets_split(retargeter, data, load_collections([args.targets]),
                                          split_seed=args.targets_split_seed, seed=args.seed)
-    return retargeter, model_split(retargeter, data, seed=args.seed)
+    split = model_split(retargeter, data, seed=args.seed)
+    if not len(split.test_targets):
+        raise CliError(f'{args.model}: trained with no test split of its samples (a learning-curve '
+                       'model, scored on another collection): pass --targets BAG')
+    return retargeter, split
 
 
 def _bag_names(sources: str) -> str:

@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -111,16 +112,32 @@ def load_collections(paths: Sequence[str | Path]) -> CollectionData:
     )
 
 
+PAPER_SPLIT = (8.0, 1.0, 1.0)     # train : validation : test
+NO_TEST_SPLIT = (9.0, 1.0, 0.0)   # a model scored on other samples: train on 90%, validate on 10%
+
+
+def recorded_split(training: Mapping[str, Any]) -> tuple[float, float, float]:
+    """The split ratios a model's metadata['training'] records (files from before they were
+    recorded were split the paper's 8:1:1)."""
+    train, val, test = (float(r) for r in training.get('split_ratios', PAPER_SPLIT))
+    return train, val, test
+
+
 def split_indices(
-    n: int, seed: int, ratios: tuple[float, float, float] = (8, 1, 1)
+    n: int, seed: int, ratios: tuple[float, float, float] = PAPER_SPLIT
 ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]:
-    """Reproducible random train/validation/test index split (the paper's 8:1:1)."""
+    """Reproducible random train/validation/test index split (the paper's 8:1:1).
+
+    A test ratio of 0 gives no test split (`NO_TEST_SPLIT`): for a model that is scored on
+    another collection, whose own samples all go to training and validation."""
     if n < 3:
         raise ValueError(f'need at least 3 samples to split, got {n}')
+    if min(ratios) < 0 or ratios[0] <= 0 or ratios[1] <= 0:
+        raise ValueError(f'split ratios must be (train > 0, validation > 0, test >= 0), got {ratios}')
     order = np.random.default_rng(seed).permutation(n)
     total = float(sum(ratios))
     n_val = max(1, round(n * ratios[1] / total))
-    n_test = max(1, round(n * ratios[2] / total))
+    n_test = max(1, round(n * ratios[2] / total)) if ratios[2] else 0
     n_train = n - n_val - n_test
     return (
         np.sort(order[:n_train]),

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from face_retarget.data.dataset import CollectionData, split_indices
+from face_retarget.data.dataset import CollectionData, recorded_split, split_indices
 from face_retarget.data.livelink import Recording
 from face_retarget.evaluation.methods import EvaluationContext, Method
 from face_retarget.evaluation.metrics import (
@@ -50,7 +50,9 @@ class RobotSplit:
 
 
 def model_split(retargeter: Retargeter, data: CollectionData, seed: int = 0) -> RobotSplit:
-    """Re-create the model's train/val/test split of `data` (its recorded split seed)."""
+    """Re-create the model's train/val/test split of `data` (its recorded split seed and
+    ratios; a model trained without a test split has no test targets here: see
+    `targets_split`)."""
     robot = retargeter.robot
     if data.robot.fingerprint() != robot.fingerprint():
         raise ValueError(
@@ -59,7 +61,7 @@ def model_split(retargeter: Retargeter, data: CollectionData, seed: int = 0) -> 
     training = retargeter.bundle.metadata.get('training') or {}
     split_seed = int(training.get('split_seed', 0))
     sizes = training.get('split_sizes')
-    train, val, test = split_indices(len(data), split_seed)
+    train, val, test = split_indices(len(data), split_seed, recorded_split(training))
     if sizes and [train.size, val.size, test.size] != list(sizes):
         raise ValueError(
             f'collection has {len(data)} samples, split {train.size}/{val.size}/{test.size}; the '

@@ -21,7 +21,7 @@ import torch
 from numpy.typing import NDArray
 from torch import nn
 
-from face_retarget.data.dataset import CollectionData, split_indices
+from face_retarget.data.dataset import PAPER_SPLIT, CollectionData, split_indices
 from face_retarget.face.robot import RobotDescription
 from face_retarget.method.distillation import (
     DEFAULT_BUMPS,
@@ -243,7 +243,8 @@ def grid_search(
 # ---- the surrogate and the inverse baseline on a collection ---------------------------------
 @dataclass
 class SplitData:
-    """A collection's normalised commands and calibrated targets, split 8:1:1 by seed."""
+    """A collection's normalised commands and calibrated targets, split by seed (the paper's
+    8:1:1 unless asked otherwise)."""
 
     x: NDArray[np.float64]           # (N, C) normalised commands
     y: NDArray[np.float64]           # (N, 52) calibrated targets
@@ -253,9 +254,10 @@ class SplitData:
     seed: int
 
     @classmethod
-    def from_collection(cls, data: CollectionData, seed: int) -> SplitData:
-        """Normalise and calibrate a collection and split it with `seed`."""
-        train, val, test = split_indices(len(data), seed)
+    def from_collection(cls, data: CollectionData, seed: int,
+                        ratios: tuple[float, float, float] = PAPER_SPLIT) -> SplitData:
+        """Normalise and calibrate a collection and split it with `seed` in `ratios`."""
+        train, val, test = split_indices(len(data), seed, ratios)
         return cls(data.robot.normalise(data.commands), data.targets, train, val, test, seed)
 
 
@@ -419,6 +421,7 @@ def fit_model(
     distil: int = 0,
     teachers: int = DEFAULT_TEACHERS,
     distil_rounds: int = DEFAULT_DISTIL_ROUNDS,
+    split_ratios: tuple[float, float, float] = PAPER_SPLIT,
 ) -> ModelBundle:
     """Collection -> model bundle: split with `seed`, grid-search surrogate (and inverse
     baseline) from initial weights and batch order drawn with `init_seed` (default: `seed`, so
@@ -430,9 +433,12 @@ def fit_model(
     better on the real samples. Up to `distil_rounds` born-again students follow, each
     learning the kept one's labels of the same commands, kept while validation falls.
 
+    `split_ratios` (train : validation : test, default the paper's 8:1:1): a model scored on
+    another collection needs no test split of its own (`NO_TEST_SPLIT`).
+
     Two models on the same split with different `init_seed` show the training noise: how far
     apart two models trained on the *same* readings fall."""
-    split = SplitData.from_collection(data, seed)
+    split = SplitData.from_collection(data, seed, split_ratios)
     weights_seed = seed if init_seed is None else init_seed
     if distil < 0:
         raise ValueError(f'distil must be >= 0 pseudo-samples, got {distil}')
@@ -456,6 +462,7 @@ def fit_model(
                                    progress=tagged, workers=workers)
     bundle = build_bundle(data, split, best, grid, inverse, solver or default_solver_settings())
     bundle.metadata['training']['init_seed'] = weights_seed
+    bundle.metadata['training']['split_ratios'] = [float(r) for r in split_ratios]
     if distillation is not None:
         bundle.metadata['training']['distillation'] = distillation.summary()
     return bundle

@@ -35,7 +35,12 @@ import numpy as np
 
 from face_retarget.data.bagio import bag_custom_data
 from face_retarget.data.collection import CommandSampler, RandomSampler, collect
-from face_retarget.data.dataset import CollectionData, load_collection_bag
+from face_retarget.data.dataset import (
+    NO_TEST_SPLIT,
+    CollectionData,
+    load_collection_bag,
+    recorded_split,
+)
 from face_retarget.data.livelink import read_livelink_csv
 from face_retarget.evaluation.closed_loop import (
     DEFAULT_HUMAN_SAMPLES,
@@ -92,6 +97,9 @@ class CurveSpec:
     distil_rounds: int = DEFAULT_DISTIL_ROUNDS   # born-again rounds after the first student
     workers: int = 1        # processes that train a model's configurations and teachers at once
     training_seeds: int = DEFAULT_TRAINING_SEEDS    # models per point, each from its own seed
+    # Scored on the targets' collection, a model holds out no test split: n samples, 90% of
+    # them to train on and 10% to validate (the paper's 8:1:1 left 10% of a collection unused).
+    split_ratios: tuple[float, float, float] = NO_TEST_SPLIT
 
     def seeds(self) -> list[int]:
         """The training seeds of every point, `split_seed` first (its model files keep the
@@ -276,6 +284,10 @@ def samples_digest(data: CollectionData) -> str:
     return digest.hexdigest()[:16]
 
 
+def _ratios_label(ratios: Sequence[float]) -> str:
+    return ':'.join(f'{r:g}' for r in ratios)
+
+
 def model_file(spec: CurveSpec, name: str, n: int, seed: int) -> str:
     """The file of strategy `name`'s model of n samples and training seed `seed`."""
     return f'model_{name}_{n}.pt' if seed == spec.split_seed else f'model_{name}_{n}_seed{seed}.pt'
@@ -293,12 +305,17 @@ def _model(spec: CurveSpec, robot: RobotDescription, out: Path, name: str, bag: 
         saved = load_model(model_path, robot=robot)
         recorded = _recorded_teaching(saved)
         recorded_seed = saved.metadata['training'].get('split_seed')
+        recorded_ratios = recorded_split(saved.metadata['training'])
         # files from before the digest was recorded cannot tell: they are taken as they are
         recorded_digest = saved.metadata['training'].get('samples_digest', digest)
-        if recorded == wanted and recorded_seed == seed and recorded_digest == digest:
+        ratios = tuple(float(r) for r in spec.split_ratios)
+        if (recorded == wanted and recorded_seed == seed and recorded_digest == digest
+                and recorded_ratios == ratios):
             return saved, subset
         why = (f'{_teaching_label(recorded)}, not {_teaching_label(wanted)}' if recorded != wanted
                else f'training seed {recorded_seed}, not {seed}' if recorded_seed != seed
+               else f'split {_ratios_label(recorded_ratios)}, not {_ratios_label(ratios)}'
+               if recorded_ratios != ratios
                else f'other samples (digest {recorded_digest}, not {digest}: {bag} changed)')
         say(f'learning curves: {model_path.name} was trained with {why}: training it again')
     say(f'learning curves: training on {n} samples of {name} (training seed {seed})')
@@ -306,7 +323,7 @@ def _model(spec: CurveSpec, robot: RobotDescription, out: Path, name: str, bag: 
     bundle = fit_model(subset, spec.configs, spec.baseline_configs if with_baselines else (),
                        seed=seed, solver=spec.solver, distil=spec.pseudo_samples(n),
                        teachers=spec.teachers, distil_rounds=spec.distil_rounds,
-                       workers=spec.workers)
+                       workers=spec.workers, split_ratios=spec.split_ratios)
     bundle.metadata['training']['seconds'] = round(time.perf_counter() - begin, 1)
     bundle.metadata['training']['prefix_of'] = f'{bag} (first {n} samples)'
     bundle.metadata['training']['samples_digest'] = digest

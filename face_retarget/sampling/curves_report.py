@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -158,6 +159,16 @@ def _seeds_sentence(result: CurveResult) -> str:
             'the training: the per-seed columns show that.')
 
 
+def _split_sentence(ratios: Sequence[float]) -> str:
+    train, val, test = (float(r) for r in ratios)
+    total = train + val + test
+    share = ', '.join(f'{100 * r / total:g}% to {what}' for r, what in
+                      ((train, 'train on'), (val, 'validate on'), (test, 'test on')) if r)
+    return (f'Split: each model\'s n samples, {share} (split seed = training seed)'
+            + ('; no test split: every model is scored on the targets\' collection, so none of '
+               'its own samples is left unused.' if not test else '.'))
+
+
 def curves_markdown(result: CurveResult, plot: Path | None, report_dir: Path) -> str:
     """The EVALUATION.md section."""
     import os
@@ -191,6 +202,8 @@ def curves_markdown(result: CurveResult, plot: Path | None, report_dir: Path) ->
             f'{spec.distil_to} samples and more: the paper\'s training.'
             if spec.distil_to else
             "; the paper's training (no distillation: `demo --curve-distil-to 0`)."),
+        '',
+        _split_sentence(spec.split_ratios),
         '',
         f'Active: first round {a.first_round} random, then rounds of {a.round_size}: '
         f'{a.random_share:g} random, {a.prior_share:g} solved for the prior\'s faces, '

@@ -20,7 +20,12 @@ from face_retarget.data.collection import (
     collect,
     sample_commands_at,
 )
-from face_retarget.data.dataset import load_collection_bag, load_collections, split_indices
+from face_retarget.data.dataset import (
+    NO_TEST_SPLIT,
+    load_collection_bag,
+    load_collections,
+    split_indices,
+)
 from face_retarget.face.robot import load_robot, robot_from_yaml
 from face_retarget.face.sim import make_virtual_face
 
@@ -149,3 +154,12 @@ def test_several_bags_and_split(tmp_path):
     for x, y in zip((train, val, test), again):
         np.testing.assert_array_equal(x, y)
     assert not np.array_equal(split_indices(len(data), seed=1)[2], test)
+
+
+def test_a_split_without_test_samples_trains_on_nine_tenths():
+    train, val, test = split_indices(100, seed=0, ratios=NO_TEST_SPLIT)
+    assert (len(train), len(val), len(test)) == (90, 10, 0)
+    assert sorted(set(train) | set(val)) == list(range(100))
+    for bad in ((8, 0, 2), (0, 1, 1), (8, 1, -1)):
+        with pytest.raises(ValueError, match='split ratios must be'):
+            split_indices(100, seed=0, ratios=bad)

@@ -334,6 +334,29 @@ def test_targets_of_another_collection_score_every_model_on_the_same_targets(mod
     assert 'held-out test split of other' in runs[0]['evaluations'][0]['label']
 
 
+def test_a_model_without_a_test_split_is_scored_only_on_another_collection(tmp_path, capsys):
+    """A learning-curve model trains on 9/10 of its samples and validates on the rest: its
+    own bag has no test targets left, so `evaluate` asks for --targets and says why."""
+    from face_retarget.data.collection import collect
+    from face_retarget.data.dataset import NO_TEST_SPLIT
+    from face_retarget.evaluation.closed_loop import targets_split
+    from face_retarget.method.model import save_model
+    from face_retarget.method.training import TrainConfig, fit_model
+
+    data = load_collections([BAG])
+    path = tmp_path / 'all_samples.pt'
+    save_model(path, fit_model(data, (TrainConfig(hidden=16, depth=1, max_epochs=3),),
+                               split_ratios=NO_TEST_SPLIT))
+    r = load_retargeter(path)
+    own = model_split(r, data)
+    assert own.test_targets.shape == (0, 52) and len(own.context.train_commands) == 270
+    rc = main(['evaluate', '--model', str(path), '--methods', 'nearest_neighbour', '--quiet'])
+    assert rc == 2 and 'trained with no test split' in capsys.readouterr().err
+    other = tmp_path / 'other'
+    collect(make_virtual_face(load_robot(), seed=2), load_robot(), other, 90, seed=11)
+    assert targets_split(r, data, load_collections([other])).test_targets.shape == (9, 52)
+
+
 def test_lr_sweep_measures_each_rate_in_closed_loop_and_the_verdict_follows_the_intervals(split):
     from face_retarget.evaluation.report import lr_table, lr_verdict
     from face_retarget.evaluation.studies import lr_sweep

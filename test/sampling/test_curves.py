@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from support.takes import write_take
 
-from face_retarget.data.dataset import load_collection_bag
+from face_retarget.data.dataset import PAPER_SPLIT, load_collection_bag
 from face_retarget.evaluation.metrics import IntervalRule, MeanCI
 from face_retarget.face.robot import load_robot
 from face_retarget.face.sim import make_virtual_face
@@ -105,10 +105,27 @@ def test_a_model_file_of_other_samples_is_trained_again(study):
         replace(active, commands=active.commands[:100], observed=active.observed[:100]))
 
 
+def test_a_model_file_of_another_split_is_trained_again(study):
+    """A study asked for the paper's 8:1:1 split does not reuse models split 9:1:0."""
+    tmp, result = study
+    out = tmp / 'paper_split'
+    shutil.copytree(tmp / 'out', out)
+    lines: list[str] = []
+    spec = replace(result.spec, split_ratios=PAPER_SPLIT, strategies=('random',), baselines=False)
+    run_curves(spec, ROBOT, lambda: make_virtual_face(ROBOT, seed=0),
+               make_virtual_face(ROBOT, seed=0), out, lines.append)
+    assert sum('was trained with split 9:1:0, not 8:1:1: training it again' in line
+               for line in lines) == 2
+    assert load_model(out / 'model_random_60.pt', robot=ROBOT).metadata['training'][
+        'split_sizes'] == [48, 6, 6]
+
+
 def test_models_are_trained_on_prefixes_and_baselines_on_the_largest_random(study):
     tmp, result = study
     bundle = load_model(tmp / 'out' / 'model_random_60.pt', robot=ROBOT)
-    assert bundle.metadata['training']['split_sizes'][0] == 48     # 8/10 of the first 60
+    # scored on the targets' collection, a model keeps no test split of its own samples
+    assert bundle.metadata['training']['split_sizes'] == [54, 6, 0]    # 9/10 of the first 60
+    assert bundle.metadata['training']['split_ratios'] == [9.0, 1.0, 0.0]
     assert 'first 60 samples' in bundle.metadata['training']['prefix_of']
     assert [set(b.methods) for b in result.baselines] == [
         {'random', 'nearest_neighbour', 'linear_regression', 'inverse_nn', 'surrogate_adam'}] * 2
