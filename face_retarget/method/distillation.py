@@ -21,8 +21,13 @@ samples are partly its own draw, and they average out. Measured once on 2000 sam
 virtual faces, robot BD against the paper's 20000-sample model: one teacher 1.30 / 1.34 of it,
 four 1.21 / 1.25, eight 1.18 / 1.22 (one training seed each; models of different seeds differ
 by up to about 10%, so the validation loss, which fell with every teacher added, is the
-steadier sign). Teachers train in parallel processes where the caller gives workers
-(`train --workers`): the cost is K teachers' training over that many cores.
+steadier sign). Eight is the default since 2026-12-25: a teacher trains in seconds (8 s at
+2000 samples, 20 s at 5000), against a minute or more for each student, so doubling them
+costs little. With eight, and the curves' 9:1 split, other20's 2000- and 5000-sample points
+read robot BD 0.401 and 0.356 (random) and 0.354 (active), against 0.404, 0.360 and 0.366 for
+four teachers and 8:1:1 (two training seeds, the same scoring face). Teachers train in
+parallel processes where the caller gives workers (`train --workers`): the cost is K
+teachers' training over that many cores.
 
 Then born-again rounds (`train --distil-rounds R`): the kept student relabels the same
 pseudo commands, and a fresh student (seed `student_seed(seed, r)`) trains on the real
@@ -62,7 +67,7 @@ DEFAULT_BUMPS = 8            # Gaussian bumps per actuator (16 fitted 5k samples
 TEACHER_LEAK = 0.01
 KEPT_DISTILLED = 'distilled'   # Distillation.kept when the model's surrogate is the distilled one
 PSEUDO_SEED = 0x5EED        # the pseudo commands' generator is (PSEUDO_SEED, training seed)
-DEFAULT_TEACHERS = 4        # teachers whose mean labels the pseudo-samples
+DEFAULT_TEACHERS = 8        # teachers whose mean labels the pseudo-samples
 DEFAULT_DISTIL_ROUNDS = 2   # born-again rounds after the first student, while validation falls
 TEACHER_SEED_STRIDE = 7919  # teacher k trains from seed + k * stride (teacher 0: the seed itself)
 
