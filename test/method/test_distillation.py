@@ -87,7 +87,7 @@ def test_a_distilled_surrogate_fits_few_samples_better_and_is_a_plain_model_file
     (by 23-31% over three faces and seeds; both trained until early stopping)."""
     data = collection(300)
     plain = fit_model(data, [CONVERGED])
-    distilled = fit_model(data, [CONVERGED], distil=3000, distil_rounds=0)
+    distilled = fit_model(data, [CONVERGED], distil=3000, distil_rounds=0, teachers=4)
     val = lambda b: b.metadata['training']['best']['val_loss']   # noqa: E731
     assert val(distilled) < 0.9 * val(plain)
     record = distilled.metadata['training']['distillation']
@@ -109,8 +109,8 @@ def test_born_again_rounds_are_kept_only_while_the_real_validation_loss_falls():
     """Each round's student learns the kept student's labels of the same commands, from its
     own seed; the model holds the last student whose real validation loss fell."""
     data = collection(300)
-    first = fit_model(data, [CONVERGED], distil=3000, distil_rounds=0)
-    rounds = fit_model(data, [CONVERGED], distil=3000, distil_rounds=3)
+    first = fit_model(data, [CONVERGED], distil=3000, distil_rounds=0, teachers=4)
+    rounds = fit_model(data, [CONVERGED], distil=3000, distil_rounds=3, teachers=4)
     record = rounds.metadata['training']['distillation']
     # the same teachers and first student, then the rounds
     assert record['student_val_loss'] == first.metadata['training']['best']['val_loss']
@@ -204,7 +204,7 @@ def test_a_distilled_surrogate_that_validates_worse_is_not_kept(monkeypatch):
         return x, np.zeros_like(y)
 
     monkeypatch.setattr(training, 'pseudo_samples', zero_labels)
-    gated = fit_model(data, [FAST], distil=2000)
+    gated = fit_model(data, [FAST], distil=2000, teachers=4)
     record = gated.metadata['training']['distillation']
     assert record['kept'] == 'plain: the distilled surrogate validated no better'
     assert record['student_val_loss'] > record['plain_val_loss']
@@ -220,6 +220,6 @@ def test_a_distilled_surrogate_that_validates_worse_is_not_kept(monkeypatch):
         return rows, record
 
     monkeypatch.setattr(training, 'teach', poor_teacher)
-    record = fit_model(data, [FAST], distil=2000).metadata['training']['distillation']
+    record = fit_model(data, [FAST], distil=2000, teachers=4).metadata['training']['distillation']
     assert record['kept'].startswith('plain: the teacher validated no better')
     assert record['student_val_loss'] is None
