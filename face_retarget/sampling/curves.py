@@ -309,10 +309,14 @@ def _model(spec: CurveSpec, robot: RobotDescription, out: Path, name: str, bag: 
         # files from before the digest was recorded cannot tell: they are taken as they are
         recorded_digest = saved.metadata['training'].get('samples_digest', digest)
         ratios = tuple(float(r) for r in spec.split_ratios)
+        # the baselines' model must carry the inverse network they are compared with
+        inverse_missing = (with_baselines and bool(spec.baseline_configs)
+                           and 'inverse_nn' not in saved.extra_state)
         if (recorded == wanted and recorded_seed == seed and recorded_digest == digest
-                and recorded_ratios == ratios):
+                and recorded_ratios == ratios and not inverse_missing):
             return saved, subset
-        why = (f'{_teaching_label(recorded)}, not {_teaching_label(wanted)}' if recorded != wanted
+        why = ('no inverse network for the baselines' if inverse_missing
+               else f'{_teaching_label(recorded)}, not {_teaching_label(wanted)}' if recorded != wanted
                else f'training seed {recorded_seed}, not {seed}' if recorded_seed != seed
                else f'split {_ratios_label(recorded_ratios)}, not {_ratios_label(ratios)}'
                if recorded_ratios != ratios

@@ -120,6 +120,26 @@ def test_a_model_file_of_another_split_is_trained_again(study):
         'split_sizes'] == [48, 6, 6]
 
 
+def test_a_baselines_model_without_its_inverse_network_is_trained_again(study):
+    """The largest random model carries the inverse-NN baseline: a file of it without one
+    (trained by a study without baselines) is not reused, or that baseline would go missing."""
+    from face_retarget.method.model import save_model
+
+    tmp, result = study
+    out = tmp / 'no_inverse'
+    shutil.copytree(tmp / 'out', out)
+    bundle = load_model(out / 'model_random_100.pt', robot=ROBOT)
+    bundle.extra_state.pop('inverse_nn')
+    save_model(out / 'model_random_100.pt', bundle)
+    lines: list[str] = []
+    again = run_curves(replace(result.spec, strategies=('random',)), ROBOT,
+                       lambda: make_virtual_face(ROBOT, seed=0), make_virtual_face(ROBOT, seed=0),
+                       out, lines.append)
+    assert any('model_random_100.pt was trained with no inverse network for the baselines'
+               in line for line in lines)
+    assert 'inverse_nn' in again.baselines[0].methods
+
+
 def test_models_are_trained_on_prefixes_and_baselines_on_the_largest_random(study):
     tmp, result = study
     bundle = load_model(tmp / 'out' / 'model_random_60.pt', robot=ROBOT)
