@@ -308,19 +308,21 @@ def _model(spec: CurveSpec, robot: RobotDescription, out: Path, name: str, bag: 
         recorded_ratios = recorded_split(saved.metadata['training'])
         # files from before the digest was recorded cannot tell: they are taken as they are
         recorded_digest = saved.metadata['training'].get('samples_digest', digest)
-        ratios = tuple(float(r) for r in spec.split_ratios)
-        # the baselines' model must carry the inverse network they are compared with
-        inverse_missing = (with_baselines and bool(spec.baseline_configs)
-                           and 'inverse_nn' not in saved.extra_state)
-        if (recorded == wanted and recorded_seed == seed and recorded_digest == digest
-                and recorded_ratios == ratios and not inverse_missing):
+        # the first difference found is the one said; none: the file is this model
+        reasons = [
+            # the baselines' model must carry the inverse network they are compared with
+            (with_baselines and bool(spec.baseline_configs)
+             and 'inverse_nn' not in saved.extra_state, 'no inverse network for the baselines'),
+            (recorded != wanted, f'{_teaching_label(recorded)}, not {_teaching_label(wanted)}'),
+            (recorded_seed != seed, f'training seed {recorded_seed}, not {seed}'),
+            (recorded_ratios != spec.split_ratios,
+             f'split {_ratios_label(recorded_ratios)}, not {_ratios_label(spec.split_ratios)}'),
+            (recorded_digest != digest,
+             f'other samples (digest {recorded_digest}, not {digest}: {bag} changed)'),
+        ]
+        why = next((reason for differs, reason in reasons if differs), None)
+        if why is None:
             return saved, subset
-        why = ('no inverse network for the baselines' if inverse_missing
-               else f'{_teaching_label(recorded)}, not {_teaching_label(wanted)}' if recorded != wanted
-               else f'training seed {recorded_seed}, not {seed}' if recorded_seed != seed
-               else f'split {_ratios_label(recorded_ratios)}, not {_ratios_label(ratios)}'
-               if recorded_ratios != ratios
-               else f'other samples (digest {recorded_digest}, not {digest}: {bag} changed)')
         say(f'learning curves: {model_path.name} was trained with {why}: training it again')
     say(f'learning curves: training on {n} samples of {name} (training seed {seed})')
     begin = time.perf_counter()
