@@ -10,10 +10,10 @@ import numpy as np
 import torch
 
 from face_retarget.cli.common import CliError, Subparsers
-from face_retarget.data.dataset import load_collections, split_indices
+from face_retarget.data.dataset import load_collections
 from face_retarget.face.robot import load_robot
 from face_retarget.method.amortized import has_amortized
-from face_retarget.method.amortized_training import amortize_collection
+from face_retarget.method.amortized_training import amortize_collection, surrogate_split
 from face_retarget.method.model import load_model, save_model
 from face_retarget.method.solver.objective import surrogate_distance
 
@@ -42,7 +42,7 @@ def cmd_train_amortized(args: argparse.Namespace) -> int:
         synthetic_fraction=args.synthetic_fraction, seed=args.seed,
         eval_every=max(1, args.steps // 10), progress=progress,
     )
-    train, val, _ = split_indices(len(data), split_seed)
+    train, val = surrogate_split(bundle, len(data), split_seed)
     targets = data.targets
     out = Path(args.out) if args.out else Path(args.model)
     save_model(out, bundle)
@@ -78,7 +78,8 @@ def register(subparsers: Subparsers) -> None:
                    help='share of each batch drawn from synthetic human-like targets (default 0.5)')
     p.add_argument('--seed', type=int, default=0, help='training seed')
     p.add_argument('--split-seed', type=int, default=None,
-                   help="seed of the 8:1:1 split (default: the model's split_seed, else 0)")
+                   help="seed of the surrogate's split, in its recorded ratios (default: the model's "
+                        "split_seed, else 0)")
     p.add_argument('--threads', type=int, default=0, help='torch CPU threads (default: torch decides)')
     p.add_argument('--quiet', action='store_true', help='no progress lines')
     p.set_defaults(func=cmd_train_amortized)

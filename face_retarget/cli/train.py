@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import time
 from dataclasses import replace
@@ -12,7 +13,7 @@ import torch
 from tqdm import tqdm
 
 from face_retarget.cli.common import CliError, Subparsers, register_user_error
-from face_retarget.data.dataset import load_collections
+from face_retarget.data.dataset import PAPER_SPLIT, load_collections
 from face_retarget.method.distillation import DEFAULT_DISTIL_ROUNDS, DEFAULT_TEACHERS
 from face_retarget.method.model import ModelBundle, ModelFileError, save_model
 from face_retarget.method.solver.settings import (
@@ -152,6 +153,22 @@ def check_training_arguments(args: argparse.Namespace) -> None:
         raise CliError(f'--distil-rounds must be 0 or more, got {args.distil_rounds}')
 
 
+def _split_option(text: str) -> tuple[float, float, float]:
+    """`--split TRAIN:VAL:TEST` as three ratios."""
+    parts = text.split(':')
+    try:
+        if len(parts) != 3:
+            raise ValueError
+        train, val, test = (float(p) for p in parts)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f'expected three ratios TRAIN:VAL:TEST such as 8:1:1 or 9:1:0, got {text!r}') from None
+    if not all(math.isfinite(r) for r in (train, val, test)) or train <= 0 or val <= 0 or test < 0:
+        raise argparse.ArgumentTypeError(
+            f'{text!r}: training and validation ratios must be above 0, the test ratio 0 or more')
+    return train, val, test
+
+
 def train_from_args(args: argparse.Namespace, bags: list[str], quiet: bool = False) -> ModelBundle:
     """Shared by `train` and `demo`: load bags, grid-search, return the bundle."""
     check_training_arguments(args)
@@ -180,7 +197,8 @@ def train_from_args(args: argparse.Namespace, bags: list[str], quiet: bool = Fal
     bundle = fit_model(data, configs, inverse, seed=args.split_seed, init_seed=args.init_seed,
                        device=device, solver=solver_from_args(args), progress=tracked,
                        workers=workers, distil=args.distil, teachers=args.teachers,
-                       distil_rounds=args.distil_rounds)
+                       distil_rounds=args.distil_rounds,
+                       split_ratios=getattr(args, 'split', PAPER_SPLIT))
     bar.close()
     bundle.metadata['training']['seconds'] = round(time.perf_counter() - start, 1)
     bundle.metadata['training']['threads'] = torch.get_num_threads()
@@ -247,5 +265,9 @@ def register(subparsers: Subparsers) -> None:
     p.add_argument('--out', required=True, metavar='MODEL', help='model file to write')
     add_training_arguments(p)
     add_common_arguments(p)
+    p.add_argument('--split', type=_split_option, default=PAPER_SPLIT, metavar='TRAIN:VAL:TEST',
+                   help="ratios of the collection's split (default 8:1:1, the paper's; 9:1:0 "
+                        'trains on every sample but a validation tenth, for a model scored only '
+                        'on another collection with `evaluate --targets`)')
     p.add_argument('--force', action='store_true', help='replace --out if it exists')
     p.set_defaults(func=cmd_train)

@@ -18,7 +18,11 @@ from face_retarget.method.amortized import (
     amortized_solve,
     has_amortized,
 )
-from face_retarget.method.amortized_training import amortize_collection, train_amortized
+from face_retarget.method.amortized_training import (
+    amortize_collection,
+    surrogate_split,
+    train_amortized,
+)
 from face_retarget.method.model import (
     MODEL_FORMAT,
     ModelBundle,
@@ -42,5 +46,5 @@ __all__ = [
     'ModelFileError', 'Retargeter', 'StreamSolver', 'SurrogateMLP', 'TrainConfig', 'WarmStart',
     'amortize_collection', 'amortized_methods', 'amortized_refine_solve', 'amortized_solve',
     'fit_model', 'grid_configs', 'has_amortized', 'live_method', 'load_model',
-    'load_retargeter', 'save_model', 'train_amortized',
+    'load_retargeter', 'save_model', 'surrogate_split', 'train_amortized',
 ]

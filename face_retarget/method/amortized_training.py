@@ -27,7 +27,7 @@ import torch
 from numpy.typing import NDArray
 from torch import nn
 
-from face_retarget.data.dataset import CollectionData, split_indices
+from face_retarget.data.dataset import CollectionData, recorded_split, split_indices
 from face_retarget.face import arkit
 from face_retarget.method.amortized import (
     AmortizedTraining,
@@ -200,6 +200,14 @@ def train_amortized(
     return AmortizedTraining(net, info)
 
 
+def surrogate_split(bundle: ModelBundle, n: int, split_seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Training and validation indices of the surrogate's own split of an n-sample collection
+    (its recorded ratios): another split would put the surrogate's validation or test targets
+    into the network's training set."""
+    train, val, _ = split_indices(n, split_seed, recorded_split(bundle.metadata.get('training') or {}))
+    return train, val
+
+
 def amortize_collection(
     bundle: ModelBundle, data: CollectionData, split_seed: int, **train_kwargs: Any
 ) -> AmortizedTraining:
@@ -211,7 +219,7 @@ def amortize_collection(
             f'({data.robot.fingerprint()}), the model is for {bundle.robot.name!r} '
             f'({bundle.robot.fingerprint()})'
         )
-    train, val, _ = split_indices(len(data), split_seed)
+    train, val = surrogate_split(bundle, len(data), split_seed)
     targets = data.targets
     result = train_amortized(bundle, targets[train], val_targets=targets[val], **train_kwargs)
     result.info['bags'] = [str(p) for p in data.sources]

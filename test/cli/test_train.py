@@ -97,3 +97,45 @@ def test_demo_refuses_a_negative_curve_distillation_before_it_collects(tmp_path,
         assert main(['demo', '--out', str(tmp_path / 'demo'), *bad]) != 0
         assert message in capsys.readouterr().err
         assert not (tmp_path / 'demo').exists()
+
+
+def test_a_split_without_a_test_share_trains_on_nine_tenths_and_tunes_on_its_own_tenth(
+        robot, tmp_path, capsys):
+    from face_retarget.cli import main
+    from face_retarget.method.solver import Retargeter
+    from face_retarget.method.solver.tuning import choose_lr
+
+    out = tmp_path / 'model.pt'
+    assert main(['train', str(COLLECTION_BAG), '--out', str(out), '--grid', 'tiny',
+                 '--inverse-grid', 'none', '--max-epochs', '5', '--split', '9:1:0', '--quiet']) == 0
+    data = load_collection_bag(COLLECTION_BAG)
+    train, val, test = split_indices(len(data), 0, (9.0, 1.0, 0.0))
+    bundle = load_model(out, robot=robot)
+    training = bundle.metadata['training']
+    assert training['split_ratios'] == [9.0, 1.0, 0.0]
+    assert training['split_sizes'] == [train.size, val.size, 0] and test.size == 0
+    assert f'{[train.size, val.size, 0]} train/val/test' in capsys.readouterr().out
+    # The learning rate was chosen on the 9:1:0 validation tenth, not the paper split's: that
+    # tenth lies inside this model's training samples.
+    paper_val = split_indices(len(data), 0)[1]
+    assert not np.array_equal(val, paper_val)
+    again = choose_lr(Retargeter(bundle), data.targets[val])
+    recorded = [(row['lr'], row['surrogate_distance']) for row in training['solver_lr_choice']['rows']]
+    np.testing.assert_allclose(recorded, again.rows, rtol=1e-6)
+
+
+@pytest.mark.parametrize('bad, message', [
+    ('9:1', "expected three ratios TRAIN:VAL:TEST such as 8:1:1 or 9:1:0, got '9:1'"),
+    ('8:one:1', "expected three ratios TRAIN:VAL:TEST such as 8:1:1 or 9:1:0, got '8:one:1'"),
+    ('9:0:1', "'9:0:1': training and validation ratios must be above 0, the test ratio 0 or more"),
+    ('8:1:-1', "'8:1:-1': training and validation ratios must be above 0"),
+])
+def test_a_bad_split_is_refused_before_anything_trains(tmp_path, capsys, bad, message):
+    from face_retarget.cli import main
+
+    out = tmp_path / 'model.pt'
+    with pytest.raises(SystemExit) as exit_info:
+        main(['train', str(COLLECTION_BAG), '--out', str(out), '--split', bad, '--quiet'])
+    assert exit_info.value.code == 2
+    assert f'argument --split: {message}' in capsys.readouterr().err
+    assert not out.exists()

@@ -201,3 +201,25 @@ def test_differentiable_skin_constraint_matches_the_robots():
         torch.as_tensor(robot.normalise(commands)), robot.antagonistic_pairs).numpy()
     np.testing.assert_allclose(robot.denormalise(got), expected, atol=1e-6)
     assert not robot.violations(robot.denormalise(got)).any()
+
+
+def test_train_amortized_trains_on_the_surrogates_recorded_split_ratios(small, tmp_path, capsys):
+    # A surrogate trained 9:1:0 validated on the last tenth of its permutation; the paper
+    # split's validation tenth lies inside its training samples. The network keeps to the
+    # surrogate's own split, so it validates where the surrogate did.
+    from face_retarget.method.amortized_training import surrogate_split
+
+    bundle = load_model(small['model'])
+    bundle.metadata['training']['split_ratios'] = [9.0, 1.0, 0.0]
+    n = len(small['targets'])
+    train, val = surrogate_split(bundle, n, 0)
+    expected = split_indices(n, 0, (9.0, 1.0, 0.0))
+    assert np.array_equal(train, expected[0]) and np.array_equal(val, expected[1])
+    assert not np.array_equal(val, small['val'])
+    ninety = tmp_path / 'ninety.pt'
+    save_model(ninety, bundle)
+    assert main(['train-amortized', '--model', str(ninety), '--bags', str(small['bag']),
+                 '--steps', '5', '--batch', '16', '--hidden', '8', '--depth', '1', '--quiet']) == 0
+    out = capsys.readouterr().out
+    assert f'trained on {train.size} targets' in out and f'on {val.size} targets' in out
+    assert train.size > small['train'].size
