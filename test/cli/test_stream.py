@@ -12,27 +12,53 @@ import pytest
 from support import BAGS, VENV_BIN
 
 from face_retarget.data.bagio import read_multiarray_topic
-from face_retarget.data.livelink import parse_livelink_packet
+from face_retarget.data.livelink import LiveLinkPacket, parse_livelink_packet
 
 pytestmark = pytest.mark.process
 
 
+def _receive_packets(receiver: socket.socket, proc: subprocess.Popen[str], count: int,
+                     deadline_s: float = 120.0) -> tuple[list[LiveLinkPacket], list[float]]:
+    """`count` Live Link packets and their arrival times; fails with the sender's stderr if it
+    exits first. Waits for the condition, not a fixed time: starting the sender (torch, rclpy
+    imports) takes seconds on a loaded machine."""
+    packets: list[LiveLinkPacket] = []
+    arrivals: list[float] = []
+    receiver.settimeout(0.5)
+    deadline = time.monotonic() + deadline_s
+    while len(packets) < count:
+        try:
+            data = receiver.recv(4096)
+        except TimeoutError:
+            if proc.poll() is not None:
+                pytest.fail(f'stream exited ({proc.returncode}) after {len(packets)} of {count} '
+                            f'packets: {proc.stderr.read() if proc.stderr else ""}')
+            assert time.monotonic() < deadline, f'{len(packets)} of {count} packets in {deadline_s} s'
+            continue
+        packets.append(parse_livelink_packet(data))
+        arrivals.append(time.monotonic())
+    return packets, arrivals
+
+
 def test_stream_sends_livelink_udp_at_the_take_rate(tmp_path):
     receiver = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    # Room for the whole take: a test descheduled for a moment must not drop datagrams.
+    receiver.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 21)
     receiver.bind(('127.0.0.1', 0))
-    receiver.settimeout(10)
     bag = BAGS / 'human_alex_rom_3_12s'
     proc = subprocess.Popen(
         [str(VENV_BIN / 'face-retarget'), 'stream', '--bag', str(bag), '--protocol', 'livelink_udp',
          '--port', str(receiver.getsockname()[1]), '--speed', '12'],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    packets, arrivals = [], []
     _, frames = read_multiarray_topic(bag, 'blendshapes/raw')
-    while len(packets) < len(frames):
-        packets.append(parse_livelink_packet(receiver.recv(4096)))
-        arrivals.append(time.monotonic())
-    out, err = proc.communicate(timeout=30)
-    receiver.close()
+    try:
+        packets, arrivals = _receive_packets(receiver, proc, len(frames))
+        out, err = proc.communicate(timeout=30)
+    finally:
+        receiver.close()
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
     assert proc.returncode == 0, err
     assert f'{len(frames)} frames' in out
     assert [p.frame for p in packets] == list(range(len(frames)))
