@@ -194,6 +194,7 @@ def train_from_args(args: argparse.Namespace, bags: list[str], quiet: bool = Fal
         bar.set_postfix_str(f'{label} val {val:.5f}')
 
     start = time.perf_counter()
+    # `demo` has no --split: its Table I scores the model on its own test split.
     bundle = fit_model(data, configs, inverse, seed=args.split_seed, init_seed=args.init_seed,
                        device=device, solver=solver_from_args(args), progress=tracked,
                        workers=workers, distil=args.distil, teachers=args.teachers,
