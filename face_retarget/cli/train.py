@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 import time
 from dataclasses import replace
@@ -13,7 +12,7 @@ import torch
 from tqdm import tqdm
 
 from face_retarget.cli.common import CliError, Subparsers, register_user_error
-from face_retarget.data.dataset import PAPER_SPLIT, load_collections
+from face_retarget.data.dataset import PAPER_SPLIT, check_split_ratios, load_collections
 from face_retarget.method.distillation import DEFAULT_DISTIL_ROUNDS, DEFAULT_TEACHERS
 from face_retarget.method.model import ModelBundle, ModelFileError, save_model
 from face_retarget.method.solver.settings import (
@@ -154,19 +153,21 @@ def check_training_arguments(args: argparse.Namespace) -> None:
 
 
 def _split_option(text: str) -> tuple[float, float, float]:
-    """`--split TRAIN:VAL:TEST` as three ratios."""
+    """`--split TRAIN:VAL:TEST` as three ratios (the rule is `check_split_ratios`)."""
     parts = text.split(':')
     try:
         if len(parts) != 3:
             raise ValueError
-        train, val, test = (float(p) for p in parts)
+        numbers = [float(p) for p in parts]
     except ValueError:
         raise argparse.ArgumentTypeError(
             f'expected three ratios TRAIN:VAL:TEST such as 8:1:1 or 9:1:0, got {text!r}') from None
-    if not all(math.isfinite(r) for r in (train, val, test)) or train <= 0 or val <= 0 or test < 0:
+    try:
+        return check_split_ratios(numbers)
+    except ValueError:
         raise argparse.ArgumentTypeError(
-            f'{text!r}: training and validation ratios must be above 0, the test ratio 0 or more')
-    return train, val, test
+            f'{text!r}: training and validation ratios must be above 0, the test ratio 0 or more'
+        ) from None
 
 
 def train_from_args(args: argparse.Namespace, bags: list[str], quiet: bool = False) -> ModelBundle:

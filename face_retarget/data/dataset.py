@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -123,6 +124,15 @@ def recorded_split(training: Mapping[str, Any]) -> tuple[float, float, float]:
     return train, val, test
 
 
+def check_split_ratios(ratios: Sequence[float]) -> tuple[float, float, float]:
+    """(train, validation, test) as floats; ValueError unless all three are finite, train and
+    validation above 0 and test 0 or more."""
+    train, val, test = (float(r) for r in ratios)
+    if not all(math.isfinite(r) for r in (train, val, test)) or train <= 0 or val <= 0 or test < 0:
+        raise ValueError(f'split ratios must be (train > 0, validation > 0, test >= 0), got {ratios}')
+    return train, val, test
+
+
 def split_indices(
     n: int, seed: int, ratios: tuple[float, float, float] = PAPER_SPLIT
 ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]:
@@ -132,8 +142,7 @@ def split_indices(
     another collection, whose own samples all go to training and validation."""
     if n < 3:
         raise ValueError(f'need at least 3 samples to split, got {n}')
-    if min(ratios) < 0 or ratios[0] <= 0 or ratios[1] <= 0:
-        raise ValueError(f'split ratios must be (train > 0, validation > 0, test >= 0), got {ratios}')
+    ratios = check_split_ratios(ratios)
     order = np.random.default_rng(seed).permutation(n)
     total = float(sum(ratios))
     n_val = max(1, round(n * ratios[1] / total))

@@ -160,6 +160,6 @@ def test_a_split_without_test_samples_trains_on_nine_tenths():
     train, val, test = split_indices(100, seed=0, ratios=NO_TEST_SPLIT)
     assert (len(train), len(val), len(test)) == (90, 10, 0)
     assert sorted(set(train) | set(val)) == list(range(100))
-    for bad in ((8, 0, 2), (0, 1, 1), (8, 1, -1)):
+    for bad in ((8, 0, 2), (0, 1, 1), (8, 1, -1), (float('nan'), 1, 1)):
         with pytest.raises(ValueError, match='split ratios must be'):
             split_indices(100, seed=0, ratios=bad)
