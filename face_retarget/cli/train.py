@@ -228,6 +228,10 @@ def print_training_summary(bundle: ModelBundle, out: Path) -> None:
               f"{row['val_loss']:.6f} (best epoch {row['best_epoch']}/{row['epochs']}, "
               f"{row.get('stopped', '')}, {row['seconds']} s)")
     print(f"  surrogate validation MAE per blendshape: {t['val_mae']:.4f}")
+    for dead in t.get('dead_outputs', []):
+        print(f"  dead output {dead['name']} (predicted {dead['level']:g} on every training "
+              f"sample): refit, validation MAE {dead['val_mae_dead']:.4f} -> "
+              f"{dead['val_mae_refit']:.4f}, {'kept' if dead['kept'] else 'not kept'}")
     if 'distillation' in t:
         d = t['distillation']
         student = d['student_val_loss']

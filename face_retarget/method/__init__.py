@@ -3,6 +3,7 @@
 - `model`: the surrogate MLP (normalised commands -> calibrated blendshapes) and model files;
 - `training`: Smooth L1 training, grid search, early stopping (surrogate and inverse baseline);
 - `distillation`: an additive teacher's pseudo-samples for small collections (beyond the paper);
+- `saturation`: outputs dead on every training sample (Hardsigmoid's flat ends), refit;
 - `solver`: gradient descent on the commands through the surrogate, and the Retargeter;
 - `amortized`, `amortized_training`: one network pass trained through the frozen surrogate;
 - `baselines`: random, nearest neighbour, linear regression, the inverse network;

@@ -22,6 +22,7 @@ from numpy.typing import NDArray
 from torch import nn
 
 from face_retarget.data.dataset import PAPER_SPLIT, CollectionData, recorded_split, split_indices
+from face_retarget.face.arkit import ARKIT_NAMES
 from face_retarget.face.robot import RobotDescription
 from face_retarget.method.distillation import (
     DEFAULT_BUMPS,
@@ -38,6 +39,7 @@ from face_retarget.method.distillation import (
 )
 from face_retarget.method.grids import GRIDS, INVERSE_GRIDS, TrainConfig, describe_grid, grid_configs
 from face_retarget.method.model import ModelBundle, SurrogateMLP
+from face_retarget.method.saturation import refit_dead_outputs
 from face_retarget.method.solver.retargeter import Retargeter
 from face_retarget.method.solver.settings import SolverSettings, default_solver_settings
 from face_retarget.method.solver.tuning import LrChoice, choose_lr
@@ -351,14 +353,22 @@ def train_inverse(
     The same MLP class with inputs and outputs swapped; it predicts (x~ + 1) / 2 in [0, 1] so
     that its hard-sigmoid output covers exactly the command range.
     """
-    c = split.x.shape[1]
+    return grid_search(configs, MLPBuilder(52, split.x.shape[1]), _inverse_rows(split),
+                       seed=seed, device=device, progress=progress, workers=workers)
+
+
+def _inverse_rows(split: SplitData) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The inverse network's (x_train, y_train, x_val, y_val): blendshapes -> (x~ + 1) / 2."""
     u = (split.x + 1.0) / 2.0
-    return grid_search(
-        configs,
-        MLPBuilder(52, c),
-        (split.y[split.train], u[split.train], split.y[split.val], u[split.val]),
-        seed=seed, device=device, progress=progress, workers=workers,
-    )
+    return split.y[split.train], u[split.train], split.y[split.val], u[split.val]
+
+
+def _refit_dead(result: TrainResult[SurrogateMLP],
+                rows: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray], seed: int,
+                names: Sequence[str]) -> list[dict[str, Any]]:
+    """Refit `result`'s dead outputs in place (`method.saturation`); their records, named."""
+    records = refit_dead_outputs(result.model, rows, result.config, train_network, seed=seed)
+    return [{'name': names[r.index], **r.as_metadata()} for r in records]
 
 
 def surrogate_val_mae(model: nn.Module, split: SplitData, indices: np.ndarray) -> float:
@@ -433,6 +443,10 @@ def fit_model(
     better on the real samples. Up to `distil_rounds` born-again students follow, each
     learning the kept one's labels of the same commands, kept while validation falls.
 
+    The kept surrogate's (and inverse network's) dead outputs, saturated on every real
+    training sample while their targets vary, are refit on its frozen features
+    (`method.saturation`); metadata['training']['dead_outputs'] records each one.
+
     `split_ratios` (train : validation : test, default the paper's 8:1:1): a model scored on
     another collection needs no test split of its own (`NO_TEST_SPLIT`).
 
@@ -454,13 +468,21 @@ def fit_model(
                                               seed=weights_seed, device=device,
                                               progress=progress, workers=workers,
                                               teachers=teachers, rounds=distil_rounds)
-    inverse = None
+    # on the real samples only: the check is of what the model predicts for the face
+    dead = _refit_dead(best, (split.x[split.train], split.y[split.train], split.x[split.val],
+                              split.y[split.val]), weights_seed, ARKIT_NAMES)
+    inverse, inverse_dead = None, []
     if inverse_configs:
         tagged = None if progress is None else (
             lambda label, *rest: progress(f'inverse {label}', *rest))
         inverse, _ = train_inverse(split, inverse_configs, seed=weights_seed, device=device,
                                    progress=tagged, workers=workers)
+        inverse_dead = _refit_dead(inverse, _inverse_rows(split), weights_seed,
+                                   data.robot.actuator_names)
     bundle = build_bundle(data, split, best, grid, inverse, solver or default_solver_settings())
+    bundle.metadata['training']['dead_outputs'] = dead
+    if inverse is not None:
+        bundle.metadata['inverse_nn']['dead_outputs'] = inverse_dead
     bundle.metadata['training']['init_seed'] = weights_seed
     bundle.metadata['training']['split_ratios'] = [float(r) for r in split_ratios]
     if distillation is not None:

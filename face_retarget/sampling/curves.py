@@ -58,6 +58,7 @@ from face_retarget.face.backend import FaceBackend, TimedFace, has_observe
 from face_retarget.face.robot import RobotDescription
 from face_retarget.method.distillation import DEFAULT_DISTIL_ROUNDS, DEFAULT_TEACHERS, KEPT_DISTILLED
 from face_retarget.method.model import ModelBundle, load_model, save_model
+from face_retarget.method.saturation import dead_outputs
 from face_retarget.method.solver.retargeter import Retargeter
 from face_retarget.method.solver.settings import SolverSettings
 from face_retarget.method.training import TrainConfig, fit_model
@@ -319,6 +320,8 @@ def _model(spec: CurveSpec, robot: RobotDescription, out: Path, name: str, bag: 
              f'split {_ratios_label(recorded_ratios)}, not {_ratios_label(spec.split_ratios)}'),
             (recorded_digest != digest,
              f'other samples (digest {recorded_digest}, not {digest}: {bag} changed)'),
+            (_unrepaired_dead_output(saved),
+             'a dead output, from before training refit dead outputs'),
         ]
         why = next((reason for differs, reason in reasons if differs), None)
         if why is None:
@@ -335,6 +338,15 @@ def _model(spec: CurveSpec, robot: RobotDescription, out: Path, name: str, bag: 
     bundle.metadata['training']['samples_digest'] = digest
     save_model(model_path, bundle)
     return bundle, subset
+
+
+def _unrepaired_dead_output(saved: ModelBundle) -> bool:
+    """Whether a saved model predates the dead-output refit (`method.saturation`) and has a
+    dead output on its own training samples: such a file is not what training makes now."""
+    if 'dead_outputs' in saved.metadata['training']:
+        return False
+    train_set = saved.extra_state['train_set']
+    return bool(dead_outputs(saved.surrogate, train_set['x'].numpy(), train_set['y'].numpy()))
 
 
 def _scoring_copy(face: FaceBackend) -> FaceBackend:

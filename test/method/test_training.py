@@ -5,11 +5,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 import torch
+from support.small_data import small_collection
 
-from face_retarget.data.collection import read_robot_default
-from face_retarget.data.dataset import CollectionData
-from face_retarget.face.robot import load_robot, robot_from_dict
-from face_retarget.face.sim import make_virtual_face
+from face_retarget.face.robot import robot_from_dict
 from face_retarget.method.model import ModelFileError, SurrogateMLP, load_model, save_model
 from face_retarget.method.solver.retargeter import load_retargeter
 from face_retarget.method.training import (
@@ -23,14 +21,6 @@ from face_retarget.method.training import (
 )
 
 FAST = TrainConfig(hidden=32, depth=2, lr=3e-3, batch=64, max_epochs=15)
-
-
-def small_collection(n=400, seed=0):
-    robot = load_robot()
-    face = make_virtual_face(robot, seed=seed)
-    default = read_robot_default(face, robot)
-    commands = robot.sample_commands(np.random.default_rng(seed), n)
-    return CollectionData(commands, face.observe(commands), default, robot, ('memory',), seed)
 
 
 def test_hard_sigmoid_keeps_predictions_in_unit_interval():

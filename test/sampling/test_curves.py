@@ -6,6 +6,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+import torch
 from support.takes import write_take
 
 from face_retarget.data.dataset import PAPER_SPLIT, load_collection_bag
@@ -138,6 +139,40 @@ def test_a_baselines_model_without_its_inverse_network_is_trained_again(study):
     assert any('model_random_100.pt was trained with no inverse network for the baselines'
                in line for line in lines)
     assert 'inverse_nn' in again.baselines[0].methods
+
+
+def test_a_saved_model_with_a_dead_output_from_before_the_refit_is_trained_again(study):
+    """A file from before training refit dead outputs (no 'dead_outputs' record) that has one
+    is not what training makes now; one without a dead output is reused as it is."""
+    from face_retarget.method.model import save_model
+    from face_retarget.method.saturation import dead_outputs
+
+    tmp, result = study
+    out = tmp / 'dead_output'
+    shutil.copytree(tmp / 'out', out)
+    for n, kill in ((60, True), (100, False)):
+        bundle = load_model(out / f'model_random_{n}.pt', robot=ROBOT)
+        bundle.metadata['training'].pop('dead_outputs')
+        if kill:
+            y = bundle.extra_state['train_set']['y'].numpy()
+            j = int(ROBOT.blendshape_indices[np.argmax(y[:, ROBOT.blendshape_indices].mean(0))])
+            with torch.no_grad():
+                bundle.surrogate.output.weight[j] = 0.0
+                bundle.surrogate.output.bias[j] = -10.0
+        save_model(out / f'model_random_{n}.pt', bundle)
+    lines: list[str] = []
+    run_curves(replace(result.spec, strategies=('random',)), ROBOT,
+               lambda: make_virtual_face(ROBOT, seed=0), make_virtual_face(ROBOT, seed=0), out,
+               lines.append)
+    assert [line for line in lines if 'was trained with' in line] == [
+        'learning curves: model_random_60.pt was trained with a dead output, from before '
+        'training refit dead outputs: training it again']
+    again = load_model(out / 'model_random_60.pt', robot=ROBOT)
+    train_set = again.extra_state['train_set']
+    assert dead_outputs(again.surrogate, train_set['x'].numpy(), train_set['y'].numpy()) == []
+    assert 'dead_outputs' in again.metadata['training']
+    assert 'dead_outputs' not in load_model(out / 'model_random_100.pt',
+                                            robot=ROBOT).metadata['training']   # reused
 
 
 def test_models_are_trained_on_prefixes_and_baselines_on_the_largest_random(study):
