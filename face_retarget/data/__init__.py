@@ -43,6 +43,7 @@ from face_retarget.data.dataset import (
     check_split_ratios,
     load_collection_bag,
     load_collections,
+    model_split_indices,
     recorded_split,
     split_indices,
 )
@@ -87,6 +88,7 @@ __all__ = [
     'iter_messages',
     'load_collection_bag',
     'load_collections',
+    'model_split_indices',
     'parse_livelink_packet',
     'read_gesichter',
     'read_livelink_csv',

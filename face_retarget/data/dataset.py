@@ -124,6 +124,15 @@ def recorded_split(training: Mapping[str, Any]) -> tuple[float, float, float]:
     return train, val, test
 
 
+def model_split_indices(
+    training: Mapping[str, Any], n: int, split_seed: int | None = None
+) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]:
+    """A model's own train/validation/test split of an n-sample collection: its recorded
+    ratios and, unless `split_seed` is given, its recorded split seed (metadata['training'])."""
+    seed = int(training.get('split_seed', 0)) if split_seed is None else split_seed
+    return split_indices(n, seed, recorded_split(training))
+
+
 def check_split_ratios(ratios: Sequence[float]) -> tuple[float, float, float]:
     """(train, validation, test) as floats; ValueError unless all three are finite, train and
     validation above 0 and test 0 or more."""

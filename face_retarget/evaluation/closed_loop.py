@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from face_retarget.data.dataset import CollectionData, recorded_split, split_indices
+from face_retarget.data.dataset import CollectionData, model_split_indices, split_indices
 from face_retarget.data.livelink import Recording
 from face_retarget.evaluation.methods import EvaluationContext, Method
 from face_retarget.evaluation.metrics import (
@@ -59,9 +59,8 @@ def model_split(retargeter: Retargeter, data: CollectionData, seed: int = 0) -> 
             f'collection is for robot {data.robot.name!r} ({data.robot.fingerprint()}), the model '
             f'for {robot.name!r} ({robot.fingerprint()})')
     training = retargeter.bundle.metadata.get('training') or {}
-    split_seed = int(training.get('split_seed', 0))
     sizes = training.get('split_sizes')
-    train, val, test = split_indices(len(data), split_seed, recorded_split(training))
+    train, val, test = model_split_indices(training, len(data))
     if sizes and [train.size, val.size, test.size] != list(sizes):
         raise ValueError(
             f'collection has {len(data)} samples, split {train.size}/{val.size}/{test.size}; the '

@@ -27,7 +27,7 @@ import torch
 from numpy.typing import NDArray
 from torch import nn
 
-from face_retarget.data.dataset import CollectionData, recorded_split, split_indices
+from face_retarget.data.dataset import CollectionData, model_split_indices
 from face_retarget.face import arkit
 from face_retarget.method.amortized import (
     AmortizedTraining,
@@ -204,7 +204,7 @@ def surrogate_split(bundle: ModelBundle, n: int, split_seed: int) -> tuple[np.nd
     """Training and validation indices of the surrogate's own split of an n-sample collection
     (its recorded ratios): another split would put the surrogate's validation or test targets
     into the network's training set."""
-    train, val, _ = split_indices(n, split_seed, recorded_split(bundle.metadata.get('training') or {}))
+    train, val, _ = model_split_indices(bundle.metadata.get('training') or {}, n, split_seed)
     return train, val
 
 

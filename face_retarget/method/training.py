@@ -21,7 +21,7 @@ import torch
 from numpy.typing import NDArray
 from torch import nn
 
-from face_retarget.data.dataset import PAPER_SPLIT, CollectionData, recorded_split, split_indices
+from face_retarget.data.dataset import PAPER_SPLIT, CollectionData, model_split_indices, split_indices
 from face_retarget.face.arkit import ARKIT_NAMES
 from face_retarget.face.robot import RobotDescription
 from face_retarget.method.distillation import (
@@ -495,7 +495,7 @@ def choose_solver_lr(bundle: ModelBundle, data: CollectionData, split_seed: int)
     surrogate distance of the commands it would send (solver.tuning); written into the
     bundle's metadata['solver'] and, with every candidate's d, metadata['training']. The
     validation targets only: the test split stays unseen, and no face is needed."""
-    _, val, _ = split_indices(len(data), split_seed, recorded_split(bundle.metadata['training']))
+    _, val, _ = model_split_indices(bundle.metadata['training'], len(data), split_seed)
     choice = choose_lr(Retargeter(bundle), data.targets[val])
     bundle.metadata['solver']['lr'] = choice.lr
     bundle.metadata['training']['solver_lr_choice'] = choice.as_metadata()

@@ -24,6 +24,7 @@ from face_retarget.data.dataset import (
     NO_TEST_SPLIT,
     load_collection_bag,
     load_collections,
+    model_split_indices,
     split_indices,
 )
 from face_retarget.face.robot import load_robot, robot_from_yaml
@@ -163,3 +164,16 @@ def test_a_split_without_test_samples_trains_on_nine_tenths():
     for bad in ((8, 0, 2), (0, 1, 1), (8, 1, -1), (float('nan'), 1, 1)):
         with pytest.raises(ValueError, match='split ratios must be'):
             split_indices(100, seed=0, ratios=bad)
+
+
+def test_a_models_split_is_re_created_from_its_recorded_seed_and_ratios():
+    def same(a, b):
+        return all(np.array_equal(x, y) for x, y in zip(a, b))
+
+    recorded = {'split_seed': 3, 'split_ratios': [9.0, 1.0, 0.0]}
+    assert same(model_split_indices(recorded, 100), split_indices(100, 3, NO_TEST_SPLIT))
+    # an explicit seed wins over the recorded one; the ratios stay the model's
+    assert same(model_split_indices(recorded, 100, split_seed=5),
+                split_indices(100, 5, NO_TEST_SPLIT))
+    # a file from before either was recorded: seed 0, the paper's 8:1:1
+    assert same(model_split_indices({}, 100), split_indices(100, 0))
