@@ -11,6 +11,10 @@ features, starting where the row predicts its targets' mean (inside the live ban
 training loop's own loss and early stopping. Every other output keeps its weights, so a model
 without a dead output is exactly the model it was. A refit is kept only where it predicts the
 validation targets better than the constant did.
+
+The additive teachers (`method.distillation`) avoid the same trap with a leaky slope in
+training. The surrogate keeps the paper's training and is repaired after it instead: a leak
+would change every surrogate, where this touches only the outputs that died.
 """
 
 from __future__ import annotations
