@@ -40,7 +40,6 @@ DEAD_OUTPUT_MAE = 0.01
 __all__ = ['DEAD_OUTPUT_MAE', 'RefitOutput', 'dead_outputs', 'refit_dead_outputs']
 
 
-
 class _Trained(Protocol):
     model: nn.Module
     epochs: int
