@@ -77,12 +77,11 @@ def dead_outputs(model: SurrogateMLP, x: np.ndarray, y: np.ndarray,
     with torch.no_grad():
         z = model.logits(torch.as_tensor(x, dtype=torch.float32)).numpy()
     dead = []
-    for j in range(z.shape[1]):
-        for level, saturated in ((0.0, bool((z[:, j] <= -SATURATION).all())),
-                                 (1.0, bool((z[:, j] >= SATURATION).all()))):
-            if saturated and float(np.abs(y[:, j] - level).mean()) > tolerance:
-                dead.append((j, level))
-    return dead
+    for level, saturated in ((0.0, (z <= -SATURATION).all(axis=0)),
+                             (1.0, (z >= SATURATION).all(axis=0))):
+        missed = np.abs(y - level).mean(axis=0) > tolerance
+        dead += [(int(j), level) for j in np.flatnonzero(saturated & missed)]
+    return sorted(dead)
 
 
 class _Readout(nn.Module):

@@ -262,6 +262,15 @@ class SplitData:
         train, val, test = split_indices(len(data), seed, ratios)
         return cls(data.robot.normalise(data.commands), data.targets, train, val, test, seed)
 
+    def rows(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The surrogate's (x_train, y_train, x_val, y_val): commands -> blendshapes."""
+        return self.x[self.train], self.y[self.train], self.x[self.val], self.y[self.val]
+
+    def inverse_rows(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The inverse network's rows: blendshapes -> (x~ + 1) / 2, in [0, 1]."""
+        u = (self.x + 1.0) / 2.0
+        return self.y[self.train], u[self.train], self.y[self.val], u[self.val]
+
 
 def train_surrogate(
     split: SplitData, configs: Sequence[TrainConfig], *, seed: int = 0, device: str = 'cpu',
@@ -272,14 +281,13 @@ def train_surrogate(
 
     `extra` (x, y) rows join the training set only (a teacher's pseudo-samples); validation
     stays on the real split."""
-    c = split.x.shape[1]
-    x_train, y_train = split.x[split.train], split.y[split.train]
+    x_train, y_train, x_val, y_val = split.rows()
     if extra is not None:
         x_train, y_train = np.concatenate([x_train, extra[0]]), np.concatenate([y_train, extra[1]])
     return grid_search(
         configs,
-        MLPBuilder(c, 52),
-        (x_train, y_train, split.x[split.val], split.y[split.val]),
+        MLPBuilder(split.x.shape[1], 52),
+        (x_train, y_train, x_val, y_val),
         seed=seed, device=device, progress=progress, workers=workers,
     )
 
@@ -295,8 +303,7 @@ def teach(split: SplitData, robot: RobotDescription, config: TrainConfig, pseudo
     members = train_jobs(
         TeacherBuilder(split.x.shape[1], 52, bump_count),
         [(config, teacher_seed(seed, k)) for k in range(teachers)],
-        (split.x[split.train], split.y[split.train], split.x[split.val], split.y[split.val]),
-        device=device, workers=workers)
+        split.rows(), device=device, workers=workers)
     ensemble = TeacherEnsemble([m.model for m in members])
     val_loss = _loss(ensemble, torch.as_tensor(split.x[split.val], dtype=torch.float32),
                      torch.as_tensor(split.y[split.val], dtype=torch.float32))
@@ -353,14 +360,8 @@ def train_inverse(
     The same MLP class with inputs and outputs swapped; it predicts (x~ + 1) / 2 in [0, 1] so
     that its hard-sigmoid output covers exactly the command range.
     """
-    return grid_search(configs, MLPBuilder(52, split.x.shape[1]), _inverse_rows(split),
+    return grid_search(configs, MLPBuilder(52, split.x.shape[1]), split.inverse_rows(),
                        seed=seed, device=device, progress=progress, workers=workers)
-
-
-def _inverse_rows(split: SplitData) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The inverse network's (x_train, y_train, x_val, y_val): blendshapes -> (x~ + 1) / 2."""
-    u = (split.x + 1.0) / 2.0
-    return split.y[split.train], u[split.train], split.y[split.val], u[split.val]
 
 
 def _refit_dead(result: TrainResult[SurrogateMLP],
@@ -469,15 +470,14 @@ def fit_model(
                                               progress=progress, workers=workers,
                                               teachers=teachers, rounds=distil_rounds)
     # on the real samples only: the check is of what the model predicts for the face
-    dead = _refit_dead(best, (split.x[split.train], split.y[split.train], split.x[split.val],
-                              split.y[split.val]), weights_seed, ARKIT_NAMES)
+    dead = _refit_dead(best, split.rows(), weights_seed, ARKIT_NAMES)
     inverse, inverse_dead = None, []
     if inverse_configs:
         tagged = None if progress is None else (
             lambda label, *rest: progress(f'inverse {label}', *rest))
         inverse, _ = train_inverse(split, inverse_configs, seed=weights_seed, device=device,
                                    progress=tagged, workers=workers)
-        inverse_dead = _refit_dead(inverse, _inverse_rows(split), weights_seed,
+        inverse_dead = _refit_dead(inverse, split.inverse_rows(), weights_seed,
                                    data.robot.actuator_names)
     bundle = build_bundle(data, split, best, grid, inverse, solver or default_solver_settings())
     bundle.metadata['training']['dead_outputs'] = dead
